@@ -1,0 +1,84 @@
+"""One reused ``mujoco.Renderer`` per env, with the costly effects off and the image upright."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["MujocoFrameRenderer", "ensure_mujoco_gl"]
+
+_GL_BACKENDS = ("egl", "osmesa", "glfw")
+
+
+def ensure_mujoco_gl() -> str:
+    """Pick a headless GL backend before MuJoCo's renderer is first imported.
+
+    MuJoCo raises a ``FatalError`` deep inside rendering when ``MUJOCO_GL`` is unset on a machine with
+    no display; we default to ``egl`` (``osmesa`` works too, slower) and reject unknown values early.
+    """
+    backend = os.environ.get("MUJOCO_GL")
+    if backend is None:
+        backend = "egl"
+        os.environ["MUJOCO_GL"] = backend
+        os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+    elif backend.lower() not in _GL_BACKENDS:
+        raise ValueError(
+            f"MUJOCO_GL={backend!r} is not a MuJoCo GL backend; expected one of {_GL_BACKENDS} "
+            "(headless machines: 'egl' with libegl1, or 'osmesa' with libosmesa6)."
+        )
+    return backend
+
+
+class MujocoFrameRenderer:
+    """Renders uint8 ``(H, W, 3)`` upright frames of a MuJoCo model from one camera.
+
+    Shadows, reflections and offscreen anti-aliasing are turned off (5-25x faster on software GL).
+    The renderer owns its GL context, so frames stay correct after other envs are closed (the
+    gymnasium offscreen viewer's shared context renders black frames then).
+
+    Args:
+        model: the ``mujoco.MjModel``.
+        width, height: image size in pixels.
+        camera: a camera name or id, or a ``mujoco.MjvCamera`` (free camera).
+        flip: ``"none"``, ``"vertical"`` or ``"both"``; how to turn the camera's image upright.
+    """
+
+    def __init__(self, model, width: int, height: int, camera, flip: str = "none") -> None:
+        ensure_mujoco_gl()
+        import mujoco
+
+        if flip not in ("none", "vertical", "both"):
+            raise ValueError(f"flip must be 'none', 'vertical' or 'both', got {flip!r}")
+        model.vis.quality.offsamples = 0
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        self._renderer = mujoco.Renderer(model, height=height, width=width)
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        self._camera = camera
+        self._flip = flip
+        self.frames_rendered = 0
+
+    def render(self, data) -> np.ndarray:
+        import mujoco
+
+        self._renderer.update_scene(data, camera=self._camera)
+        # update_scene resets the scene flags from defaults on some versions; keep them off
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        image = self._renderer.render()
+        if self._flip == "vertical":
+            image = image[::-1]
+        elif self._flip == "both":
+            image = image[::-1, ::-1]
+        self.frames_rendered += 1
+        return np.ascontiguousarray(image)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            try:
+                self._renderer.close()
+            except Exception:  # noqa: BLE001 - GL teardown at exit may fail harmlessly
+                pass
+            self._renderer = None

@@ -1,0 +1,210 @@
+"""``RobotEnv``: the TorchRL env every suite adapter implements (the robot contract)."""
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl._utils import logger as torchrl_logger
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_raps.transforms.robot import LowLevelResult, RobotSpec, RobotState
+
+__all__ = ["RobotEnv"]
+
+
+class RobotEnv(EnvBase):
+    """A single (unbatched) robot env with raw end-effector-delta control and a numpy fast path.
+
+    Every step and reset writes ``("robot", "ee_pos")`` (3,), ``("robot", "ee_quat")`` (4,, ``wxyz``),
+    ``("robot", "gripper")`` (1,, opening in [0, 1]), ``"observation"``, ``"success"``, a sparse
+    ``"reward"`` (the suite's own success metric) and the done flags. The action is the raw ee delta
+    ``[dx, dy, dz, (drx, dry, drz), grip]`` in [-1, 1], scaled by :attr:`robot_spec`.
+
+    ``_step`` never renders: pixels come from :meth:`render`, called once per outer step by a
+    render transform (``torchrl.record.PixelRenderTransform``) that ``make_env`` appends.
+
+    Subclasses implement the ``_sim_*`` hooks on their simulator and :meth:`_render_frame`.
+
+    Args:
+        robot_spec: how the raw action maps to motion.
+        observation_size: length of the ``"observation"`` state vector.
+        max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
+        terminate_on_success: end the episode (terminated) at the first successful step.
+        device: torch device of the output.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        *,
+        robot_spec: RobotSpec,
+        observation_size: int,
+        max_episode_steps: int | None = None,
+        terminate_on_success: bool = False,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        super().__init__(device=device, batch_size=torch.Size([]))
+        if max_episode_steps is not None and max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+        self.robot_spec = robot_spec
+        self.max_episode_steps = max_episode_steps
+        self.terminate_on_success = terminate_on_success
+        self.episode_steps = 0
+        self._make_specs(observation_size)
+
+    # ------------------------------------------------------------------ hooks for suites
+    @abc.abstractmethod
+    def _sim_reset(self) -> None:
+        """Reset the simulator to the start of an episode."""
+
+    @abc.abstractmethod
+    def _sim_apply(self, action: np.ndarray) -> None:
+        """Apply one raw action (float64, clipped to [-1, 1]) for one low-level step."""
+
+    @abc.abstractmethod
+    def _sim_robot_state(self) -> RobotState:
+        """Read the end effector and gripper from the simulator."""
+
+    @abc.abstractmethod
+    def _sim_observation(self) -> np.ndarray:
+        """The state vector (proprio + task state) written as ``"observation"``."""
+
+    @abc.abstractmethod
+    def _sim_success(self) -> bool:
+        """The suite's own success check on the current state."""
+
+    @abc.abstractmethod
+    def _sim_seed(self, seed: int) -> None:
+        """Seed the simulator's randomness (task configuration, resets)."""
+
+    @abc.abstractmethod
+    def _render_frame(self) -> np.ndarray:
+        """One upright uint8 ``(H, W, 3)`` frame of the current state."""
+
+    def _sim_reward(self, success: bool) -> float:
+        """Sparse reward of the step just taken (default: 1 when successful)."""
+        return float(success)
+
+    def _sim_instability(self) -> str | None:
+        """A description of a simulator blow-up after the last step, or ``None``.
+
+        The default checks that the robot state is finite; suites add MuJoCo warnings.
+        """
+        state = self._sim_robot_state()
+        if not (np.isfinite(state.ee_pos).all() and np.isfinite(state.ee_quat).all()):
+            return f"non-finite end-effector state {state.ee_pos}, {state.ee_quat}"
+        return None
+
+    # ------------------------------------------------------------------ fast path
+    def robot_state(self) -> RobotState:
+        """The current end effector and gripper (the primitives' only input)."""
+        return self._sim_robot_state()
+
+    def step_low_level(self, action: np.ndarray) -> LowLevelResult:
+        """Apply one raw action on numpy, with no TensorDict and no render.
+
+        The caller is trusted: ``action`` must be a finite ``(action_dim,)`` array; it is clipped.
+        """
+        self._sim_apply(np.clip(action, -1.0, 1.0))
+        self.episode_steps += 1
+        problem = self._sim_instability()
+        if problem is not None:
+            torchrl_logger.warning(
+                f"{type(self).__name__}: simulator unstable ({problem}); truncating the episode."
+            )
+            self._last_success = False
+            return LowLevelResult(0.0, False, False, True)
+        success = bool(self._sim_success())
+        self._last_success = success
+        reward = self._sim_reward(success)
+        terminated = self.terminate_on_success and success
+        truncated = self.max_episode_steps is not None and self.episode_steps >= self.max_episode_steps
+        return LowLevelResult(reward, success, terminated, truncated and not terminated)
+
+    def robot_output(self) -> dict:
+        """Observation and robot keys of the current state, as a (nested) dict of tensors."""
+        state = self._sim_robot_state()
+        return {
+            "observation": torch.as_tensor(self._sim_observation(), dtype=torch.float32),
+            "robot": {
+                "ee_pos": torch.as_tensor(state.ee_pos, dtype=torch.float32),
+                "ee_quat": torch.as_tensor(state.ee_quat, dtype=torch.float32),
+                "gripper": torch.tensor([state.gripper], dtype=torch.float32),
+            },
+            "success": torch.tensor([self._last_success]),
+        }
+
+    def render(self) -> np.ndarray:
+        """One upright uint8 ``(H, W, 3)`` frame (a reused ``mujoco.Renderer``)."""
+        return self._render_frame()
+
+    # ------------------------------------------------------------------ TorchRL API
+    def _make_specs(self, observation_size: int) -> None:
+        robot = Composite(
+            ee_pos=Unbounded((3,), dtype=torch.float32, device=self.device),
+            ee_quat=Bounded(-1.0, 1.0, (4,), dtype=torch.float32, device=self.device),
+            gripper=Bounded(0.0, 1.0, (1,), dtype=torch.float32, device=self.device),
+            device=self.device,
+        )
+        self.observation_spec = Composite(
+            observation=Unbounded((observation_size,), dtype=torch.float32, device=self.device),
+            robot=robot,
+            success=Binary(n=1, dtype=torch.bool, device=self.device),
+            device=self.device,
+        )
+        self.action_spec = Bounded(
+            -1.0, 1.0, (self.robot_spec.action_dim,), dtype=torch.float32, device=self.device
+        )
+        self.reward_spec = Unbounded((1,), dtype=torch.float32, device=self.device)
+        self.full_done_spec = Composite(
+            {
+                key: Binary(n=1, dtype=torch.bool, device=self.device)
+                for key in ("done", "terminated", "truncated")
+            },
+            device=self.device,
+        )
+
+    def _check_raw_action(self, action: torch.Tensor) -> np.ndarray:
+        expected = self.action_spec
+        if not isinstance(action, torch.Tensor) or action.shape != expected.shape:
+            raise ValueError(
+                f"{type(self).__name__} expects a raw action of shape {tuple(expected.shape)} in "
+                f"[-1, 1] ([dx, dy, dz{', drx, dry, drz' if self.robot_spec.has_rotation else ''}, "
+                f"grip]), got {getattr(action, 'shape', type(action))}"
+            )
+        if not action.is_floating_point():
+            raise ValueError(f"raw action must be floating point, got dtype {action.dtype}")
+        array = action.detach().cpu().numpy().astype(np.float64)
+        if not np.isfinite(array).all():
+            raise ValueError(f"raw action must be finite, got {array}")
+        return array
+
+    def _output(self, reward: float, terminated: bool, truncated: bool) -> TensorDictBase:
+        out = self.robot_output()
+        out["reward"] = torch.tensor([reward], dtype=torch.float32)
+        out["terminated"] = torch.tensor([terminated])
+        out["truncated"] = torch.tensor([truncated])
+        out["done"] = torch.tensor([terminated or truncated])
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._check_raw_action(tensordict.get(self.action_key))
+        result = self.step_low_level(action)
+        return self._output(result.reward, result.terminated, result.truncated)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        self._sim_reset()
+        self.episode_steps = 0
+        self._last_success = bool(self._sim_success())
+        return self._output(0.0, False, False).exclude("reward")
+
+    def _set_seed(self, seed: int | None) -> int | None:
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item() % (2**31))
+        self._sim_seed(int(seed))
+        return seed
+
