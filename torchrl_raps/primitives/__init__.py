@@ -1,0 +1,32 @@
+"""The primitive library: primitives, their controller and the per-suite libraries.
+
+Knows robot state and targets only; no suite, no TorchRL env.
+"""
+from __future__ import annotations
+
+from torchrl_raps.primitives.controller import controller_action, phase_error
+from torchrl_raps.primitives.library import (
+    PRIMITIVE_NAMES,
+    full_library,
+    kitchen_library,
+    make_primitive,
+    metaworld_library,
+    robosuite_library,
+)
+from torchrl_raps.primitives.primitive import Phase, Primitive
+from torchrl_raps.primitives.primitive_library import Decision, PrimitiveLibrary
+
+__all__ = [
+    "Decision",
+    "PRIMITIVE_NAMES",
+    "Phase",
+    "Primitive",
+    "PrimitiveLibrary",
+    "controller_action",
+    "full_library",
+    "kitchen_library",
+    "make_primitive",
+    "metaworld_library",
+    "phase_error",
+    "robosuite_library",
+]

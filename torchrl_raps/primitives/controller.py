@@ -1,0 +1,51 @@
+"""The end-effector controller C_k shared by every primitive: P-control on position, orientation
+(quaternion error) and a held gripper command, emitted as the robot's raw ee-delta action."""
+from __future__ import annotations
+
+import numpy as np
+
+from torchrl_raps.primitives.primitive import Phase
+from torchrl_raps.primitives.quaternion import (
+    quat_angle_between,
+    quat_conjugate,
+    quat_multiply,
+    quat_to_rotation_vector,
+)
+from torchrl_raps.transforms.robot import RobotSpec, RobotState
+
+__all__ = ["controller_action", "phase_error"]
+
+
+def controller_action(
+    spec: RobotSpec, state: RobotState, phase: Phase, grip_command: float
+) -> np.ndarray:
+    """Raw action ``a_i = C(s*, s_i)`` that moves the robot toward the phase's target.
+
+    Position: ``clip(gain * (p* - p) / metres_per_unit, -1, 1)``. Orientation (when the robot has
+    rotation): the rotation vector of ``q* ⊗ q⁻¹`` (world frame), scaled the same way. The gripper
+    component is ``grip_command``.
+    """
+    action = np.empty(spec.action_dim)
+    action[:3] = spec.position_gain * (phase.position - state.ee_pos) / spec.metres_per_unit
+    if spec.has_rotation:
+        error = quat_to_rotation_vector(quat_multiply(phase.orientation, quat_conjugate(state.ee_quat)))
+        action[3:6] = spec.rotation_gain * error / spec.radians_per_unit
+    np.clip(action, -1.0, 1.0, out=action)
+    action[-1] = grip_command
+    return action
+
+
+def phase_error(state: RobotState, phase: Phase) -> float | None:
+    """Largest remaining error over the driven pose components (metres or radians).
+
+    ``None`` for a gripper-only phase: a closing gripper stops on the object, short of any target,
+    so such a phase ends by its budget or by stalling, never by tolerance.
+    """
+    if "position" not in phase.drives and "orientation" not in phase.drives:
+        return None
+    error = 0.0
+    if "position" in phase.drives:
+        error = max(error, float(np.linalg.norm(phase.position - state.ee_pos)))
+    if "orientation" in phase.drives:
+        error = max(error, quat_angle_between(phase.orientation, state.ee_quat))
+    return error

@@ -1,0 +1,181 @@
+"""``PrimitiveLibrary``: an ordered set of primitives and the hybrid action layouts over it."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from torchrl_raps.primitives.primitive import Primitive
+
+__all__ = ["PrimitiveLibrary", "Decision"]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A decoded hybrid action: which primitive, with which arguments."""
+
+    index: int
+    primitive: Primitive
+    normalised_args: np.ndarray
+    physical_args: np.ndarray
+
+    @property
+    def name(self) -> str:
+        return self.primitive.name
+
+
+class PrimitiveLibrary:
+    """K primitives and the layout of their hybrid action.
+
+    The **flat** layout is a vector of ``K + A`` values in [-1, 1]: K primitive scores (the argmax
+    picks one), then every primitive's normalised args concatenated (A in total, primitive by
+    primitive in library order). The **composite** layout splits it into a one-hot ``primitive``
+    (K,) and ``args`` (A,). Only the chosen primitive's args are read; args outside [-1, 1] are
+    clipped.
+
+    Args:
+        primitives: the primitives, in the order of their scores / one-hot positions.
+
+    Examples:
+        >>> from torchrl_raps.primitives import metaworld_library
+        >>> lib = metaworld_library()
+        >>> lib.names[:3]
+        ('go_to_pose', 'top_grasp', 'lift')
+        >>> action = lib.encode("lift", 0.1)
+        >>> decision = lib.decode(action)
+        >>> decision.name, round(float(decision.physical_args[0]), 4)
+        ('lift', 0.1)
+    """
+
+    def __init__(self, primitives: Sequence[Primitive]) -> None:
+        primitives = tuple(primitives)
+        if not primitives:
+            raise ValueError("a PrimitiveLibrary needs at least one primitive")
+        names = [p.name for p in primitives]
+        if len(set(names)) != len(names):
+            raise ValueError(f"primitive names must be unique, got {names}")
+        self.primitives = primitives
+        self.names: tuple[str, ...] = tuple(names)
+        self._index = {name: i for i, name in enumerate(names)}
+        starts = np.cumsum([0] + [p.num_args for p in primitives])
+        self._arg_slices = tuple(slice(int(a), int(b)) for a, b in zip(starts[:-1], starts[1:]))
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def num_primitives(self) -> int:
+        """K."""
+        return len(self.primitives)
+
+    @property
+    def num_args(self) -> int:
+        """A, all primitives' arguments together."""
+        return self._arg_slices[-1].stop
+
+    @property
+    def flat_dim(self) -> int:
+        """K + A, the size of the flat action."""
+        return self.num_primitives + self.num_args
+
+    @property
+    def max_horizon(self) -> int:
+        return max(p.horizon for p in self.primitives)
+
+    def index(self, name: str) -> int:
+        """Position of a primitive by name."""
+        try:
+            return self._index[name]
+        except KeyError:
+            raise ValueError(f"unknown primitive {name!r}; this library has {list(self.names)}") from None
+
+    def primitive(self, name_or_index: str | int) -> Primitive:
+        if isinstance(name_or_index, str):
+            return self.primitives[self.index(name_or_index)]
+        return self.primitives[name_or_index]
+
+    def arg_slice(self, name_or_index: str | int) -> slice:
+        """Where a primitive's args sit inside the A args (add K for the flat layout)."""
+        index = self.index(name_or_index) if isinstance(name_or_index, str) else name_or_index
+        return self._arg_slices[index]
+
+    # ------------------------------------------------------------------ encode / decode
+    def encode(self, name: str, *physical_args: float) -> torch.Tensor:
+        """The flat action (float32, ``K + A``) calling ``name`` with physical args.
+
+        Args are in physical units (metres, radians, gripper degree in [0, 1]); a value outside the
+        primitive's range raises ``ValueError`` (scripts should not be clipped silently).
+        """
+        index = self.index(name)
+        primitive = self.primitives[index]
+        if len(physical_args) != primitive.num_args:
+            raise ValueError(
+                f"{primitive.signature()} takes {primitive.num_args} args "
+                f"{primitive.arg_names}, got {len(physical_args)}"
+            )
+        action = torch.zeros(self.flat_dim)
+        action[: self.num_primitives] = -1.0
+        action[index] = 1.0
+        sl = self.arg_slice(index)
+        normalised = primitive.to_normalised(np.asarray(physical_args, dtype=np.float64))
+        action[self.num_primitives + sl.start : self.num_primitives + sl.stop] = torch.as_tensor(
+            normalised, dtype=torch.float32
+        )
+        return action
+
+    def encode_composite(self, name: str, *physical_args: float) -> dict[str, torch.Tensor]:
+        """The composite action ``{"primitive": one-hot int64 (K,), "args": float32 (A,)}``."""
+        flat = self.encode(name, *physical_args)
+        return self.split_flat(flat)
+
+    def split_flat(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Composite view of a flat action: the argmax as a one-hot, and the args."""
+        k = self.num_primitives
+        onehot = torch.zeros(flat.shape[:-1] + (k,), dtype=torch.int64)
+        onehot.scatter_(-1, flat[..., :k].argmax(-1, keepdim=True), 1)
+        return {"primitive": onehot, "args": flat[..., k:].clone()}
+
+    def decode(self, action: np.ndarray | torch.Tensor) -> Decision:
+        """Decode one flat action (``K + A``): argmax of the scores, that primitive's args."""
+        action = _as_float_array(action, (self.flat_dim,), f"flat action (K + A = {self.flat_dim},)")
+        k = self.num_primitives
+        return self._decision(int(np.argmax(action[:k])), action[k:])
+
+    def decode_composite(
+        self, primitive: np.ndarray | torch.Tensor, args: np.ndarray | torch.Tensor
+    ) -> Decision:
+        """Decode a one-hot ``primitive`` (K,) and ``args`` (A,)."""
+        k = self.num_primitives
+        onehot = np.asarray(primitive.detach().cpu() if isinstance(primitive, torch.Tensor) else primitive)
+        if onehot.shape != (k,):
+            raise ValueError(f"'primitive' must be a one-hot of shape ({k},), got shape {onehot.shape}")
+        if not ((onehot == 0) | (onehot == 1)).all() or onehot.sum() != 1:
+            raise ValueError(f"'primitive' must be a one-hot of shape ({k},) (one 1, zeros), got {onehot}")
+        args = _as_float_array(args, (self.num_args,), f"'args' ({self.num_args},)")
+        return self._decision(int(np.argmax(onehot)), args)
+
+    def _decision(self, index: int, all_args: np.ndarray) -> Decision:
+        primitive = self.primitives[index]
+        normalised = np.clip(all_args[self.arg_slice(index)], -1.0, 1.0)
+        return Decision(index, primitive, normalised, primitive.to_physical(normalised))
+
+    def describe(self) -> str:
+        return "\n".join(p.signature() for p in self.primitives)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(K={self.num_primitives}, A={self.num_args}, names={self.names})"
+
+
+def _as_float_array(value: np.ndarray | torch.Tensor, shape: tuple[int, ...], what: str) -> np.ndarray:
+    if isinstance(value, torch.Tensor):
+        if not value.is_floating_point():
+            raise ValueError(f"{what} must be floating point, got dtype {value.dtype}")
+        value = value.detach().cpu().numpy()
+    array = np.asarray(value)
+    if array.shape != shape:
+        raise ValueError(f"expected {what}, got shape {array.shape}")
+    if not np.issubdtype(array.dtype, np.floating):
+        raise ValueError(f"{what} must be floating point, got dtype {array.dtype}")
+    if not np.isfinite(array).all():
+        raise ValueError(f"{what} must be finite (no NaN/inf), got {array}")
+    return array.astype(np.float64)

@@ -1,0 +1,349 @@
+"""``PrimitiveTransform``: a hybrid (primitive, args) action becomes a closed-loop controller rollout."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Bounded, Composite, OneHot, TensorSpec
+from torchrl.envs.transforms import Compose, Transform
+
+from torchrl_raps.primitives import Decision, PrimitiveLibrary
+from torchrl_raps.transforms.robot import ROBOT_KEYS, FastRobot, RobotSpec, RobotState
+from torchrl_raps.transforms.rollout import REWARD_MODES, PrimitiveRollout, Stall
+
+__all__ = ["PrimitiveTransform"]
+
+_GRIP_AT_RESET = -1.0  # envs start with the gripper open
+
+
+class PrimitiveTransform(Transform):
+    """Turns a hybrid primitive action into a closed-loop rollout on the robot env below.
+
+    One outer step = one primitive call: the action is decoded (which primitive ``k``, its args),
+    the primitive computes its target ``s*`` from the robot state, and the end-effector controller
+    drives the robot toward it for up to ``H_k`` low-level steps, reading the robot state at every
+    step. The loop stops at the first done (it never steps past it). The output is the final state,
+    the reward over the rollout, ``"success"`` if any low-level step succeeded, ``"low_level_steps"``
+    and the chosen ``"primitive"`` index.
+
+    The first low-level action is written by the inverse pass and executed by the
+    ``TransformedEnv``; the remaining ones run on the robot's numpy fast path
+    (:class:`~torchrl_raps.transforms.robot.FastRobot`), with one TensorDict per primitive, when the
+    transform sits directly on an unbatched robot env. Otherwise (a batched env, or transforms
+    before this one) every low-level step goes through ``parent._step`` with per-env ``"_step"``
+    masks, so each env runs its own primitive and stops at its own done.
+
+    Action layouts:
+        - ``"flat"``: ``Bounded(-1, 1, (K + A,))``: K scores (argmax picks), then all args.
+        - ``"composite"``: ``Composite(primitive=OneHot(K), args=Bounded(-1, 1, (A,)))``.
+
+    Args are normalised to [-1, 1] and clipped there (values beyond are accepted and clipped); a
+    wrong shape or dtype, or a NaN/inf anywhere in the action, raises ``ValueError`` before the
+    simulator is touched.
+
+    Args:
+        library: the primitives.
+        layout: ``"flat"`` or ``"composite"``.
+        reward: how the low-level rewards of a call are aggregated: ``"sum"`` (the paper),
+            ``"any"`` (1 if any step was rewarded) or ``"last"``.
+        tolerance: opt-in early exit: a pose phase ends once its error is below this many metres
+            (radians for orientation). ``None``: the paper's fixed horizons.
+        stall: opt-in early exit: a phase ends once the robot moved less than ``stall.distance``
+            over ``stall.window`` steps; a :class:`Stall` or ``(window, distance)``.
+        action_key: the action entry (raw below, hybrid above).
+        robot_spec: the robot's action scaling; read from the base env's ``robot_spec`` if omitted.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_raps.envs import ToyRobotEnv
+        >>> from torchrl_raps.primitives import full_library
+        >>> from torchrl_raps.transforms import PrimitiveTransform
+        >>> env = TransformedEnv(ToyRobotEnv("lift"), PrimitiveTransform(full_library(), tolerance=0.005))
+        >>> td = env.reset()
+        >>> td["action"] = env.transform.library.encode("lift", 0.1)
+        >>> out = env.step(td)["next"]
+        >>> out["primitive"].item() == env.transform.library.index("lift")
+        True
+    """
+
+    def __init__(
+        self,
+        library: PrimitiveLibrary,
+        *,
+        layout: str = "flat",
+        reward: str = "sum",
+        tolerance: float | None = None,
+        stall: Stall | tuple[int, float] | None = None,
+        action_key: NestedKey = "action",
+        robot_spec: RobotSpec | None = None,
+    ) -> None:
+        if layout not in ("flat", "composite"):
+            raise ValueError(f"layout must be 'flat' or 'composite', got {layout!r}")
+        if reward not in REWARD_MODES:
+            raise ValueError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
+        if tolerance is not None and not tolerance > 0:
+            raise ValueError(f"tolerance must be > 0 or None, got {tolerance}")
+        if stall is not None and not isinstance(stall, Stall):
+            stall = Stall(*stall)
+        super().__init__(in_keys=[], out_keys=["low_level_steps", "primitive"])
+        self.library = library
+        self.layout = layout
+        self.reward_mode = reward
+        self.tolerance = tolerance
+        self.stall = stall
+        self.action_key = action_key
+        self._robot_spec = robot_spec
+        self._rollouts: list[PrimitiveRollout] = []
+        self._grip: np.ndarray | None = None
+        self._fast: bool | None = None
+
+    # ------------------------------------------------------------------ wiring
+    def set_container(self, container) -> None:
+        self._fast = None
+        super().set_container(container)
+
+    def _fast_robot(self) -> FastRobot | None:
+        """The robot to drive on numpy, when nothing sits between it and this transform."""
+        if self._fast is None:
+            parent = self.parent
+            base = parent.base_env
+            transforms_before = parent.transform
+            no_transform_before = isinstance(transforms_before, Compose) and not len(transforms_before)
+            self._fast = (
+                no_transform_before and isinstance(base, FastRobot) and base.batch_size == torch.Size([])
+            )
+        return self.parent.base_env if self._fast else None
+
+    @property
+    def robot_spec(self) -> RobotSpec:
+        if self._robot_spec is None:
+            spec = getattr(self.parent.base_env, "robot_spec", None)
+            if isinstance(spec, (list, tuple)):  # batched envs answer once per worker
+                if any(s != spec[0] for s in spec):
+                    raise ValueError(f"all sub-envs must share one robot_spec, got {spec}")
+                spec = spec[0]
+            if not isinstance(spec, RobotSpec):
+                raise TypeError(
+                    "PrimitiveTransform needs the base env's `robot_spec` (a RobotSpec); "
+                    f"{type(self.parent.base_env).__name__} has none: pass robot_spec=..."
+                )
+            self._robot_spec = spec
+        return self._robot_spec
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError(
+            "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
+            "(it cannot be applied to a TensorDict on its own)."
+        )
+
+    # ------------------------------------------------------------------ specs
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        input_spec = input_spec.clone()
+        action_spec = input_spec["full_action_spec"]
+        raw = action_spec[self.action_key]
+        batch = raw.shape[:-1]
+        lib, device = self.library, raw.device
+        if self.layout == "flat":
+            hybrid: TensorSpec = Bounded(-1.0, 1.0, batch + (lib.flat_dim,), dtype=torch.float32, device=device)
+        else:
+            hybrid = Composite(
+                primitive=OneHot(lib.num_primitives, shape=batch + (lib.num_primitives,), dtype=torch.int64, device=device),
+                args=Bounded(-1.0, 1.0, batch + (lib.num_args,), dtype=torch.float32, device=device),
+                shape=batch,
+                device=device,
+            )
+        action_spec[self.action_key] = hybrid
+        return input_spec
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        batch, device = observation_spec.shape, observation_spec.device
+        observation_spec["low_level_steps"] = Bounded(
+            0, self.library.max_horizon, batch + (1,), dtype=torch.int64, device=device
+        )
+        observation_spec["primitive"] = Bounded(
+            -1, self.library.num_primitives - 1, batch + (1,), dtype=torch.int64, device=device
+        )
+        return observation_spec
+
+    # ------------------------------------------------------------------ decode
+    def _decode(self, tensordict: TensorDictBase) -> list[Decision]:
+        """Validate and decode the hybrid action of every env in the batch (raises, no side effect)."""
+        batch = tensordict.batch_size
+        lib = self.library
+        if self.layout == "flat":
+            action = tensordict.get(self.action_key, None)
+            expected = f"flat action Bounded(-1, 1, {tuple(batch) + (lib.flat_dim,)}) float"
+            if not isinstance(action, torch.Tensor) or action.shape != batch + (lib.flat_dim,):
+                raise ValueError(f"expected {expected}, got {_describe(action)}")
+            flat = action.reshape(-1, lib.flat_dim)
+            return [lib.decode(a) for a in flat]
+        primitive = tensordict.get((*_as_tuple(self.action_key), "primitive"), None)
+        args = tensordict.get((*_as_tuple(self.action_key), "args"), None)
+        k, a = lib.num_primitives, lib.num_args
+        expected = (
+            f"composite action {{primitive: OneHot {tuple(batch) + (k,)} int64, "
+            f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
+        )
+        if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
+            raise ValueError(f"expected {expected}; 'primitive' is {_describe(primitive)}")
+        if not isinstance(args, torch.Tensor) or args.shape != batch + (a,):
+            raise ValueError(f"expected {expected}; 'args' is {_describe(args)}")
+        if primitive.is_floating_point() and not torch.isfinite(primitive).all():
+            raise ValueError(f"expected {expected}; 'primitive' has NaN/inf: {primitive}")
+        return [lib.decode_composite(p, q) for p, q in zip(primitive.reshape(-1, k), args.reshape(-1, a))]
+
+    # ------------------------------------------------------------------ inverse: first action
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        decisions = self._decode(tensordict)
+        batch = tensordict.batch_size
+        robot = self._fast_robot()
+        states = [robot.robot_state()] if robot is not None else _states_from(tensordict)
+        if self._grip is None or self._grip.shape != (len(decisions),):
+            self._grip = np.full(len(decisions), _GRIP_AT_RESET)
+        spec = self.robot_spec
+        self._rollouts = [
+            PrimitiveRollout(d, s, spec, float(g), self.tolerance, self.stall)
+            for d, s, g in zip(decisions, states, self._grip)
+        ]
+        first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
+        raw = torch.as_tensor(first, dtype=torch.float32, device=tensordict.device)
+        tensordict = tensordict.exclude(self.action_key)
+        tensordict.set(self.action_key, raw.reshape(batch + (spec.action_dim,)))
+        return tensordict
+
+    # ------------------------------------------------------------------ forward: the rest of the loop
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if not self._rollouts:
+            raise RuntimeError("PrimitiveTransform._step called without a decoded action")
+        robot = self._fast_robot()
+        if robot is not None:
+            next_tensordict = self._run_fast(robot, next_tensordict)
+        else:
+            next_tensordict = self._run_generic(tensordict, next_tensordict)
+        rollouts = self._rollouts
+        batch = next_tensordict.batch_size
+        shape = batch + (1,)
+        device = next_tensordict.device
+        reward_key = self.parent.reward_key
+        reward = torch.tensor([r.reward(self.reward_mode) for r in rollouts], dtype=torch.float32)
+        next_tensordict.set(reward_key, reward.reshape(shape).to(device))
+        success = torch.tensor([r.success for r in rollouts]).reshape(shape).to(device)
+        if "success" in next_tensordict.keys():
+            next_tensordict.set("success", success)
+        steps = torch.tensor([r.steps for r in rollouts], dtype=torch.int64).reshape(shape)
+        index = torch.tensor([r.decision.index for r in rollouts], dtype=torch.int64).reshape(shape)
+        next_tensordict.set("low_level_steps", steps.to(device))
+        next_tensordict.set("primitive", index.to(device))
+        self._grip = np.array([r.grip_command for r in rollouts])
+        self._rollouts = []
+        return next_tensordict
+
+    def _run_fast(self, robot: FastRobot, next_tensordict: TensorDictBase) -> TensorDictBase:
+        (rollout,) = self._rollouts
+        state = robot.robot_state()
+        rollout.record(
+            state,
+            float(next_tensordict.get(self.parent.reward_key)),
+            bool(next_tensordict.get("success", torch.zeros(1, dtype=torch.bool))),
+            bool(next_tensordict.get("done")),
+        )
+        if rollout.finished:
+            return next_tensordict
+        while not rollout.finished:
+            result = robot.step_low_level(rollout.next_action(state))
+            state = robot.robot_state()
+            rollout.record(state, result.reward, result.success, result.done)
+        next_tensordict.update(robot.robot_output())
+        next_tensordict.set("terminated", torch.tensor([result.terminated], device=next_tensordict.device))
+        next_tensordict.set("truncated", torch.tensor([result.truncated], device=next_tensordict.device))
+        next_tensordict.set("done", torch.tensor([result.done], device=next_tensordict.device))
+        return next_tensordict
+
+    def _run_generic(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """Every low-level step through ``parent._step``; each env stops at its own done."""
+        parent = self.parent
+        batch = next_tensordict.batch_size
+        reward_key = parent.reward_key
+        rollouts = self._rollouts
+        result = next_tensordict
+
+        def record(out: TensorDictBase, mask: np.ndarray) -> list[RobotState]:
+            states = _states_from(out)
+            rewards = out.get(reward_key).reshape(-1).tolist()
+            done = out.get("done").reshape(-1).tolist()
+            success = out.get("success", torch.zeros(len(rollouts), dtype=torch.bool)).reshape(-1).tolist()
+            for i in np.flatnonzero(mask):
+                rollouts[i].record(states[i], rewards[i], bool(success[i]), bool(done[i]))
+            return states
+
+        states = record(next_tensordict, np.ones(len(rollouts), dtype=bool))
+        while True:
+            active = np.array([not r.finished for r in rollouts])
+            if not active.any():
+                return result
+            actions = np.zeros((len(rollouts), self.robot_spec.action_dim))
+            for i in np.flatnonzero(active):
+                actions[i] = rollouts[i].next_action(states[i])
+            step_in = tensordict.clone(False)
+            step_in.set(
+                self.action_key,
+                torch.as_tensor(actions, dtype=torch.float32).reshape(batch + (self.robot_spec.action_dim,)),
+            )
+            mask = torch.as_tensor(active).reshape(batch)
+            if batch.numel() > 1 and not active.all():
+                step_in.set("_step", mask)
+            out = parent._step(step_in)
+            new_states = record(out, active)
+            states = [new_states[i] if active[i] else states[i] for i in range(len(rollouts))]
+            if batch == torch.Size([]):
+                result = out
+            else:
+                result = result.clone(False)
+                result[mask] = out[mask]
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        batch = tensordict_reset.batch_size
+        n = max(1, batch.numel())
+        reset_mask = _reset_mask(tensordict, batch, n)
+        if self._grip is None or self._grip.shape != (n,):
+            self._grip = np.full(n, _GRIP_AT_RESET)
+        self._grip[reset_mask] = _GRIP_AT_RESET
+        device = tensordict_reset.device
+        tensordict_reset.set("low_level_steps", torch.zeros(batch + (1,), dtype=torch.int64, device=device))
+        tensordict_reset.set("primitive", torch.full(batch + (1,), -1, dtype=torch.int64, device=device))
+        self._rollouts = []
+        return tensordict_reset
+
+
+def _as_tuple(key: NestedKey) -> tuple[str, ...]:
+    return (key,) if isinstance(key, str) else tuple(key)
+
+
+def _describe(value) -> str:
+    if isinstance(value, torch.Tensor):
+        return f"tensor of shape {tuple(value.shape)} dtype {value.dtype}"
+    if value is None:
+        return "nothing"
+    return type(value).__name__
+
+
+def _states_from(tensordict: TensorDictBase) -> list[RobotState]:
+    """Robot states of every env in the batch from the robot keys (the generic path)."""
+    try:
+        pos = tensordict.get(ROBOT_KEYS["ee_pos"]).reshape(-1, 3).cpu().numpy().astype(np.float64)
+        quat = tensordict.get(ROBOT_KEYS["ee_quat"]).reshape(-1, 4).cpu().numpy().astype(np.float64)
+        grip = tensordict.get(ROBOT_KEYS["gripper"]).reshape(-1).cpu().numpy().astype(np.float64)
+    except KeyError as err:
+        raise KeyError(
+            f"PrimitiveTransform reads the robot state from {list(ROBOT_KEYS.values())}; missing: {err}"
+        ) from None
+    return [RobotState(p, q, float(g)) for p, q, g in zip(pos, quat, grip)]
+
+
+def _reset_mask(tensordict: TensorDictBase | None, batch: torch.Size, n: int) -> np.ndarray:
+    reset = None if tensordict is None else tensordict.get("_reset", None)
+    if reset is None:
+        return np.ones(n, dtype=bool)
+    return reset.reshape(batch + (-1,)).any(-1).reshape(-1).cpu().numpy()

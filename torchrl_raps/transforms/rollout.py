@@ -1,0 +1,122 @@
+"""The closed loop of one primitive call, on numpy: phases, exits, reward aggregation."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from torchrl_raps.primitives import Decision, controller_action, phase_error
+from torchrl_raps.primitives.quaternion import quat_angle_between
+from torchrl_raps.transforms.robot import RobotSpec, RobotState
+
+__all__ = ["Stall", "PrimitiveRollout", "REWARD_MODES"]
+
+REWARD_MODES = ("sum", "any", "last")
+
+
+@dataclass(frozen=True)
+class Stall:
+    """End a phase when the robot moved less than ``distance`` over the last ``window`` steps.
+
+    Motion is measured on what the phase drives: end-effector displacement (metres) and rotation
+    (radians) for pose phases, the gripper opening (fraction of full) for gripper phases. A stall
+    means the arm is pushing against something or the fingers closed on an object.
+    """
+
+    window: int = 10
+    distance: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.window < 1 or not self.distance > 0:
+            raise ValueError(
+                f"Stall needs window >= 1 and distance > 0, got window={self.window}, "
+                f"distance={self.distance}"
+            )
+
+
+def _motion(a: RobotState, b: RobotState, gripper_phase: bool) -> float:
+    if gripper_phase:
+        return abs(a.gripper - b.gripper)
+    return max(float(np.linalg.norm(a.ee_pos - b.ee_pos)), quat_angle_between(a.ee_quat, b.ee_quat))
+
+
+class PrimitiveRollout:
+    """One primitive call driven step by step: ``next_action(state)``, then ``record(...)``.
+
+    Args:
+        decision: the decoded primitive and args.
+        state: the robot state at the start of the call (targets are computed from it).
+        spec: the robot's action scaling and gains.
+        grip_command: the gripper command in force before the call.
+        tolerance: end a pose phase when its error is below this (metres / radians), or ``None``.
+        stall: end a phase when the robot stops moving, or ``None``.
+    """
+
+    def __init__(
+        self,
+        decision: Decision,
+        state: RobotState,
+        spec: RobotSpec,
+        grip_command: float,
+        tolerance: float | None = None,
+        stall: Stall | None = None,
+    ) -> None:
+        self.decision = decision
+        self.phases = decision.primitive.phases(state, decision.physical_args)
+        self.spec = spec
+        self.grip_command = grip_command
+        self.tolerance = tolerance
+        self.stall = stall
+        self.phase_index = 0
+        self.phase_steps = 0
+        self.steps = 0
+        self.rewards: list[float] = []
+        self.success = False
+        self.finished = False
+        self._window: list[RobotState] = [state]
+
+    def next_action(self, state: RobotState) -> np.ndarray:
+        """The raw action for the next low-level step, from the current robot state."""
+        phase = self.phases[self.phase_index]
+        if phase.grip is not None:
+            self.grip_command = phase.grip
+        return controller_action(self.spec, state, phase, self.grip_command)
+
+    def record(self, state: RobotState, reward: float, success: bool, done: bool) -> None:
+        """Account for the step just taken; decide whether the phase / call is over."""
+        self.steps += 1
+        self.phase_steps += 1
+        self.rewards.append(reward)
+        self.success = self.success or success
+        if done:
+            self.finished = True
+            return
+        phase = self.phases[self.phase_index]
+        if self._phase_over(phase, state):
+            self.phase_index += 1
+            self.phase_steps = 0
+            self._window = [state]
+            self.finished = self.phase_index >= len(self.phases)
+
+    def _phase_over(self, phase, state: RobotState) -> bool:
+        if self.phase_steps >= phase.steps:
+            return True
+        if self.tolerance is not None:
+            error = phase_error(state, phase)
+            if error is not None and error < self.tolerance:
+                return True
+        if self.stall is not None:
+            self._window.append(state)
+            if len(self._window) > self.stall.window:
+                oldest = self._window.pop(0)
+                if _motion(oldest, state, "gripper" in phase.drives) < self.stall.distance:
+                    return True
+        return False
+
+    def reward(self, mode: str) -> float:
+        """The call's reward over its low-level steps: ``sum``, ``any`` (1 if any > 0) or ``last``."""
+        if mode == "sum":
+            return float(sum(self.rewards))
+        if mode == "any":
+            return float(any(r > 0 for r in self.rewards))
+        return float(self.rewards[-1])
