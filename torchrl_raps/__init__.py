@@ -1,0 +1,32 @@
+"""torchrl_raps: RAPS (Robot Action Primitives, Dalal et al. 2021) for TorchRL."""
+from __future__ import annotations
+
+from torchrl_raps.envs import RobotEnv, ToyRobotEnv, make_env, primitive_transform_of
+from torchrl_raps.primitives import (
+    Primitive,
+    PrimitiveLibrary,
+    full_library,
+    kitchen_library,
+    metaworld_library,
+    robosuite_library,
+)
+from torchrl_raps.transforms import PrimitiveTransform, RobotSpec, RobotState, Stall
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Primitive",
+    "PrimitiveLibrary",
+    "PrimitiveTransform",
+    "RobotEnv",
+    "RobotSpec",
+    "RobotState",
+    "Stall",
+    "ToyRobotEnv",
+    "full_library",
+    "kitchen_library",
+    "make_env",
+    "metaworld_library",
+    "primitive_transform_of",
+    "robosuite_library",
+]

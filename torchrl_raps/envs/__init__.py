@@ -1,7 +1,19 @@
-"""Robot envs: the robot contract (:class:`RobotEnv`), the toy robot and the suites."""
+"""Robot envs: the robot contract (:class:`RobotEnv`), the toy robot, the suites and ``make_env``.
+
+Suite adapters are imported lazily by :func:`make_env` (each pulls in a heavy simulator).
+"""
 from __future__ import annotations
 
+from torchrl_raps.envs.make import SUITES, make_env, primitive_transform_of, suite_tasks
 from torchrl_raps.envs.robot_env import RobotEnv
-from torchrl_raps.envs.toy import ToyRobotEnv
+from torchrl_raps.envs.toy import TOY_TASKS, ToyRobotEnv
 
-__all__ = ["RobotEnv", "ToyRobotEnv"]
+__all__ = [
+    "RobotEnv",
+    "SUITES",
+    "TOY_TASKS",
+    "ToyRobotEnv",
+    "make_env",
+    "primitive_transform_of",
+    "suite_tasks",
+]

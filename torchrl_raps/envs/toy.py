@@ -77,6 +77,7 @@ class ToyRobotEnv(RobotEnv):
         substeps: physics steps of 2 ms per low-level step.
         has_rotation: whether the raw action carries rotation components (7-D instead of 4-D).
         randomize: draw block and goal positions at each reset (else fixed).
+        seed: seeds the block/goal draws.
         **kwargs: ``max_episode_steps``, ``terminate_on_success``, ``device`` of :class:`RobotEnv`.
 
     Examples:
@@ -94,6 +95,7 @@ class ToyRobotEnv(RobotEnv):
         substeps: int = 10,
         has_rotation: bool = True,
         randomize: bool = True,
+        seed: int | None = None,
         **kwargs,
     ) -> None:
         import mujoco
@@ -123,6 +125,8 @@ class ToyRobotEnv(RobotEnv):
             rotation_gain=0.6,
         )
         super().__init__(robot_spec=spec, observation_size=3 + 4 + 1 + 7 + 3, **kwargs)
+        if seed is not None:
+            self.set_seed(seed)
 
     # ------------------------------------------------------------------ simulator hooks
     def _sim_seed(self, seed: int) -> None:

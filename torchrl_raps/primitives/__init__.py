@@ -15,6 +15,7 @@ from torchrl_raps.primitives.library import (
 )
 from torchrl_raps.primitives.primitive import Phase, Primitive
 from torchrl_raps.primitives.primitive_library import Decision, PrimitiveLibrary
+from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
 
 __all__ = [
     "Decision",
@@ -22,6 +23,8 @@ __all__ = [
     "Phase",
     "Primitive",
     "PrimitiveLibrary",
+    "RobotSpec",
+    "RobotState",
     "controller_action",
     "full_library",
     "kitchen_library",

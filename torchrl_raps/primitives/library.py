@@ -15,7 +15,7 @@ import numpy as np
 from torchrl_raps.primitives.primitive import Phase, Primitive
 from torchrl_raps.primitives.primitive_library import PrimitiveLibrary
 from torchrl_raps.primitives.quaternion import quat_from_axis_angle, quat_multiply
-from torchrl_raps.transforms.robot import RobotState
+from torchrl_raps.primitives.robot_state import RobotState
 
 __all__ = [
     "PRIMITIVE_NAMES",

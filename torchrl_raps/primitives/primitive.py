@@ -6,7 +6,7 @@ from typing import Callable
 
 import numpy as np
 
-from torchrl_raps.transforms.robot import RobotState
+from torchrl_raps.primitives.robot_state import RobotState
 
 __all__ = ["Phase", "Primitive", "DRIVEN_COMPONENTS"]
 

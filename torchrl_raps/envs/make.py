@@ -1,0 +1,159 @@
+"""``make_env``: the one place that assembles a suite's robot env with its library and transforms."""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+from torchrl.envs import Compose, EnvBase, StepCounter, TransformedEnv
+from torchrl.record import PixelRenderTransform
+
+from torchrl_raps.primitives import (
+    PrimitiveLibrary,
+    full_library,
+    kitchen_library,
+    metaworld_library,
+    robosuite_library,
+)
+from torchrl_raps.transforms import PrimitiveTransform, Stall
+
+__all__ = ["make_env", "SUITES", "suite_tasks", "primitive_transform_of"]
+
+
+@dataclass(frozen=True)
+class _Suite:
+    module: str  # where the robot env class lives, imported lazily (simulators are heavy)
+    env_class: str
+    tasks_name: str
+    library: Callable[..., PrimitiveLibrary]
+    raw_horizon: int  # low-level steps of a raw-action episode (the paper's path lengths)
+    reward: str  # how a primitive aggregates its low-level rewards, as the authors' code did
+
+    def env_cls(self):
+        return getattr(importlib.import_module(self.module), self.env_class)
+
+    def tasks(self) -> tuple[str, ...]:
+        return tuple(getattr(importlib.import_module(self.module), self.tasks_name))
+
+
+SUITES: dict[str, _Suite] = {
+    "toy": _Suite("torchrl_raps.envs.toy", "ToyRobotEnv", "TOY_TASKS", full_library, 300, "any"),
+    "metaworld": _Suite(
+        "torchrl_raps.envs.metaworld", "MetaworldRobotEnv", "METAWORLD_TASKS", metaworld_library, 500, "any"
+    ),
+    "robosuite": _Suite(
+        "torchrl_raps.envs.robosuite", "RobosuiteRobotEnv", "ROBOSUITE_TASKS", robosuite_library, 500, "any"
+    ),
+    "kitchen": _Suite(
+        "torchrl_raps.envs.kitchen", "KitchenRobotEnv", "KITCHEN_TASKS", kitchen_library, 500, "last"
+    ),
+}
+
+#: RAPS episode length in primitive calls: the paper's 5 single-task, 15 multitask.
+RAPS_HORIZON = 5
+RAPS_MULTITASK_HORIZON = 15
+
+
+def suite_tasks(suite: str) -> tuple[str, ...]:
+    """The task names a suite accepts."""
+    return _suite(suite).tasks()
+
+
+def _suite(suite: str) -> _Suite:
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; valid suites: {list(SUITES)}")
+    return SUITES[suite]
+
+
+def _hwc_to_chw(frame: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1).contiguous()
+
+
+def make_env(
+    suite: str,
+    task: str,
+    *,
+    action_space: str = "raps",
+    from_pixels: bool = False,
+    image_size: int = 64,
+    seed: int | None = None,
+    horizon: int | None = None,
+    layout: str = "flat",
+    device: str | torch.device = "cpu",
+    library: PrimitiveLibrary | None = None,
+    reward: str | None = None,
+    tolerance: float | None = None,
+    stall: Stall | tuple[int, float] | None = None,
+    **suite_kwargs,
+) -> EnvBase:
+    """Build a robot env of a suite, with the RAPS action space or the raw one.
+
+    The stack is ``TransformedEnv(robot, Compose(PrimitiveTransform?, PixelRenderTransform?,
+    StepCounter(horizon)))``: the primitive transform only for ``action_space="raps"``, pixels
+    rendered once per outer step after it, and episodes truncated after ``horizon`` outer steps.
+
+    Args:
+        suite: ``"metaworld"``, ``"robosuite"``, ``"kitchen"`` or ``"toy"``.
+        task: a task of the suite (:func:`suite_tasks` lists them).
+        action_space: ``"raps"`` (hybrid primitive action) or ``"raw"`` (the ee-delta baseline).
+        from_pixels: add ``"pixels"`` uint8 ``(3, image_size, image_size)``.
+        image_size: side of the square image.
+        seed: seeds the simulator (and, for Metaworld, picks the fixed task configuration).
+        horizon: outer steps per episode; default 5 primitive calls (15 for Kitchen multitask) for
+            RAPS, the suite's raw path length (e.g. 500) for raw actions.
+        layout: ``"flat"`` or ``"composite"`` hybrid action (RAPS only).
+        device: device of the output tensors.
+        library: override the suite's primitive library.
+        reward: override how a primitive aggregates its low-level rewards (``sum``/``any``/``last``).
+        tolerance, stall: opt-in early exits of :class:`PrimitiveTransform`.
+        **suite_kwargs: passed to the suite's robot env (e.g. ``robot="Sawyer"`` for Robosuite).
+
+    Examples:
+        >>> env = make_env("toy", "lift", seed=0)
+        >>> td = env.reset()
+        >>> td["action"] = env.transform[0].library.encode("lift", 0.05)
+        >>> env.step(td)["next", "low_level_steps"].item() > 0
+        True
+    """
+    spec = _suite(suite)
+    tasks = spec.tasks()
+    if task not in tasks and not (suite == "metaworld" and task.removesuffix("-v3") in tasks):
+        raise ValueError(f"unknown {suite} task {task!r}; valid tasks: {list(tasks)}")
+    if action_space not in ("raps", "raw"):
+        raise ValueError(f"action_space must be 'raps' or 'raw', got {action_space!r}")
+    if horizon is not None and horizon < 1:
+        raise ValueError(f"horizon must be a positive number of outer steps, got {horizon}")
+    robot = spec.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
+    multitask = task.startswith("multitask")
+    transforms = []
+    if action_space == "raps":
+        if reward is None:
+            reward = "sum" if multitask else spec.reward
+        transforms.append(
+            PrimitiveTransform(
+                library if library is not None else spec.library(),
+                layout=layout,
+                reward=reward,
+                tolerance=tolerance,
+                stall=stall,
+            )
+        )
+        default_horizon = RAPS_MULTITASK_HORIZON if multitask else RAPS_HORIZON
+    else:
+        default_horizon = spec.raw_horizon
+    if from_pixels:
+        transforms.append(PixelRenderTransform(preproc=_hwc_to_chw))
+    transforms.append(StepCounter(max_steps=horizon or default_horizon))
+    return TransformedEnv(robot, Compose(*transforms))
+
+
+def primitive_transform_of(env: EnvBase) -> PrimitiveTransform:
+    """The :class:`PrimitiveTransform` inside an env built by :func:`make_env` (or any stack)."""
+    transform = getattr(env, "transform", None)
+    candidates = list(transform) if isinstance(transform, Compose) else [transform]
+    for candidate in candidates:
+        if isinstance(candidate, PrimitiveTransform):
+            return candidate
+    raise ValueError(f"{type(env).__name__} has no PrimitiveTransform (is it a raw-action env?)")
