@@ -21,18 +21,23 @@ def controller_action(
 ) -> np.ndarray:
     """Raw action ``a_i = C(s*, s_i)`` that moves the robot toward the phase's target.
 
-    Position: ``clip(gain * (p* - p) / metres_per_unit, -1, 1)``. Orientation (when the robot has
-    rotation): the rotation vector of ``q* ⊗ q⁻¹`` (world frame), scaled the same way. The gripper
-    component is ``grip_command``.
+    Position: ``gain * (p* - p) / metres_per_unit``. Orientation (when the robot has rotation): the
+    rotation vector of ``q* ⊗ q⁻¹`` (world frame), scaled the same way. Each part is scaled down
+    as a whole to fit [-1, 1], so the end effector moves straight at the target (clipping axis by
+    axis would bend the path). The gripper component is ``grip_command``.
     """
     action = np.empty(spec.action_dim)
-    action[:3] = spec.position_gain * (phase.position - state.ee_pos) / spec.metres_per_unit
+    action[:3] = _fit_unit_box(spec.position_gain * (phase.position - state.ee_pos) / spec.metres_per_unit)
     if spec.has_rotation:
         error = quat_to_rotation_vector(quat_multiply(phase.orientation, quat_conjugate(state.ee_quat)))
-        action[3:6] = spec.rotation_gain * error / spec.radians_per_unit
-    np.clip(action, -1.0, 1.0, out=action)
+        action[3:6] = _fit_unit_box(spec.rotation_gain * error / spec.radians_per_unit)
     action[-1] = grip_command
     return action
+
+
+def _fit_unit_box(command: np.ndarray) -> np.ndarray:
+    largest = np.abs(command).max()
+    return command / largest if largest > 1.0 else command
 
 
 def phase_error(state: RobotState, phase: Phase) -> float | None:

@@ -119,6 +119,8 @@ class PrimitiveTransform(Transform):
     def robot_spec(self) -> RobotSpec:
         if self._robot_spec is None:
             spec = getattr(self.parent.base_env, "robot_spec", None)
+            if spec is not None and not isinstance(spec, (RobotSpec, list, tuple)):
+                spec = list(spec)  # a ParallelEnv answers attribute reads through its workers
             if isinstance(spec, (list, tuple)):  # batched envs answer once per worker
                 if any(s != spec[0] for s in spec):
                     raise ValueError(f"all sub-envs must share one robot_spec, got {spec}")

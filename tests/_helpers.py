@@ -1,0 +1,40 @@
+"""Shared test helpers: a toy robot under the primitive transform, stepped by primitive name."""
+from __future__ import annotations
+
+import numpy as np
+from tensordict import TensorDictBase
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import step_mdp
+
+from torchrl_raps.envs import ToyRobotEnv, primitive_transform_of
+from torchrl_raps.primitives import full_library
+from torchrl_raps.transforms import PrimitiveTransform
+
+
+def toy_raps(task: str = "lift", *, randomize: bool = False, robot_kwargs=None, **transform_kwargs):
+    robot = ToyRobotEnv(task, randomize=randomize, **(robot_kwargs or {}))
+    return TransformedEnv(robot, PrimitiveTransform(full_library(), **transform_kwargs))
+
+
+class Script:
+    """Steps a RAPS env one named primitive at a time and keeps the last output."""
+
+    def __init__(self, env):
+        self.env = env
+        self.td = env.reset()
+        self.outputs: list[TensorDictBase] = []
+
+    @property
+    def library(self):
+        return primitive_transform_of(self.env).library
+
+    def __call__(self, name: str, *args: float) -> TensorDictBase:
+        self.td["action"] = self.library.encode(name, *args)
+        stepped = self.env.step(self.td)
+        self.outputs.append(stepped["next"])
+        self.td = step_mdp(stepped)
+        return stepped["next"]
+
+
+def ee(td) -> np.ndarray:
+    return td["robot", "ee_pos"].numpy().astype(np.float64)
