@@ -54,6 +54,8 @@ class RobotEnv(EnvBase):
         self.max_episode_steps = max_episode_steps
         self.terminate_on_success = terminate_on_success
         self.episode_steps = 0
+        self._state_cache: RobotState | None = None
+        self._last_success = False
         self._make_specs(observation_size)
 
     # ------------------------------------------------------------------ hooks for suites
@@ -94,22 +96,30 @@ class RobotEnv(EnvBase):
 
         The default checks that the robot state is finite; suites add MuJoCo warnings.
         """
-        state = self._sim_robot_state()
+        state = self.robot_state()
         if not (np.isfinite(state.ee_pos).all() and np.isfinite(state.ee_quat).all()):
             return f"non-finite end-effector state {state.ee_pos}, {state.ee_quat}"
         return None
 
     # ------------------------------------------------------------------ fast path
     def robot_state(self) -> RobotState:
-        """The current end effector and gripper (the primitives' only input)."""
-        return self._sim_robot_state()
+        """The current end effector and gripper (the primitives' only input).
+
+        Read once per simulator step and cached (the controller, the instability check and the
+        output all ask for it); subclasses' ``_sim_observation`` should use it too.
+        """
+        if self._state_cache is None:
+            self._state_cache = self._sim_robot_state()
+        return self._state_cache
 
     def step_low_level(self, action: np.ndarray) -> LowLevelResult:
         """Apply one raw action on numpy, with no TensorDict and no render.
 
         The caller is trusted: ``action`` must be a finite ``(action_dim,)`` array; it is clipped.
         """
+        self._state_cache = None
         self._sim_apply(np.clip(action, -1.0, 1.0))
+        self._state_cache = None
         self.episode_steps += 1
         problem = self._sim_instability()
         if problem is not None:
@@ -127,7 +137,7 @@ class RobotEnv(EnvBase):
 
     def robot_output(self) -> dict:
         """Observation and robot keys of the current state, as a (nested) dict of tensors."""
-        state = self._sim_robot_state()
+        state = self.robot_state()
         return {
             "observation": torch.as_tensor(self._sim_observation(), dtype=torch.float32),
             "robot": {
@@ -197,7 +207,9 @@ class RobotEnv(EnvBase):
         return self._output(result.reward, result.terminated, result.truncated)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        self._state_cache = None
         self._sim_reset()
+        self._state_cache = None
         self.episode_steps = 0
         self._last_success = bool(self._sim_success())
         return self._output(0.0, False, False).exclude("reward")

@@ -115,6 +115,10 @@ class ToyRobotEnv(RobotEnv):
         self._hand_qpos = self.model.joint("hand").qposadr[0]
         self._finger_qpos = [self.model.joint(n).qposadr[0] for n in ("left_finger", "right_finger")]
         self._image_size = image_size
+        self._instability_warnings = (
+            int(mujoco.mjtWarning.mjWARN_BADQACC),
+            int(mujoco.mjtWarning.mjWARN_BADQPOS),
+        )
         self._renderer: MujocoFrameRenderer | None = None
         self._block_start_z = _BLOCK_HALF
         spec = RobotSpec(
@@ -171,15 +175,16 @@ class ToyRobotEnv(RobotEnv):
     def _sim_robot_state(self) -> RobotState:
         quat = np.empty(4)
         self._mj.mju_mat2Quat(quat, self.data.site_xmat[self._ee_site])
-        closed = self.data.qpos[self._finger_qpos].mean() / _FINGER_TRAVEL
+        left, right = self._finger_qpos
+        closed = 0.5 * (self.data.qpos[left] + self.data.qpos[right]) / _FINGER_TRAVEL
         return RobotState(
             ee_pos=self.data.site_xpos[self._ee_site].copy(),
             ee_quat=quat,
-            gripper=float(np.clip(1.0 - closed, 0.0, 1.0)),
+            gripper=min(1.0, max(0.0, 1.0 - float(closed))),
         )
 
     def _sim_observation(self) -> np.ndarray:
-        state = self._sim_robot_state()
+        state = self.robot_state()
         block = self.data.qpos[self._block_qpos : self._block_qpos + 7]
         goal = self.model.site_pos[self._goal_site]
         return np.concatenate([state.ee_pos, state.ee_quat, [state.gripper], block, goal])
@@ -191,15 +196,12 @@ class ToyRobotEnv(RobotEnv):
         return bool(self.data.qpos[self._block_qpos + 2] - self._block_start_z > 0.05)
 
     def _sim_instability(self) -> str | None:
+        # MuJoCo flags NaN/inf accelerations and positions itself; no state read needed
         warnings = self.data.warning
-        bad = [
-            self._mj.mjtWarning(i).name
-            for i in (self._mj.mjtWarning.mjWARN_BADQACC, self._mj.mjtWarning.mjWARN_BADQPOS)
-            if warnings[i].number > 0
-        ]
+        bad = [w for w in self._instability_warnings if warnings[w].number > 0]
         if bad:
-            return "MuJoCo warnings " + ", ".join(bad)
-        return super()._sim_instability()
+            return "MuJoCo warnings " + ", ".join(self._mj.mjtWarning(w).name for w in bad)
+        return None
 
     def _render_frame(self) -> np.ndarray:
         if self._renderer is None:
