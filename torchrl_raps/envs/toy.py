@@ -118,6 +118,7 @@ class ToyRobotEnv(RobotEnv):
         self._instability_warnings = (
             int(mujoco.mjtWarning.mjWARN_BADQACC),
             int(mujoco.mjtWarning.mjWARN_BADQPOS),
+            int(mujoco.mjtWarning.mjWARN_BADQVEL),
         )
         self._renderer: MujocoFrameRenderer | None = None
         self._block_start_z = _BLOCK_HALF

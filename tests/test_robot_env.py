@@ -1,0 +1,122 @@
+"""The robot contract on the toy robot: keys, raw action, validation, instability, make_env."""
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_raps.envs import ToyRobotEnv, make_env
+from torchrl_raps.envs.rendering import ensure_mujoco_gl
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_raw_toy_env_passes_check_env_specs_with_and_without_pixels():
+    check_env_specs(ToyRobotEnv("lift"))
+    check_env_specs(make_env("toy", "lift", action_space="raw", from_pixels=True, seed=0))
+
+
+def test_robot_keys_agree_with_the_simulator():
+    env = ToyRobotEnv("lift")
+    td = env.reset()
+    site = env.model.site("ee").id
+    np.testing.assert_allclose(td["robot", "ee_pos"].numpy(), env.data.site_xpos[site], atol=1e-6)
+    assert td["robot", "ee_quat"].shape == (4,) and abs(td["robot", "ee_quat"].norm().item() - 1) < 1e-5
+    assert td["robot", "gripper"].item() == pytest.approx(1.0, abs=0.01)
+    assert td["success"].dtype == torch.bool
+
+
+def test_raw_action_moves_the_end_effector_by_its_scale():
+    env = ToyRobotEnv("lift")
+    td = env.reset()
+    start = td["robot", "ee_pos"].clone()
+    td["action"] = torch.tensor([1.0, 0, 0, 0, 0, 0, -1.0])
+    for _ in range(5):
+        td = env.step(td)["next"].set("action", td["action"])
+    # 5 steps of one unit = 5 cm of mocap motion; the welded hand trails it slightly
+    assert td["robot", "ee_pos"][0] - start[0] == pytest.approx(0.05, abs=0.006)
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (torch.zeros(4), r"shape \(7,\)"),
+        (torch.zeros(7, dtype=torch.int64), "floating point"),
+        (torch.full((7,), float("nan")), "finite"),
+    ],
+)
+def test_bad_raw_action_is_rejected_before_the_simulator(action, match):
+    env = ToyRobotEnv("lift")
+    td = env.reset()
+    qpos = env.data.qpos.copy()
+    td["action"] = action
+    with pytest.raises(ValueError, match=match):
+        env.step(td)
+    np.testing.assert_array_equal(env.data.qpos, qpos)
+
+
+def test_max_episode_steps_truncates():
+    env = make_env("toy", "reach", action_space="raw", seed=0, horizon=10)
+    rollout = env.rollout(100, break_when_any_done=True)
+    assert rollout.shape == (10,) and rollout["next", "truncated"][-1].item()
+
+
+class _Records(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record):
+        self.messages.append(record.getMessage())
+
+
+def test_instability_truncates_with_a_warning_and_the_next_reset_works():
+    env = ToyRobotEnv("lift")
+    td = env.reset()
+    env.data.qvel[:] = float("nan")  # blow the simulation up
+    td["action"] = torch.zeros(7)
+    records = _Records()
+    logger = logging.getLogger("torchrl")  # torchrl's logger does not propagate to pytest's capture
+    logger.addHandler(records)
+    try:
+        out = env.step(td)["next"]
+    finally:
+        logger.removeHandler(records)
+    assert out["truncated"].item() and out["done"].item() and not out["terminated"].item()
+    assert any("unstable" in m for m in records.messages)
+    td = env.reset()
+    assert torch.isfinite(td["robot", "ee_pos"]).all()
+    td["action"] = torch.zeros(7)
+    assert not env.step(td)["next", "done"].item()
+
+
+def test_make_env_rejects_unknown_names():
+    with pytest.raises(ValueError, match=r"unknown suite 'mujoco'.*'toy', 'metaworld', 'robosuite', 'kitchen'"):
+        make_env("mujoco", "lift")
+    with pytest.raises(ValueError, match=r"unknown toy task 'stack'.*\['reach', 'lift'\]"):
+        make_env("toy", "stack")
+    with pytest.raises(ValueError, match="action_space must be"):
+        make_env("toy", "lift", action_space="joint")
+
+
+def test_unknown_mujoco_gl_is_rejected(monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "vulkan")
+    with pytest.raises(ValueError, match="MUJOCO_GL='vulkan'.*egl"):
+        ensure_mujoco_gl()
+
+
+def test_demo_runs_and_lifts_the_block():
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "demo.py")], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    log = result.stdout + result.stderr
+    assert "lift(+0.100)" in log and "success True" in log
