@@ -1,0 +1,106 @@
+"""Shared recipe pieces: evaluation, annotated frames, run log, checkpoint/resume, plot."""
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs.utils import RandomPolicy
+
+from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.training import RunLog, annotate_frame, describe_action, evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _Scripted:
+    """Always calls the same primitive: a deterministic 'policy' with known behaviour."""
+
+    def __init__(self, action):
+        self.action = action
+
+    def __call__(self, td):
+        return td.set("action", self.action.clone())
+
+
+def test_evaluate_counts_success_and_primitive_usage():
+    env = make_env("toy", "reach", seed=0, horizon=3)
+    library = primitive_transform_of(env).library
+    result = evaluate(env, _Scripted(library.encode("lift", 0.05)), episodes=2, max_steps=3)
+    assert result.primitive_counts == {"lift": 6}
+    assert result.success_rate == 0.0 and result.episodes == 2
+    assert result.metrics()["eval/primitive_usage/lift"] == 1.0
+
+
+def test_evaluate_records_annotated_frames():
+    env = make_env("toy", "lift", seed=0, horizon=2, from_pixels=True)
+    result = evaluate(env, RandomPolicy(env.action_spec), episodes=1, max_steps=2, record_frames=True)
+    assert len(result.frames) == 3  # two primitives + the final frame
+    assert result.frames[0].shape == (256, 256, 3) and result.frames[0].dtype == np.uint8
+
+
+def test_annotation_writes_text_on_the_frame():
+    frame = np.full((64, 64, 3), 128, dtype=np.uint8)
+    a, b = annotate_frame(frame, "lift(z=+0.100)"), annotate_frame(frame, "")
+    assert (a != b).any()  # the text changed pixels
+    library = make_env("toy", "lift").transform[0].library
+    assert describe_action(library, library.encode("lift", 0.1)) == "lift(z=+0.100)"
+
+
+def test_checkpoint_resume_restores_models_optimizers_buffer_and_counters(tmp_path):
+    model = torch.nn.Linear(3, 2)
+    optim = torch.optim.Adam(model.parameters(), lr=1e-3)
+    model(torch.randn(4, 3)).sum().backward()
+    optim.step()
+    rb = ReplayBuffer(storage=LazyTensorStorage(10))
+    rb.extend(TensorDict({"x": torch.arange(5.0)}, [5]))
+    run = RunLog(tmp_path / "run", logger="csv", config={"seed": 0})
+    run.counters.updates, run.counters.frames, run.counters.low_level_steps = 7, 40, 900
+    run.save({"model": model, "optim": optim}, rb)
+
+    model2 = torch.nn.Linear(3, 2)
+    optim2 = torch.optim.Adam(model2.parameters(), lr=1e-3)
+    rb2 = ReplayBuffer(storage=LazyTensorStorage(10))
+    run2 = RunLog(tmp_path / "run", logger="csv")
+    assert run2.resume({"model": model2, "optim": optim2}, rb2)
+    assert (run2.counters.updates, run2.counters.frames, run2.counters.low_level_steps) == (7, 40, 900)
+    torch.testing.assert_close(model2.weight, model.weight)
+    assert optim2.state_dict()["state"][0]["step"] == optim.state_dict()["state"][0]["step"]
+    assert len(rb2) == 5 and sorted(rb2[:5]["x"].tolist()) == [0, 1, 2, 3, 4]
+    assert run2.wall_clock >= run.counters.wall_clock
+
+
+def test_evaluation_table_and_plot(tmp_path):
+    for label, slope in (("raps", 0.2), ("raw", 0.05)):
+        for seed in range(2):
+            run = RunLog(tmp_path / f"{label}{seed}", logger="none")
+            for i in range(5):
+                run.counters.updates = 10 * i
+                run.log_evaluation(min(1.0, slope * i + 0.01 * seed), 0.0, {})
+    with (tmp_path / "raps0" / "evaluations.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["updates"]) for r in rows] == [0, 10, 20, 30, 40]
+    out = tmp_path / "plot.png"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "plot.py"), "--group", "raps", str(tmp_path / "raps0"),
+         str(tmp_path / "raps1"), "--group", "raw", str(tmp_path / "raw0"), str(tmp_path / "raw1"), "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert out.stat().st_size > 10_000
+
+
+def test_plot_names_a_missing_run(tmp_path):
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        from plot import load_run
+    finally:
+        sys.path.pop(0)
+    with pytest.raises(FileNotFoundError, match="evaluations.csv not found"):
+        load_run(tmp_path)

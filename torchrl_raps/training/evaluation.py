@@ -1,0 +1,120 @@
+"""Evaluation shared by the recipes: success rate of the deterministic policy, primitive usage,
+and videos with the chosen primitive and its arguments drawn on every frame (the paper's Fig. 2)."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+
+__all__ = ["EvalResult", "evaluate", "annotate_frame", "save_video", "describe_action"]
+
+
+@dataclass
+class EvalResult:
+    """What one evaluation measured."""
+
+    success_rate: float
+    mean_return: float
+    episodes: int
+    primitive_counts: dict[str, int] = field(default_factory=dict)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+    def metrics(self, prefix: str = "eval/") -> dict[str, float]:
+        out = {f"{prefix}success_rate": self.success_rate, f"{prefix}return": self.mean_return}
+        total = sum(self.primitive_counts.values())
+        for name, count in self.primitive_counts.items():
+            out[f"{prefix}primitive_usage/{name}"] = count / max(1, total)
+        return out
+
+
+def _library_of(env: EnvBase):
+    from torchrl_raps.envs.make import primitive_transform_of
+
+    try:
+        return primitive_transform_of(env).library
+    except ValueError:
+        return None
+
+
+def describe_action(library, action: torch.Tensor) -> str:
+    """``"lift(z=+0.120)"`` for a flat hybrid action; ``"raw [..]"`` for a raw one."""
+    if library is None:
+        return "raw [" + ", ".join(f"{a:+.2f}" for a in action.tolist()) + "]"
+    if isinstance(action, TensorDictBase):
+        decision = library.decode_composite(action["primitive"], action["args"])
+    else:
+        decision = library.decode(action)
+    args = ", ".join(f"{n}={v:+.3f}" for n, v in zip(decision.primitive.arg_names, decision.physical_args))
+    return f"{decision.name}({args})"
+
+
+def annotate_frame(frame: np.ndarray, text: str, scale: int = 4) -> np.ndarray:
+    """Upscale an ``(H, W, 3)`` or ``(3, H, W)`` uint8 frame and write ``text`` in its bottom-left corner."""
+    from PIL import Image, ImageDraw
+
+    if frame.shape[0] == 3 and frame.shape[-1] != 3:
+        frame = np.transpose(frame, (1, 2, 0))
+    image = Image.fromarray(np.ascontiguousarray(frame)).resize(
+        (frame.shape[1] * scale, frame.shape[0] * scale), Image.NEAREST
+    )
+    draw = ImageDraw.Draw(image)
+    x, y = 4, image.height - 14 * (text.count("\n") + 1) - 4
+    draw.rectangle([0, y - 2, image.width, image.height], fill=(0, 0, 0))
+    draw.multiline_text((x, y), text, fill=(255, 255, 255))
+    return np.asarray(image)
+
+
+def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 2) -> Path:
+    """Write frames as an animated GIF (no ffmpeg needed)."""
+    import imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    return path
+
+
+def evaluate(
+    env: EnvBase,
+    policy: TensorDictModuleBase,
+    *,
+    episodes: int,
+    max_steps: int,
+    record_frames: bool = False,
+) -> EvalResult:
+    """Roll the deterministic policy out for ``episodes`` episodes.
+
+    Success is the episode's ``"success"`` at any step (a task achieved mid-primitive counts).
+    With ``record_frames`` the env must write ``"pixels"``; each frame gets the action taken from
+    it written on it.
+    """
+    library = _library_of(env)
+    successes, returns, counts, frames = [], [], Counter(), []
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        for episode in range(episodes):
+            rollout = env.rollout(max_steps, policy, break_when_any_done=True, auto_cast_to_device=True)
+            success = rollout["next", "success"] if ("next", "success") in rollout.keys(True) else None
+            successes.append(bool(success.any()) if success is not None else False)
+            returns.append(float(rollout["next", "reward"].sum()))
+            if library is not None:
+                for index in rollout["next", "primitive"].reshape(-1).tolist():
+                    counts[library.names[index]] += 1
+            if record_frames and episode == 0:
+                for t in range(rollout.shape[0]):
+                    text = f"t={t} {describe_action(library, rollout['action'][t])}"
+                    frames.append(annotate_frame(rollout["pixels"][t].cpu().numpy(), text))
+                final = rollout["next", "pixels"][-1].cpu().numpy()
+                frames.append(annotate_frame(final, f"end: success={successes[-1]}"))
+    return EvalResult(
+        success_rate=float(np.mean(successes)),
+        mean_return=float(np.mean(returns)),
+        episodes=episodes,
+        primitive_counts=dict(counts),
+        frames=frames,
+    )

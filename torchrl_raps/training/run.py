@@ -1,0 +1,117 @@
+"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table, checkpoints."""
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torchrl._utils import logger as torchrl_logger
+from torchrl.record.loggers import get_logger
+
+__all__ = ["Counters", "RunLog", "EVAL_COLUMNS"]
+
+#: Columns of ``evaluations.csv``, one row per evaluation; ``examples/plot.py`` reads them.
+EVAL_COLUMNS = ("updates", "low_level_steps", "frames", "wall_clock", "success_rate", "return")
+
+
+@dataclass
+class Counters:
+    """What a run has consumed so far (saved in checkpoints, restored on resume)."""
+
+    frames: int = 0  # outer steps collected (primitive calls for RAPS)
+    low_level_steps: int = 0  # simulator steps those took
+    updates: int = 0  # gradient steps
+    wall_clock: float = 0.0  # seconds of training, summed over resumed segments
+
+
+class RunLog:
+    """A run directory with a TorchRL logger (``csv`` default, ``tensorboard``, ``wandb``), an
+    ``evaluations.csv`` table, the config, and checkpoints.
+
+    Args:
+        run_dir: where everything goes (``<run_dir>/logs``, ``evaluations.csv``, ``checkpoint.pt``).
+        logger: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``.
+        config: the run's configuration, written to ``config.json``.
+    """
+
+    def __init__(self, run_dir: str | Path, *, logger: str = "csv", config: dict | None = None) -> None:
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.logger = None if logger == "none" else get_logger(
+            logger, logger_name=str(self.run_dir / "logs"), experiment_name=self.run_dir.name
+        )
+        if config is not None:
+            (self.run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str))
+        self.counters = Counters()
+        self._segment_start = time.perf_counter()
+        self._wall_clock_at_start = 0.0
+
+    @property
+    def wall_clock(self) -> float:
+        return self._wall_clock_at_start + time.perf_counter() - self._segment_start
+
+    def log(self, metrics: dict[str, float], step: int | None = None) -> None:
+        if self.logger is None:
+            return
+        step = self.counters.updates if step is None else step
+        for name, value in metrics.items():
+            self.logger.log_scalar(name, float(value), step=step)
+
+    def log_counters(self) -> None:
+        self.counters.wall_clock = self.wall_clock
+        self.log({f"counters/{k}": v for k, v in asdict(self.counters).items()})
+
+    def log_evaluation(self, success_rate: float, mean_return: float, extra: dict[str, float]) -> None:
+        self.counters.wall_clock = self.wall_clock
+        path = self.run_dir / "evaluations.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.writer(f)
+            if new:
+                writer.writerow(EVAL_COLUMNS)
+            c = self.counters
+            writer.writerow([c.updates, c.low_level_steps, c.frames, f"{c.wall_clock:.3f}", success_rate, mean_return])
+        self.log(extra)
+
+    def log_video(self, frames, name: str = "eval/video") -> Path | None:
+        from torchrl_raps.training.evaluation import save_video
+
+        if not frames:
+            return None
+        return save_video(frames, self.run_dir / "videos" / f"{name.replace('/', '_')}_{self.counters.updates:07d}.gif")
+
+    # ------------------------------------------------------------------ checkpoints
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / "checkpoint.pt"
+
+    def save(self, modules: dict[str, Any], replay_buffer=None) -> Path:
+        """Models, optimizers (anything with ``state_dict``), counters, and the replay buffer."""
+        self.counters.wall_clock = self.wall_clock
+        state = {name: m.state_dict() for name, m in modules.items()}
+        state["counters"] = asdict(self.counters)
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.checkpoint_path)
+        if replay_buffer is not None:
+            replay_buffer.dumps(self.run_dir / "replay_buffer")
+        return self.checkpoint_path
+
+    def resume(self, modules: dict[str, Any], replay_buffer=None) -> bool:
+        """Restore what :meth:`save` wrote; ``False`` when there is no checkpoint."""
+        if not self.checkpoint_path.exists():
+            return False
+        state = torch.load(self.checkpoint_path, weights_only=False)
+        for name, module in modules.items():
+            module.load_state_dict(state[name])
+        self.counters = Counters(**state["counters"])
+        self._wall_clock_at_start = self.counters.wall_clock
+        self._segment_start = time.perf_counter()
+        if replay_buffer is not None and (self.run_dir / "replay_buffer").exists():
+            replay_buffer.loads(self.run_dir / "replay_buffer")
+        torchrl_logger.info(f"resumed from {self.checkpoint_path} at {self.counters}")
+        return True
