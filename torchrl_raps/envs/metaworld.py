@@ -1,0 +1,261 @@
+"""Metaworld (3.x, v3 tasks) as a :class:`RobotEnv`: the Sawyer arm's mocap hand, one fixed task each.
+
+The adapter drives the unwrapped ``SawyerXYZEnv`` directly (no gymnasium wrappers: no
+``TimeLimit``, no ``RandomTaskSelectWrapper``), so a low-level step costs one bare Metaworld step.
+"""
+from __future__ import annotations
+
+import math
+import pickle
+from typing import Any
+
+import numpy as np
+import torch
+
+from torchrl_raps.envs.rendering import MujocoFrameRenderer
+from torchrl_raps.envs.robot_env import RobotEnv
+from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
+
+__all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS"]
+
+#: The 50 MT50 tasks of Metaworld 3.x, without the ``-v3`` suffix (either spelling is accepted).
+METAWORLD_TASKS = (
+    "assembly", "basketball", "bin-picking", "box-close", "button-press-topdown",
+    "button-press-topdown-wall", "button-press", "button-press-wall", "coffee-button", "coffee-pull",
+    "coffee-push", "dial-turn", "disassemble", "door-close", "door-lock", "door-open", "door-unlock",
+    "hand-insert", "drawer-close", "drawer-open", "faucet-open", "faucet-close", "hammer",
+    "handle-press-side", "handle-press", "handle-pull-side", "handle-pull", "lever-pull",
+    "pick-place-wall", "pick-out-of-hole", "pick-place", "plate-slide", "plate-slide-side",
+    "plate-slide-back", "plate-slide-back-side", "peg-insert-side", "peg-unplug-side", "soccer",
+    "stick-push", "stick-pull", "push", "push-wall", "push-back", "reach", "reach-wall",
+    "shelf-place", "sweep-into", "sweep", "window-open", "window-close",
+)  # fmt: skip
+
+# Metaworld's mocap action scale (SawyerXYZEnv.action_scale = 1 / 100: mocap_pos += a[:3] * 0.01).
+_METRES_PER_UNIT = 0.01
+# P-gain on the hand-position error, in action units per metres_per_unit. The hand lags the mocap
+# by ~3.4 cm at full speed (weld solref 0.02), so gains >= 0.15 overshoot a 10 cm move by > 1 cm
+# (0.3: 14-24 mm, 1.0: oscillates); 0.1 reaches 1 cm in 16-19 steps, overshoot <= 3.5 mm.
+_POSITION_GAIN = 0.1
+# Distance between the two claw bodies (rightclaw, leftclaw): fully open, and closed on nothing.
+_CLAW_OPEN = 0.1003
+_CLAW_CLOSED = 0.0297
+# Larger than any episode: Metaworld raises past max_path_length (500); our own
+# max_episode_steps truncates instead.
+_UNLIMITED_PATH = 2**62
+# Cameras whose raw image is not upright, and how to flip them (checked by eye on saved frames).
+_CAMERA_FLIP = {"corner": "both", "corner2": "both", "corner3": "both", "corner4": "both"}
+
+
+class _StepCache:
+    """The last step's observation and success (a plain object: ``EnvBase`` attribute writes go
+    through ``nn.Module.__setattr__``, a few microseconds each on the per-step path)."""
+
+    __slots__ = ("obs", "success")
+
+    def __init__(self) -> None:
+        self.obs = np.zeros(39)
+        self.success = False
+
+
+def _canonical_task(task: str) -> str:
+    """The short task name (no ``-v3``), or ``ValueError`` listing the valid names."""
+    short = task[: -len("-v3")] if isinstance(task, str) and task.endswith("-v3") else task
+    if short not in METAWORLD_TASKS:
+        raise ValueError(
+            f"unknown Metaworld task {task!r}; valid tasks (with or without '-v3'): "
+            f"{list(METAWORLD_TASKS)}"
+        )
+    return short
+
+
+def _first_mt1_task(env: Any, env_name: str, seed: int) -> Any:
+    """``metaworld.MT1(env_name, seed=seed).train_tasks[0]``, built on ``env`` in one reset.
+
+    ``MT1`` builds a fresh env and resets it 50 times (~1 s) to draw 50 configurations; the first
+    one is the configuration of the first reset after ``np.random.seed(seed)``. This repeats
+    exactly that (same kwargs, same MT override ``partially_observable=False``, global numpy
+    state saved and restored) on the env we already have.
+    """
+    from metaworld import _MT_OVERRIDE
+    from metaworld.env_dict import ML1_ARGS_KWARGS
+    from metaworld.types import Task
+
+    kwargs = dict(ML1_ARGS_KWARGS[env_name]["kwargs"])
+    del kwargs["task_id"]
+    state = np.random.get_state()
+    try:
+        np.random.seed(seed)
+        env._freeze_rand_vec = False
+        env._set_task_called = True
+        env._set_task_inner(**kwargs)
+        env.reset()
+        rand_vec = np.array(env._last_rand_vec, copy=True)
+    finally:
+        np.random.set_state(state)
+    kwargs.update(rand_vec=rand_vec, env_cls=type(env))
+    kwargs.update(_MT_OVERRIDE)
+    return Task(env_name=env_name, data=pickle.dumps(kwargs))
+
+
+class MetaworldRobotEnv(RobotEnv):
+    """One Metaworld v3 task with one fixed configuration per seed, as a robot env.
+
+    Raw action ``[dx, dy, dz, grip]`` in [-1, 1]: Metaworld's own action (the mocap moves
+    ``0.01 m`` per unit, clipped to the task's mocap box; ``grip = +1`` closes). The end effector
+    is the ``hand`` body, the point the mocap weld drives and Metaworld's own ``get_endeff_pos()``
+    (``observation[:3]``); the fingertip centre ``tcp_center`` is 4.5 cm below it. The gripper
+    opening is the claw distance normalised between closed-on-nothing (0) and fully open (1).
+    ``"observation"`` is Metaworld's 39-D MT observation (goal visible), ``"success"`` its
+    ``info["success"]`` of each step; the reward is sparse success. At reset success is ``False``
+    (Metaworld only evaluates success after a step).
+
+    The task configuration (object and goal positions) is ``metaworld.MT1(task, seed).train_tasks[0]``
+    and stays fixed across resets until :meth:`set_seed` picks another.
+
+    Args:
+        task: an MT50 task name, with or without ``-v3`` (see :data:`METAWORLD_TASKS`).
+        seed: seed of the task configuration (``None``: drawn from torch's global generator).
+        image_size: side of the square frame :meth:`render` returns.
+        camera: a camera of the Metaworld scene (``"corner"``, ``"corner2"``, ``"topview"``, ...).
+        max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
+        terminate_on_success: end the episode (terminated) at the first successful step.
+        device: torch device of the output.
+
+    Examples:
+        >>> env = MetaworldRobotEnv("drawer-close", seed=0)
+        >>> td = env.reset()
+        >>> td["observation"].shape, td["robot", "ee_pos"].shape
+        (torch.Size([39]), torch.Size([3]))
+    """
+
+    def __init__(
+        self,
+        task: str,
+        *,
+        seed: int | None = None,
+        image_size: int = 64,
+        camera: str = "corner",
+        max_episode_steps: int | None = None,
+        terminate_on_success: bool = False,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        short = _canonical_task(task)
+        import mujoco
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+        self.task = short
+        self.env_name = f"{short}-v3"
+        self._mj = mujoco
+        self.sim = ALL_V3_ENVIRONMENTS[self.env_name]()
+        self.sim.max_path_length = _UNLIMITED_PATH
+        self.model = self.sim.model
+        self.data = self.sim.data
+        cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
+        if camera not in cameras:
+            raise ValueError(f"unknown Metaworld camera {camera!r}; cameras: {cameras}")
+        self._camera = camera
+        self._image_size = image_size
+        self._renderer: MujocoFrameRenderer | None = None
+        self._hand = self.model.body("hand").id
+        self._claws = (self.model.body("rightclaw").id, self.model.body("leftclaw").id)
+        # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate)
+        self._xpos = self.data.xpos
+        self._xquat = self.data.xquat
+        self._bad_warnings = tuple(
+            int(w)
+            for w in (
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQACC,
+                mujoco.mjtWarning.mjWARN_BADCTRL,
+            )
+        )
+        self._last = _StepCache()
+        self.task_seed: int | None = None
+        spec = RobotSpec(
+            metres_per_unit=_METRES_PER_UNIT, has_rotation=False, position_gain=_POSITION_GAIN
+        )
+        super().__init__(
+            robot_spec=spec,
+            observation_size=39,
+            max_episode_steps=max_episode_steps,
+            terminate_on_success=terminate_on_success,
+            device=device,
+        )
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ simulator hooks
+    def _sim_seed(self, seed: int) -> None:
+        self.sim.seed(seed)
+        self.sim.set_task(_first_mt1_task(self.sim, self.env_name, seed))
+        self.task_seed = seed
+
+    def _sim_reset(self) -> None:
+        obs, _ = self.sim.reset()
+        self._last.obs = obs
+        self._last.success = False
+
+    def _sim_apply(self, action: np.ndarray) -> None:
+        # one bare Metaworld step: physics, obs (computed once), evaluate_state
+        last = self._last
+        last.obs, _, _, _, info = self.sim.step(action)
+        last.success = info["success"] > 0.0
+
+    def _sim_robot_state(self) -> RobotState:
+        xpos = self._xpos
+        right, left = self._claws
+        between = xpos[right] - xpos[left]
+        opening = (math.sqrt(between.dot(between)) - _CLAW_CLOSED) / (_CLAW_OPEN - _CLAW_CLOSED)
+        return RobotState(
+            ee_pos=xpos[self._hand].copy(),
+            ee_quat=self._xquat[self._hand].copy(),
+            gripper=min(max(opening, 0.0), 1.0),
+        )
+
+    def _sim_observation(self) -> np.ndarray:
+        return self._last.obs
+
+    def _sim_success(self) -> bool:
+        return self._last.success
+
+    def _sim_instability(self) -> str | None:
+        # MuJoCo checks qpos/qvel/qacc for NaN or huge values at every step and, when one is bad,
+        # resets the data itself (a finite but meaningless state: Metaworld may then report a
+        # spurious success). Its warning counters are the signal; a NaN or huge ctrl (zeroed by
+        # MuJoCo) counts too. reset() -> mj_resetData clears them.
+        number = self.data.warning.number
+        qpos, qvel, qacc, ctrl = self._bad_warnings
+        if number[qpos] or number[qvel] or number[qacc] or number[ctrl]:
+            bad = [self._mj.mjtWarning(i).name for i in self._bad_warnings if number[i] > 0]
+            return "MuJoCo warnings " + ", ".join(bad)
+        return None
+
+    def _render_frame(self) -> np.ndarray:
+        if self._renderer is None:
+            self._renderer = MujocoFrameRenderer(
+                self.model,
+                self._image_size,
+                self._image_size,
+                camera=self._camera,
+                flip=_CAMERA_FLIP.get(self._camera, "none"),
+            )
+        return self._renderer.render(self.data)
+
+    # ------------------------------------------------------------------ extras
+    @property
+    def frames_rendered(self) -> int:
+        """How many frames this env rendered."""
+        return 0 if self._renderer is None else self._renderer.frames_rendered
+
+    @property
+    def tcp_center(self) -> np.ndarray:
+        """Metaworld's fingertip centre (4.5 cm below the hand); for tests, primitives never read it."""
+        return np.array(self.sim.tcp_center, copy=True)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.sim.close()
+        super().close(raise_if_closed=raise_if_closed)
