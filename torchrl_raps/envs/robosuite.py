@@ -1,0 +1,329 @@
+"""Robosuite (1.5) Lift and Door as a :class:`RobotEnv`: OSC position control, the paper's settings.
+
+As in RAPS (Dalal et al. 2021): operational-space *position* control of the end effector (delta
+``[dx, dy, dz]`` plus a gripper command), 40 Hz and 5 cm per unit for Lift, 20 Hz and 10 cm per unit for
+Door, the end effector kept inside the paper's workspace box, a sparse reward from the suite's own
+``_check_success``. Any single-arm robosuite robot with a parallel gripper can drive the task
+(``robot="Panda"`` by default).
+
+The simulator is stepped like ``robosuite``'s ``env.step`` (the same ``step1 / controller / step2``
+substeps, bit for bit) but without refreshing robosuite's observables or building its observation dict
+at every substep; the state vector is built from the observables only when it is asked for. Frames are
+rendered by a reused ``mujoco.Renderer`` on robosuite's MuJoCo model, never per low-level step.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from torchrl_raps.envs.rendering import MujocoFrameRenderer, ensure_mujoco_gl
+from torchrl_raps.envs.robot_env import RobotEnv
+from torchrl_raps.transforms.robot import RobotSpec, RobotState
+
+__all__ = ["RobosuiteRobotEnv", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
+
+#: Tasks, by robosuite's environment name.
+ROBOSUITE_TASKS = ("Lift", "Door")
+
+#: Single-arm robosuite robots with a parallel gripper whose ``+1`` closes (Jaco's three-finger
+#: gripper is left out: robosuite 1.5 drives it inverted and 20x slower; bimanual and mobile robots
+#: have other action layouts).
+ROBOSUITE_ROBOTS = ("Panda", "Sawyer", "IIWA", "Kinova3", "UR5e", "XArm7")
+
+
+@dataclass(frozen=True)
+class _TaskConfig:
+    control_freq: int  # controller (low-level step) frequency, Hz
+    max_action: float  # metres of end-effector delta per unit of raw action
+    workspace_low: tuple[float, float, float]
+    workspace_high: tuple[float, float, float]
+
+
+# mihdalal/raps: rlkit/envs/primitives_make_env.py and the robosuite fork's primitives wrapper
+_TASKS = {
+    "Lift": _TaskConfig(40, 0.05, (0.0, -0.2, 0.6), (0.3, 0.2, 1.0)),
+    "Door": _TaskConfig(20, 0.1, (-0.3, -0.4, 0.8), (0.0, 0.2, 1.3)),
+}
+
+# P-gain (in units of max_action) measured on Panda, Sawyer, UR5e for 10 cm moves on both tasks:
+# within 1 cm after 16-30 low-level steps (Door 7-8), overshoot at most 0.8 cm.
+_POSITION_GAIN = 1.0
+
+# Gripper open / closed joint positions, measured once per process and gripper model (the joint
+# ranges of the XML are not what the fingers reach: a Robotiq 85 closes to 0.52 of its 0.8 range).
+_GRIPPER_RANGES: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+_GRIPPER_CALIBRATION_STEPS = 80
+
+_HIDDEN_GEOM_GROUP = 3
+
+
+def _canonical(name: str, valid: tuple[str, ...], what: str, extra: str = "") -> str:
+    for candidate in valid:
+        if name.lower() == candidate.lower():
+            return candidate
+    raise ValueError(f"unknown robosuite {what} {name!r}; valid {what}s: {list(valid)}{extra}")
+
+
+class RobosuiteRobotEnv(RobotEnv):
+    """A robosuite task (Lift or Door) under OSC end-effector position control.
+
+    The raw action is ``[dx, dy, dz, grip]`` in [-1, 1]: a world-frame end-effector delta of
+    ``robot_spec.metres_per_unit`` metres per unit (0.05 Lift, 0.1 Door) and ``grip = +1`` to close.
+    Its target ``ee + delta`` is clipped to the task's workspace box (:attr:`workspace`), as in the
+    authors' code, so an end effector outside the box (robosuite's Lift starts at x < 0, z > 1) is
+    pulled in by the first actions and one driven into a face is held there. The observation is robosuite's ``robot0_proprio-state`` followed by its
+    ``object-state``; ``"success"`` and the sparse reward are robosuite's ``_check_success()``.
+
+    Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and the
+    arm's initial joint noise reproducible.
+
+    Args:
+        task: ``"Lift"`` or ``"Door"`` (any case).
+        robot: a robosuite arm, one of :data:`ROBOSUITE_ROBOTS` (any case).
+        seed: seeds the task (object sizes at load, placements at every reset); ``None``: random.
+        image_size: side of the square frame :meth:`render` returns.
+        camera: the robosuite camera to render (``"agentview"``, ``"frontview"``, ...).
+        workspace: ``(low, high)`` world corners of the box the end-effector target is clipped to;
+            default the paper's box of the task.
+        max_episode_steps, terminate_on_success, device: as in :class:`RobotEnv`.
+
+    Examples:
+        >>> env = RobosuiteRobotEnv("Lift", seed=0)
+        >>> td = env.reset()
+        >>> td["robot", "ee_pos"].shape, env.action_spec.shape
+        (torch.Size([3]), torch.Size([4]))
+    """
+
+    def __init__(
+        self,
+        task: str,
+        *,
+        robot: str = "Panda",
+        seed: int | None = None,
+        image_size: int = 64,
+        camera: str = "agentview",
+        workspace: tuple[Sequence[float], Sequence[float]] | None = None,
+        max_episode_steps: int | None = None,
+        terminate_on_success: bool = False,
+        device="cpu",
+    ) -> None:
+        task = _canonical(task, ROBOSUITE_TASKS, "task")
+        ensure_mujoco_gl()
+        import mujoco
+        import robosuite
+        from robosuite.robots import ROBOT_CLASS_MAPPING
+
+        registered = sorted(ROBOT_CLASS_MAPPING)
+        supported = tuple(name for name in ROBOSUITE_ROBOTS if name in registered)
+        others = [name for name in registered if name not in supported]
+        robot = _canonical(
+            robot, supported, "robot", f" (robosuite also registers {others}: not single-arm grippers)"
+        )
+        self.task = task
+        self.robot = robot
+        self._mj = mujoco
+        config = _TASKS[task]
+        self.control_freq = config.control_freq
+        if workspace is None:
+            workspace = (config.workspace_low, config.workspace_high)
+        low, high = (np.asarray(bound, dtype=np.float64) for bound in workspace)
+        if low.shape != (3,) or high.shape != (3,) or not np.all(low < high):
+            raise ValueError(f"workspace must be ((3,) low, (3,) high) with low < high, got {workspace}")
+        self.workspace = (low, high)
+
+        self.robosuite_env = robosuite.make(
+            task,
+            robots=robot,
+            controller_configs=_osc_position_config(config.max_action),
+            control_freq=config.control_freq,
+            ignore_done=True,
+            hard_reset=False,
+            reward_shaping=False,
+            use_camera_obs=False,
+            use_object_obs=True,
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            seed=seed,
+        )
+        cameras = list(self.robosuite_env.sim.model.camera_names)
+        if camera not in cameras:
+            raise ValueError(f"unknown camera {camera!r} in robosuite {task}; cameras: {cameras}")
+        self.model = self.robosuite_env.sim.model._model
+        self.data = self.robosuite_env.sim.data._data
+        self._robot = self.robosuite_env.robots[0]
+        self._gripper = self._robot.gripper["right"]
+        env = self.robosuite_env
+        # as robosuite's step (int, not round: Lift at 40 Hz is 12 substeps of 2 ms, not 12.5)
+        self._substeps = int(env.control_timestep / env.model_timestep)
+        self._camera = camera
+        self._image_size = image_size
+        self._renderer: MujocoFrameRenderer | None = None
+        self._bad_warnings = (
+            mujoco.mjtWarning.mjWARN_BADQACC,
+            mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_BADQVEL,
+        )
+
+        self._robosuite_reset()
+        self._ee_site = self._robot.eef_site_id["right"]
+        self._gripper_qpos = np.array(self._robot._ref_gripper_joint_pos_indexes["right"])
+        self._gripper_open, self._gripper_closed = self._gripper_range()
+        observation_size = self._sim_observation().shape[0]
+        spec = RobotSpec(
+            metres_per_unit=config.max_action, has_rotation=False, position_gain=_POSITION_GAIN
+        )
+        super().__init__(
+            robot_spec=spec,
+            observation_size=observation_size,
+            max_episode_steps=max_episode_steps,
+            terminate_on_success=terminate_on_success,
+            device=device,
+        )
+        if seed is not None:
+            self.set_seed(seed)
+
+    # ------------------------------------------------------------------ robosuite plumbing
+    def _robosuite_reset(self) -> None:
+        self.robosuite_env.reset()
+
+    def _robosuite_step(self, action: np.ndarray) -> None:
+        """``robosuite``'s ``env.step(action)`` without observables, observation dict and reward."""
+        env = self.robosuite_env
+        sim = env.sim
+        env.timestep += 1
+        policy_step = True
+        for _ in range(self._substeps):
+            if env.lite_physics:
+                sim.step1()
+            else:
+                sim.forward()
+            env._pre_action(action, policy_step)
+            if env.lite_physics:
+                sim.step2()
+            else:
+                sim.step()
+            policy_step = False
+        env.cur_time += env.control_timestep
+
+    def _gripper_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """The gripper joints' positions when fully open and fully closed on nothing."""
+        key = f"{self.robot}/{type(self._gripper).__name__}"
+        if key not in _GRIPPER_RANGES:
+            ends = []
+            for grip in (1.0, -1.0):
+                previous = self.data.qpos[self._gripper_qpos].copy()
+                for _ in range(_GRIPPER_CALIBRATION_STEPS):
+                    self._robosuite_step(np.array([0.0, 0.0, 0.0, grip]))
+                    qpos = self.data.qpos[self._gripper_qpos].copy()
+                    settled = np.abs(qpos - previous).max() < 1e-5
+                    previous = qpos
+                    if settled:
+                        break
+                ends.append(previous)
+            closed, opened = ends
+            if np.linalg.norm(opened - closed) < 1e-3:
+                raise RuntimeError(f"{self.robot}'s gripper did not move when commanded ({opened})")
+            _GRIPPER_RANGES[key] = (opened, closed)
+            self._robosuite_reset()
+        return _GRIPPER_RANGES[key]
+
+    # ------------------------------------------------------------------ simulator hooks
+    def _sim_seed(self, seed: int) -> None:
+        # robosuite 1.5 draws placements (its placement sampler) and the initial joint noise
+        # (robot.reset) from one generator, env.rng
+        rng = np.random.default_rng(seed)
+        self.robosuite_env.rng = rng
+        if getattr(self.robosuite_env, "placement_initializer", None) is not None:
+            self.robosuite_env.placement_initializer.rng = rng
+
+    def _sim_reset(self) -> None:
+        self._robosuite_reset()
+
+    def _sim_apply(self, action: np.ndarray) -> None:
+        self._robosuite_step(self._workspace_action(action))
+
+    def _workspace_action(self, action: np.ndarray) -> np.ndarray:
+        """The robosuite action of a raw one: its target ``ee + delta`` clipped to the workspace.
+
+        As the authors' code does for raw actions and primitives alike; an end effector outside the
+        box (robosuite's Lift start is, at x < 0 and z > 1) is pulled in by any action.
+        """
+        low, high = self.workspace
+        scale = self.robot_spec.metres_per_unit
+        ee = self.data.site_xpos[self._ee_site]
+        target = np.clip(ee + action[:3] * scale, low, high)
+        return np.append((target - ee) / scale, action[3])
+
+    def _sim_robot_state(self) -> RobotState:
+        quat = np.empty(4)
+        self._mj.mju_mat2Quat(quat, self.data.site_xmat[self._ee_site])
+        span = self._gripper_open - self._gripper_closed
+        qpos = self.data.qpos[self._gripper_qpos]
+        opening = float(np.dot(qpos - self._gripper_closed, span) / np.dot(span, span))
+        return RobotState(
+            ee_pos=self.data.site_xpos[self._ee_site].copy(),
+            ee_quat=quat,
+            gripper=min(max(opening, 0.0), 1.0),
+        )
+
+    def _sim_observation(self) -> np.ndarray:
+        observations = self.robosuite_env._get_observations(force_update=True)
+        return np.concatenate(
+            [observations["robot0_proprio-state"], observations["object-state"]]
+        ).astype(np.float32)
+
+    def _sim_success(self) -> bool:
+        return bool(self.robosuite_env._check_success())
+
+    def _sim_instability(self) -> str | None:
+        warnings = self.data.warning
+        bad = [self._mj.mjtWarning(i).name for i in self._bad_warnings if warnings[i].number > 0]
+        if bad:
+            return "MuJoCo warnings " + ", ".join(bad)
+        return super()._sim_instability()
+
+    def _render_frame(self) -> np.ndarray:
+        if self._renderer is None:
+            # robosuite puts collision geoms in group 0 (its own renderer hides that group) and visual
+            # meshes in group 1; MuJoCo's default scene shows groups 0-2, so move the collision geoms
+            # to the hidden group 3 (rendering only: contacts use contype / conaffinity)
+            self.model.geom_group[self.model.geom_group == 0] = _HIDDEN_GEOM_GROUP
+            self._renderer = MujocoFrameRenderer(
+                self.model, self._image_size, self._image_size, camera=self._camera
+            )
+        return self._renderer.render(self.data)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def frames_rendered(self) -> int:
+        """How many frames this env rendered."""
+        return 0 if self._renderer is None else self._renderer.frames_rendered
+
+    @property
+    def object_pos(self) -> np.ndarray:
+        """World position of the task object (Lift: the cube, Door: the handle), for tests and demos."""
+        if self.task == "Lift":
+            return self.data.xpos[self.robosuite_env.cube_body_id].copy()
+        return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close(raise_if_closed=raise_if_closed)
+
+
+def _osc_position_config(max_action: float) -> dict:
+    """A composite ``BASIC`` config: OSC_POSITION on the arm (world-frame deltas), GRIP on the gripper."""
+    from robosuite.controllers import load_part_controller_config
+
+    arm = load_part_controller_config(default_controller="OSC_POSITION")
+    arm.update(
+        output_max=[max_action] * 3,
+        output_min=[-max_action] * 3,
+        input_ref_frame="world",
+        gripper={"type": "GRIP"},
+    )
+    return {"type": "BASIC", "body_parts": {"right": arm}}
