@@ -1,0 +1,122 @@
+"""Observation encoders: a DreamerV2-style conv net for pixels and an MLP for state vectors."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import nn
+from torchrl.modules import MLP
+
+__all__ = ["ConvEncoder", "StateEncoder"]
+
+
+def _conv_out(size: int, kernel: int, stride: int) -> int:
+    return (size - kernel) // stride + 1
+
+
+class ConvEncoder(nn.Module):
+    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU), channels ``depth * [1, 2, 4, 8]``.
+
+    A 64x64 image becomes ``8 * depth`` channels of 2x2, flattened: a 1024-dim embedding for the
+    default ``depth=32``. ``uint8`` pixels (``0..255``) are scaled to ``[0, 1]``; floating pixels are
+    taken as already in ``[0, 1]`` (what TorchRL's ``ToTensorImage`` writes); both are then centred
+    by ``-0.5``. Any leading batch dims are accepted: ``(*batch, C, H, W) -> (*batch, out_features)``.
+
+    Args:
+        in_channels: image channels.
+        depth: channels of the first layer (doubled at each of the next three).
+        image_size: side of the square input image.
+        activation: activation class after every conv layer.
+
+    Examples:
+        >>> encoder = ConvEncoder()
+        >>> pixels = torch.zeros(2, 5, 3, 64, 64, dtype=torch.uint8)
+        >>> encoder(pixels).shape
+        torch.Size([2, 5, 1024])
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 3,
+        depth: int = 32,
+        *,
+        image_size: int = 64,
+        activation: type[nn.Module] = nn.ELU,
+    ) -> None:
+        super().__init__()
+        kernel, stride = 4, 2
+        size = image_size
+        layers: list[nn.Module] = []
+        channels = in_channels
+        for mult in (1, 2, 4, 8):
+            size = _conv_out(size, kernel, stride)
+            if size < 1:
+                raise ValueError(f"image_size={image_size} is too small for 4 conv layers (kernel 4, stride 2)")
+            layers += [nn.Conv2d(channels, depth * mult, kernel, stride), activation()]
+            channels = depth * mult
+        self.net = nn.Sequential(*layers)
+        self.in_shape = (in_channels, image_size, image_size)
+        self.out_features = channels * size * size
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        if not isinstance(pixels, torch.Tensor) or pixels.ndim < 3 or tuple(pixels.shape[-3:]) != self.in_shape:
+            got = tuple(pixels.shape) if isinstance(pixels, torch.Tensor) else type(pixels).__name__
+            raise ValueError(f"ConvEncoder expects pixels of shape (*batch, {', '.join(map(str, self.in_shape))}), got {got}")
+        batch = pixels.shape[:-3]
+        if pixels.dtype == torch.uint8:
+            x = pixels.float() / 255.0
+        elif pixels.is_floating_point():
+            x = pixels
+        else:
+            raise ValueError(f"ConvEncoder expects uint8 or floating pixels, got dtype {pixels.dtype}")
+        x = x.reshape(-1, *self.in_shape) - 0.5
+        return self.net(x).reshape(*batch, self.out_features)
+
+
+class StateEncoder(nn.Module):
+    """An MLP embedding of a state vector, activated at every layer (the output included).
+
+    ``depth`` hidden layers of ``hidden`` units, then a layer to ``out_features``, each followed by
+    ``activation``; ``(*batch, in_features) -> (*batch, out_features)``.
+
+    Args:
+        in_features: size of the state vector.
+        out_features: size of the embedding.
+        hidden: units of the hidden layers (an int, or one per layer).
+        depth: number of hidden layers (0: a single activated linear layer).
+        activation: activation class.
+
+    Examples:
+        >>> encoder = StateEncoder(18, 64, hidden=32, depth=1)
+        >>> encoder(torch.zeros(4, 18)).shape
+        torch.Size([4, 64])
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int = 256,
+        *,
+        hidden: int | Sequence[int] = 256,
+        depth: int = 2,
+        activation: type[nn.Module] = nn.ELU,
+    ) -> None:
+        super().__init__()
+        if depth < 0:
+            raise ValueError(f"depth must be >= 0, got {depth}")
+        num_cells = [hidden] * depth if isinstance(hidden, int) else list(hidden)
+        self.net = MLP(
+            in_features=in_features,
+            out_features=out_features,
+            num_cells=num_cells,
+            activation_class=activation,
+            activate_last_layer=True,
+        )
+        self.in_features = in_features
+        self.out_features = out_features
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        if not isinstance(observation, torch.Tensor) or observation.ndim < 1 or observation.shape[-1] != self.in_features:
+            got = tuple(observation.shape) if isinstance(observation, torch.Tensor) else type(observation).__name__
+            raise ValueError(f"StateEncoder expects observations of shape (*batch, {self.in_features}), got {got}")
+        return self.net(observation)
