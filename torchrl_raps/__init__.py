@@ -1,6 +1,7 @@
 """torchrl_raps: RAPS (Robot Action Primitives, Dalal et al. 2021) for TorchRL."""
 from __future__ import annotations
 
+from torchrl_raps.collectors import EnvSpec, make_collector
 from torchrl_raps.envs import RobotEnv, ToyRobotEnv, make_env, primitive_transform_of
 from torchrl_raps.primitives import (
     Primitive,
@@ -15,6 +16,8 @@ from torchrl_raps.transforms import PrimitiveTransform, RobotSpec, RobotState, S
 __version__ = "0.1.0"
 
 __all__ = [
+    "EnvSpec",
+    "make_collector",
     "Primitive",
     "PrimitiveLibrary",
     "PrimitiveTransform",

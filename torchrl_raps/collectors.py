@@ -1,0 +1,189 @@
+"""TorchRL collectors for RAPS envs: one factory, the same arguments for every kind.
+
+:func:`make_collector` builds a stock TorchRL collector from a picklable :class:`EnvSpec` (what
+``make_env`` should build) and a policy:
+
+============  =====================================================  ===============================
+``kind``      collector                                              where the envs live
+============  =====================================================  ===============================
+``"single"``  :class:`~torchrl.collectors.Collector`                 this process (one env)
+``"sync"``    :class:`~torchrl.collectors.MultiSyncCollector`        one worker process per env
+``"async"``   :class:`~torchrl.collectors.MultiAsyncCollector`       one worker process per env
+``"ray"``     :class:`~torchrl.collectors.distributed.RayCollector`  one Ray actor per env (any node)
+============  =====================================================  ===============================
+
+Nothing here re-implements collection: the factory only picks the class and translates the shared
+arguments (``num_workers``, ``frames_per_batch``, ...) to each class's own names. Every worker
+builds its env from the :class:`EnvSpec` (which also sets ``torch.set_num_threads(1)`` there: a
+RAPS step is a few hundred tiny numpy/MuJoCo calls, and intra-op threads only fight over cores).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Mapping
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.envs import EnvBase, RewardSum
+
+__all__ = ["EnvSpec", "make_collector", "local_ray_init_config", "COLLECTOR_KINDS"]
+
+COLLECTOR_KINDS = ("single", "sync", "async", "ray")
+CollectorKind = Literal["single", "sync", "async", "ray"]
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """A picklable recipe for one RAPS (or raw-action) env: ``make_env(suite, task, **make_env_kwargs)``.
+
+    Collectors ship the *recipe* to their workers (processes or Ray actors), never an env: MuJoCo
+    simulators and renderers do not pickle, and each worker must own its simulator.
+
+    Args:
+        suite: a suite of :func:`~torchrl_raps.envs.make_env` (``"toy"``, ``"metaworld"``, ...).
+        task: a task of the suite.
+        action_space: ``"raps"`` or ``"raw"``.
+        make_env_kwargs: any other keyword of :func:`~torchrl_raps.envs.make_env` (``seed``,
+            ``layout``, ``horizon``, ``from_pixels``, ``tolerance``, suite kwargs, ...).
+        reward_sum: append TorchRL's :class:`~torchrl.envs.RewardSum`, which writes the running
+            episode return ``"episode_reward"``; the stock trainers log it as ``r_total`` when given
+            ``episode_reward_key="episode_reward"`` (``SACTrainer`` needs such an entry: its
+            default ``"reward_sum"`` is written by nothing).
+        num_threads: ``torch.set_num_threads`` in the process that builds the env.
+
+    Examples:
+        >>> spec = EnvSpec("toy", "reach", make_env_kwargs={"seed": 0})
+        >>> env = spec()
+        >>> sorted(k for k in env.reset().keys() if k in ("observation", "episode_reward"))
+        ['episode_reward', 'observation']
+        >>> import pickle; pickle.loads(pickle.dumps(spec)) == spec
+        True
+    """
+
+    suite: str
+    task: str
+    action_space: str = "raps"
+    make_env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    reward_sum: bool = True
+    num_threads: int | None = 1
+
+    def __call__(self) -> EnvBase:
+        # imported here so that a bare ``import torchrl_raps.collectors`` stays cheap in workers
+        from torchrl_raps.envs import make_env
+
+        if self.num_threads is not None:
+            torch.set_num_threads(self.num_threads)
+        env = make_env(self.suite, self.task, action_space=self.action_space, **dict(self.make_env_kwargs))
+        if self.reward_sum:
+            env.append_transform(RewardSum())
+        return env
+
+
+def local_ray_init_config(num_cpus: int | None = None) -> dict[str, Any]:
+    """``ray.init`` arguments for this machine alone: loopback only, no dashboard.
+
+    When ``RAY_ADDRESS`` is set (a cluster started with ``ray start``), the returned config is
+    ``{"address": RAY_ADDRESS}`` instead: Ray refuses ``num_cpus`` when joining a cluster.
+    """
+    if os.environ.get("RAY_ADDRESS"):
+        return {"address": os.environ["RAY_ADDRESS"]}
+    return {
+        "num_cpus": num_cpus,
+        "include_dashboard": False,
+        "_node_ip_address": "127.0.0.1",
+        "log_to_driver": False,
+    }
+
+
+def make_collector(
+    env: EnvSpec | Callable[[], EnvBase],
+    policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
+    *,
+    kind: CollectorKind = "single",
+    num_workers: int = 1,
+    frames_per_batch: int,
+    total_frames: int = -1,
+    init_random_frames: int = 0,
+    device: str | torch.device | None = None,
+    ray_init_config: Mapping[str, Any] | None = None,
+    ray_remote_config: Mapping[str, Any] | None = None,
+    **collector_kwargs: Any,
+) -> BaseCollector:
+    """A TorchRL collector of ``kind`` over ``num_workers`` copies of ``env``.
+
+    All kinds yield TensorDicts with the same keys and specs; batches of ``frames_per_batch``
+    outer steps (primitive calls for RAPS) in total over all workers (``"single"``:
+    ``[frames_per_batch]``; ``"sync"`` and ``"ray"``: ``[num_workers, frames_per_batch //
+    num_workers]``; ``"async"``: one worker's ``[frames_per_batch]`` at a time). An exception in
+    a worker is raised again in this process by the collector.
+
+    Args:
+        env: an :class:`EnvSpec` or any picklable callable returning an env (each worker calls it).
+        policy: a TensorDict policy (e.g. :func:`~torchrl_raps.modules.make_actor`); ``None``
+            draws uniform random actions from the action spec.
+        kind: ``"single"``, ``"sync"``, ``"async"`` or ``"ray"`` (see the module docstring).
+        num_workers: envs, one per worker (``"single"``: must be 1).
+        frames_per_batch: outer steps per yielded batch, over all workers.
+        total_frames: stop after this many outer steps (``-1``: never).
+        init_random_frames: the first frames use random actions (off-policy warm-up).
+        device: device of the policy and the collected data (``None``: CPU).
+        ray_init_config: ``ray.init`` arguments used when Ray is not yet initialised
+            (default :func:`local_ray_init_config`); ignored when Ray runs already.
+        ray_remote_config: resources of each Ray actor (default ``{"num_cpus": 1}``).
+        **collector_kwargs: passed as they are to the collector class (e.g. ``max_frames_per_traj``,
+            ``split_trajs``, ``sync=False`` for an asynchronous ``RayCollector``).
+
+    Raises:
+        ValueError: on an unknown ``kind``, ``num_workers < 1``, more than one ``"single"`` worker,
+            or a ``frames_per_batch`` the synchronous kinds cannot split evenly.
+        ImportError: ``kind="ray"`` without Ray (``pip install -e ".[distributed]"``).
+
+    Examples:
+        >>> spec = EnvSpec("toy", "reach", make_env_kwargs={"seed": 0})
+        >>> collector = make_collector(spec, kind="single", frames_per_batch=4, total_frames=4)
+        >>> for batch in collector:
+        ...     print(batch.batch_size, "low_level_steps" in batch["next"].keys())
+        torch.Size([4]) True
+        >>> collector.shutdown()
+    """
+    if kind not in COLLECTOR_KINDS:
+        raise ValueError(f"kind must be one of {COLLECTOR_KINDS}, got {kind!r}")
+    if not isinstance(num_workers, int) or num_workers < 1:
+        raise ValueError(f"num_workers must be a positive int, got {num_workers!r}")
+    if frames_per_batch < 1:
+        raise ValueError(f"frames_per_batch must be positive, got {frames_per_batch}")
+    if kind == "single" and num_workers != 1:
+        raise ValueError(f"kind='single' runs one env in this process; got num_workers={num_workers} "
+                         "(use kind='sync', 'async' or 'ray' for several)")
+    if kind in ("sync", "ray") and frames_per_batch % num_workers:
+        raise ValueError(f"frames_per_batch={frames_per_batch} must be a multiple of num_workers={num_workers} "
+                         f"for kind={kind!r} (each worker collects the same share)")
+    common = dict(
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        init_random_frames=init_random_frames,
+        device=device,
+        **collector_kwargs,
+    )
+    if kind == "single":
+        return Collector(env(), policy, **common)
+    if kind in ("sync", "async"):
+        cls = MultiSyncCollector if kind == "sync" else MultiAsyncCollector
+        # one env per worker; worker processes run torch with one thread (num_sub_threads)
+        return cls([env] * num_workers, policy, num_sub_threads=1, **common)
+    try:
+        from torchrl.collectors.distributed import RayCollector
+        import ray  # noqa: F401  (RayCollector imports lazily and fails late without it)
+    except ImportError as err:
+        raise ImportError('kind="ray" needs Ray: pip install -e ".[distributed]"') from err
+    common.setdefault("sync", True)
+    return RayCollector(
+        [env] * num_workers,
+        policy,
+        collector_class=Collector,
+        ray_init_config=dict(ray_init_config) if ray_init_config is not None else local_ray_init_config(num_workers),
+        remote_configs=dict(ray_remote_config) if ray_remote_config is not None else {"num_cpus": 1},
+        **common,
+    )
