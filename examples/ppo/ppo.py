@@ -1,0 +1,185 @@
+"""PPO on a RAPS (or raw-action) robot env with stock TorchRL: ClipPPOLoss, GAE, Collector.
+
+RAPS uses the hybrid distribution of ``make_actor``: a categorical over the K primitives (a signed
+one-hot in the flat action, or an int64 one-hot with ``--layout composite``) and a tanh-Gaussian over
+their A arguments, with the exact joint log-prob that the PPO ratio needs. Raw actions use a
+tanh-Gaussian over the ee-delta. The discount is the paper's 1 - 1/H for RAPS, H the primitive horizon.
+
+    python examples/ppo/ppo.py --suite metaworld --task drawer-open --action_space raps
+    python examples/ppo/ppo.py --workers 4           # MultiSyncCollector, one env per process
+    python examples/ppo/ppo.py --preset debug        # a few seconds on the toy robot
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import time
+from collections import Counter
+from dataclasses import asdict
+
+import torch
+import tqdm
+from torchrl._utils import logger as torchrl_logger
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import StepCounter
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.modules import make_actor, make_critic
+from torchrl_raps.training import RunLog, evaluate
+from torchrl_raps.training.config import check_common, parse_config
+
+try:  # run as a script (python examples/ppo/ppo.py) or imported as examples.ppo.ppo
+    from config import PRESETS, PPOConfig
+except ImportError:  # pragma: no cover
+    from examples.ppo.config import PRESETS, PPOConfig
+
+
+def check_ppo(cfg: PPOConfig) -> None:
+    """Fail at start, with a clear message, on PPO's own values."""
+    if cfg.layout not in ("flat", "composite"):
+        raise ValueError(f"layout must be 'flat' or 'composite', got {cfg.layout!r}")
+    for name in ("frames_per_batch", "epochs", "minibatches", "workers", "eval_every"):
+        if getattr(cfg, name) <= 0:
+            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
+    if cfg.frames_per_batch % cfg.workers or cfg.frames_per_batch < cfg.minibatches:
+        raise ValueError(
+            f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of workers ({cfg.workers}) "
+            f"and at least minibatches ({cfg.minibatches})"
+        )
+    if not 0 < cfg.clip_epsilon < 1 or not 0 <= cfg.gae_lambda <= 1 or cfg.lr <= 0:
+        raise ValueError(
+            f"need 0 < clip_epsilon < 1, 0 <= gae_lambda <= 1, lr > 0; got {cfg.clip_epsilon}, {cfg.gae_lambda}, {cfg.lr}"
+        )
+    if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
+        raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
+
+
+def episode_horizon(env) -> int:
+    """Outer steps per episode: the ``StepCounter`` limit that ``make_env`` put on the stack."""
+    for transform in env.transform:
+        if isinstance(transform, StepCounter):
+            return int(transform.max_steps)
+    raise ValueError(f"{type(env).__name__} has no StepCounter; pass --gamma explicitly")
+
+
+def main(argv: list[str] | None = None) -> dict:
+    cfg = parse_config(PPOConfig, argv, PRESETS)
+    check_common(cfg)
+    check_ppo(cfg)
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
+
+    # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit).
+    # Every worker process gets the same env seed (for Metaworld it picks the fixed task configuration)
+    # and its own torch seed, so that the workers' policies sample different actions.
+    def env_maker(from_pixels: bool, worker: int | None = None):
+        def build():
+            if worker is not None:
+                torch.manual_seed(cfg.seed * 1_000 + worker + 1)
+                torch.set_num_threads(1)
+            return make_env(
+                cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels, seed=cfg.seed,
+                layout=cfg.layout, tolerance=cfg.tolerance,
+                stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
+            )
+        return build
+
+    train_env = env_maker(cfg.from_pixels)()
+    eval_env = env_maker(cfg.from_pixels or cfg.video)()
+    raps = cfg.action_space == "raps"
+    library = primitive_transform_of(train_env).library if raps else None
+    horizon = episode_horizon(train_env)
+    gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / horizon if raps else 0.99)
+    torchrl_logger.info(f"ppo {cfg.action_space} {cfg.suite}/{cfg.task}: horizon {horizon}, gamma {gamma:.3f}")
+
+    # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
+    actor = make_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, depth=cfg.depth)
+    critic = make_critic(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, depth=cfg.depth)
+    advantage = GAE(gamma=gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+    loss = ClipPPOLoss(
+        actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coeff,
+        critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
+    )
+    optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=1e-5)
+    resumed = cfg.resume and run.resume({"loss": loss, "optim": optim})
+    if resumed:
+        torch.manual_seed(cfg.seed + run.counters.updates)  # a resumed run does not replay the same noise
+
+    remaining = max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch)
+    if cfg.workers > 1:
+        collector = MultiSyncCollector(
+            [env_maker(cfg.from_pixels, worker) for worker in range(cfg.workers)], actor,
+            frames_per_batch=cfg.frames_per_batch, total_frames=remaining, cat_results="stack",
+            auto_register_policy_transforms=False,
+        )
+    else:
+        collector = Collector(
+            train_env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=remaining,
+            auto_register_policy_transforms=False,
+        )
+    minibatch_size = cfg.frames_per_batch // cfg.minibatches
+
+    # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
+    deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
+    progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"ppo-{cfg.action_space}", disable=not cfg.progress)
+    last_eval = run.counters.frames // cfg.eval_every if resumed else -1
+    result = None
+    for batch in collector:
+        run.counters.frames += batch.numel()
+        run.counters.low_level_steps += int(batch["next", "low_level_steps"].sum()) if raps else batch.numel()
+        progress.update(batch.numel())
+        with torch.no_grad():
+            advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
+        data = batch.reshape(-1)
+        for _ in range(cfg.epochs):
+            for index in torch.randperm(data.numel()).split(minibatch_size):
+                losses = loss(data[index])
+                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
+                optim.step()
+                run.counters.updates += 1
+        collector.update_policy_weights_()
+
+        metrics = {f"losses/{k}": v.mean().item() for k, v in losses.items() if isinstance(v, torch.Tensor)}
+        metrics["losses/grad_norm"] = float(grad_norm)
+        done = batch["next", "done"]
+        metrics.update({
+            "train/reward": batch["next", "reward"].mean().item(),
+            "train/success_steps": batch["next", "success"].float().mean().item(),
+            "train/episodes": int(done.sum()),
+            "train/success_at_end": batch["next", "success"][done].float().mean().item() if done.any() else 0.0,
+        })
+        if library is not None:
+            counts = Counter(batch["next", "primitive"].reshape(-1).tolist())
+            metrics.update({f"train/primitive_usage/{name}": counts[i] / batch.numel() for i, name in enumerate(library.names)})
+        run.log(metrics)
+        run.log_counters()
+
+        out_of_time = deadline is not None and time.perf_counter() > deadline
+        finished = run.counters.frames >= cfg.total_frames or out_of_time
+        eval_index = run.counters.frames // cfg.eval_every
+        if eval_index != last_eval or finished:
+            last_eval = eval_index
+            result = evaluate(eval_env, actor, episodes=cfg.eval_episodes, max_steps=10_000, record_frames=cfg.video)
+            run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
+            run.log_video(result.frames)
+            progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
+            run.save({"loss": loss, "optim": optim})
+        if finished:
+            break
+    collector.shutdown()
+    progress.close()
+    summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
+    torchrl_logger.info(f"ppo {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

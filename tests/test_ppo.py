@@ -1,0 +1,115 @@
+"""The PPO recipe (examples/ppo): short runs on the toy robot and Metaworld, resume, bad config."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_raps.envs import make_env, primitive_transform_of
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from examples.ppo import ppo  # noqa: E402
+
+
+def _evaluations(run_dir: Path) -> list[dict]:
+    with (run_dir / "evaluations.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _scalar(run_dir: Path, name: str) -> list[float]:
+    """Values of one scalar written by the CSV logger (``logs/<exp>/scalars/<name>.csv``: step,value)."""
+    (path,) = (run_dir / "logs").glob(f"*/scalars/{name}.csv")
+    return [float(line.split(",")[1]) for line in path.read_text().splitlines() if line.strip()]
+
+
+@pytest.mark.parametrize(
+    "flags", [["--action_space", "raps"], ["--layout", "composite"], ["--action_space", "raw"]], ids=["raps", "composite", "raw"]
+)
+def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
+    run_dir = tmp_path / "run"
+    summary = ppo.main(["--preset", "debug", "--run_dir", str(run_dir), *flags])
+    # debug: 40 frames in batches of 20, 2 epochs x 2 minibatches per batch
+    assert summary["frames"] == 40 and summary["updates"] == 2 * 2 * 2
+    raps = "raw" not in flags
+    # RAPS: each outer step runs a whole primitive; raw: one simulator step per outer step
+    assert (summary["low_level_steps"] > 40) == raps
+    assert 0.0 <= summary["success_rate"] <= 1.0 and summary["wall_clock"] > 0
+    rows = _evaluations(run_dir)
+    assert [int(r["frames"]) for r in rows] == [20, 40] and int(rows[-1]["updates"]) == 8
+    assert (run_dir / "checkpoint.pt").exists()
+    assert json.loads((run_dir / "config.json").read_text())["epochs"] == 2
+    losses = _scalar(run_dir, "losses/loss_objective") + _scalar(run_dir, "losses/loss_critic")
+    assert losses and all(math.isfinite(v) for v in losses)
+    if raps:  # primitive usage of the collected batches: fractions of the batch's primitive calls
+        names = primitive_transform_of(make_env("toy", "reach")).library.names
+        usage = [_scalar(run_dir, f"train/primitive_usage/{name}")[-1] for name in names]
+        assert sum(usage) == pytest.approx(1.0)
+        assert _scalar(run_dir, "eval/success_rate") == [float(r["success_rate"]) for r in rows]
+
+
+def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
+    run_dir = tmp_path / "mw"
+    summary = ppo.main([
+        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-close", "--total_frames", "10",
+        "--frames_per_batch", "10", "--eval_every", "10", "--video", "true", "--run_dir", str(run_dir),
+    ])
+    assert summary["frames"] == 10 and summary["updates"] == 2 * 2
+    assert summary["low_level_steps"] > 10
+    assert list(run_dir.rglob("*.gif")), "the evaluation video was not written"
+    usage = list((run_dir / "logs").glob("*/scalars/eval/primitive_usage/*.csv"))
+    assert usage, "eval primitive usage was not logged"
+
+
+def test_resume_continues_from_the_saved_counters(tmp_path):
+    run_dir = tmp_path / "resume"
+    first = ppo.main(["--preset", "debug", "--run_dir", str(run_dir)])
+    second = ppo.main(["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "60"])
+    assert second["frames"] == 60  # 40 restored + 20 new, not 60 new
+    assert second["updates"] == first["updates"] + 4
+    assert second["low_level_steps"] > first["low_level_steps"]
+    assert second["wall_clock"] > first["wall_clock"]
+    rows = _evaluations(run_dir)
+    assert [int(r["frames"]) for r in rows] == [20, 40, 60]
+    assert [int(r["updates"]) for r in rows] == [4, 8, 12]
+    # the optimizer state came back too (Adam's step count continues)
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    steps = {int(s["step"]) for s in state["optim"]["state"].values()}
+    assert steps == {12}
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--suite", "atari"], "unknown suite"),
+        (["--task", "no-such-task"], "unknown toy task"),
+        (["--total_frames", "-5"], "total_frames must be positive"),
+        (["--budget_minutes", "-1"], "budget_minutes must be positive"),
+        (["--frames_per_batch", "0"], "frames_per_batch must be positive"),
+        (["--workers", "3"], "multiple of workers"),
+        (["--layout", "nested"], "layout must be 'flat' or 'composite'"),
+        (["--clip_epsilon", "1.5"], "clip_epsilon"),
+    ],
+)
+def test_bad_config_fails_at_start(tmp_path, flags, message):
+    with pytest.raises(ValueError, match=message):
+        ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
+    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+
+
+def test_the_script_runs_from_the_command_line(tmp_path):
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    result = subprocess.run(
+        [sys.executable, "examples/ppo/ppo.py", "--preset", "debug", "--total_frames", "20", "--run_dir", str(tmp_path / "cli")],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "'frames': 20" in result.stderr + result.stdout
