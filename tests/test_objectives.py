@@ -1,0 +1,296 @@
+"""Dreamer-RAPS losses: loss math against hand-computed values, gradient isolation, REINFORCE on a
+bandit, continuation weighting, a tiny end-to-end learner, shapes for horizons 5 and 15."""
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_raps.modules import HybridActionDistribution
+from torchrl_raps.objectives import (
+    DreamerRAPSActorLoss,
+    DreamerRAPSModelLoss,
+    DreamerRAPSValueLoss,
+    DreamerRAPSWorldModel,
+    continuation_weights,
+    explore_hybrid,
+    kl_balance_loss,
+    lambda_return,
+    make_latent_actor,
+    make_latent_value,
+    raps_discount,
+    reinforce_actor_loss,
+)
+
+torch.set_num_threads(1)
+TINY = dict(stoch=4, deter=8, rssm_hidden=8, hidden=16, depth=2)
+K, A = 3, 4
+STEPS = 150  # of the end-to-end test
+
+
+def _agent(
+    num_primitives: int | None = K, action_dim: int = K + A, horizon: int = 5, gradient: str = "reinforce", **sizes
+):
+    wm = DreamerRAPSWorldModel(action_dim=action_dim, **{**TINY, **sizes})
+    actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=16, depth=2)
+    value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=16, depth=2))
+    actor_loss = DreamerRAPSActorLoss(
+        actor, wm, value_loss.target_value_network, horizon=horizon, gamma=raps_discount(horizon), gradient=gradient
+    )
+    return wm, actor, actor_loss, value_loss
+
+
+def _model_loss(wm, gamma):
+    loss = DreamerRAPSModelLoss(wm, gamma=gamma)
+    loss.set_keys(terminated="done")  # RAPS stores the time limit as terminal
+    return loss
+
+
+def _episodes(batch: int, steps: int, action_dim: int = K + A) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    return TensorDict(
+        {
+            "pixels": torch.randint(0, 255, (batch, steps, 3, 64, 64), dtype=torch.uint8, generator=g),
+            "action": torch.rand(batch, steps, action_dim, generator=g) * 2 - 1,
+            ("next", "pixels"): torch.randint(0, 255, (batch, steps, 3, 64, 64), dtype=torch.uint8, generator=g),
+            ("next", "reward"): torch.rand(batch, steps, 1, generator=g),
+            ("next", "done"): torch.zeros(batch, steps, 1, dtype=torch.bool).index_fill_(1, torch.tensor([steps - 1]), True),
+        },
+        [batch, steps],
+    )
+
+
+# ---------------------------------------------------------------------- pure math
+def test_raps_discount_is_one_minus_one_over_horizon():
+    assert raps_discount(5) == pytest.approx(0.8) and raps_discount(15) == pytest.approx(1 - 1 / 15)
+    with pytest.raises(ValueError, match="positive int"):
+        raps_discount(0)
+
+
+def test_lambda_return_matches_the_recursion_by_hand():
+    reward = torch.tensor([[1.0], [2.0], [3.0]])
+    value = torch.tensor([[10.0], [20.0], [30.0]])  # V(s_1), V(s_2), V(s_3)
+    disc = torch.tensor([[0.5], [0.8], [0.0]])
+    lam = 0.5
+    g2 = 3.0 + 0.0 * 30.0  # predicted terminal: nothing bootstrapped past it
+    g1 = 2.0 + 0.8 * ((1 - lam) * 20.0 + lam * g2)
+    g0 = 1.0 + 0.5 * ((1 - lam) * 10.0 + lam * g1)
+    out = lambda_return(reward, value, disc, lam)
+    torch.testing.assert_close(out.flatten(), torch.tensor([g0, g1, g2]))
+    # batched [B, T, 1] equals the unbatched recursion row by row
+    r, v, d = torch.rand(4, 6, 1), torch.rand(4, 6, 1), torch.rand(4, 6, 1)
+    rows = torch.stack([lambda_return(r[i], v[i], d[i], 0.95) for i in range(4)])
+    torch.testing.assert_close(lambda_return(r, v, d, 0.95), rows)
+    with pytest.raises(ValueError, match=r"\[\*batch, T, 1\]"):
+        lambda_return(torch.rand(3), torch.rand(3), torch.rand(3), 0.9)
+
+
+def test_continuation_weights_zero_steps_after_a_predicted_terminal():
+    disc = torch.tensor([[0.8], [0.0], [0.8], [0.8]])
+    torch.testing.assert_close(continuation_weights(disc).flatten(), torch.tensor([1.0, 0.8, 0.0, 0.0]))
+
+
+def test_kl_balance_free_nats_and_balance():
+    mean, std = torch.zeros(2, 3), torch.ones(2, 3)
+    loss, kl = kl_balance_loss(mean, std, mean, std, free_nats=1.0)
+    assert float(kl) == 0.0 and float(loss) == pytest.approx(1.0)  # clamped at the free nats
+    post_mean = torch.full((2, 3), 2.0, requires_grad=True)
+    prior_mean = torch.zeros(2, 3, requires_grad=True)
+    loss, kl = kl_balance_loss(post_mean, std, prior_mean, std, balance=0.8, free_nats=0.0)
+    assert float(kl) == pytest.approx(6.0)  # 3 dims x 0.5 * 2^2
+    loss.backward()
+    # the prior is pulled with weight 0.8, the posterior with 0.2
+    torch.testing.assert_close(prior_mean.grad.sum() / post_mean.grad.sum(), torch.tensor(-4.0))
+
+
+def test_explore_hybrid_random_primitive_rate_and_arg_noise():
+    torch.manual_seed(0)
+    action = torch.cat([torch.tensor([1.0, -1.0, -1.0]), torch.zeros(A)]).expand(20_000, K + A)
+    out = explore_hybrid(action, K, random_prob=0.3, noise=0.3)
+    changed = (out[:, :K].argmax(-1) != 0).float().mean()
+    assert changed == pytest.approx(0.3 * 2 / 3, abs=0.02)  # a random primitive is the same one 1/3 of the time
+    assert out[:, K:].std() == pytest.approx(0.3, abs=0.02)
+    assert ((out[:, :K] == 1).sum(-1) == 1).all()
+
+
+def test_reinforce_moves_a_bandit_policy_to_its_optimum():
+    """Reward 1 for primitive 1 and -(args - 0.5)^2: the policy converges to primitive 1, args 0.5."""
+    torch.manual_seed(0)
+    logits = torch.zeros(K, requires_grad=True)
+    loc = torch.zeros(2, requires_grad=True)
+    raw_scale = torch.zeros(2, requires_grad=True)
+    optim = torch.optim.Adam([logits, loc, raw_scale], lr=0.05)
+    for _ in range(300):
+        dist = HybridActionDistribution(logits.expand(256, K), loc.expand(256, 2),
+                                        torch.nn.functional.softplus(raw_scale).expand(256, 2) + 0.05)
+        action = dist.sample()
+        reward = (action[:, :K].argmax(-1) == 1).float() - (action[:, K:] - 0.5).pow(2).sum(-1)
+        advantage = (reward - reward.mean()).unsqueeze(-1)
+        ones = torch.ones_like(advantage)
+        loss = reinforce_actor_loss(dist.log_prob(action).unsqueeze(-1), advantage, ones, dist.entropy().unsqueeze(-1), 1e-4)
+        optim.zero_grad()
+        loss.backward()
+        optim.step()
+    assert torch.softmax(logits, -1)[1] > 0.95
+    torch.testing.assert_close(torch.tanh(loc), torch.full((2,), 0.5), atol=0.1, rtol=0)
+
+
+# ---------------------------------------------------------------------- gradient isolation
+@pytest.mark.parametrize("gradient", ["reinforce", "dynamics"])
+def test_actor_loss_gives_no_gradient_to_the_world_model_or_value(gradient):
+    torch.manual_seed(0)
+    wm, actor, actor_loss, value_loss = _agent(gradient=gradient)
+    batch = _episodes(2, 5)
+    _model_loss(wm, 0.8)(batch)
+    losses, _ = actor_loss(batch)
+    losses["loss_actor"].backward()
+    assert all(p.grad is None or not p.grad.any() for p in wm.parameters())
+    assert all(p.grad is None for p in value_loss.parameters())
+    assert all(p.grad is None for p in value_loss.target_value_network.parameters())
+    assert all(p.grad is not None and p.grad.any() for p in actor.parameters())
+    # and the world model is trainable again after the loss held it out
+    assert all(p.requires_grad for p in wm.parameters())
+
+
+def test_reinforce_actor_gradient_is_the_score_function_at_stopped_latents():
+    """Under REINFORCE the actor's gradient equals the one recomputed from the detached imagined
+    trajectory alone: nothing flows through the imagined states or actions (no dynamics path)."""
+    torch.manual_seed(0)
+    wm, actor, actor_loss, value_loss = _agent(gradient="reinforce")
+    start = TensorDict(state=torch.randn(4, 4), belief=torch.randn(4, 8), batch_size=[4])
+    losses, imagined = actor_loss(start)
+    assert not imagined["state"].requires_grad and not imagined["action"].requires_grad
+    grads = torch.autograd.grad(losses["loss_actor"], list(actor.parameters()))
+    dist = actor.get_dist(imagined.select("state", "belief"))
+    baseline = value_loss.target_value_network(imagined.select("state", "belief"))["state_value"]
+    manual = reinforce_actor_loss(
+        dist.log_prob(imagined["action"]).unsqueeze(-1), imagined["lambda_target"] - baseline,
+        imagined["continuation_weight"], dist.entropy().unsqueeze(-1), 1e-4,
+    )
+    for got, want in zip(grads, torch.autograd.grad(manual, list(actor.parameters()))):
+        torch.testing.assert_close(got, want)
+
+
+def test_model_loss_gives_no_gradient_to_the_actor():
+    torch.manual_seed(0)
+    wm, actor, _, value_loss = _agent()
+    batch = _episodes(2, 5)
+    out = _model_loss(wm, 0.8)(batch)
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    assert all(p.grad is None for p in actor.parameters())
+    assert all(p.grad is None for p in value_loss.parameters())
+    assert all(p.grad is not None for p in wm.parameters())
+
+
+def test_imagined_steps_after_a_predicted_terminal_get_zero_weight():
+    torch.manual_seed(0)
+    wm, _, actor_loss, value_loss = _agent()
+    with torch.no_grad():
+        wm.continuation_head[-1].bias.fill_(-50.0)  # every imagined state is predicted terminal
+    start = TensorDict(state=torch.randn(3, 4), belief=torch.randn(3, 8), batch_size=[3])
+    _, imagined = actor_loss(start)
+    weight = imagined["continuation_weight"].squeeze(-1)
+    torch.testing.assert_close(weight, torch.tensor([1.0, 0, 0, 0, 0]).expand(3, 5), atol=1e-12, rtol=0)
+    # nothing is bootstrapped past the terminal: the return is the first reward
+    torch.testing.assert_close(imagined["lambda_target"][:, 0], imagined["reward"][:, 0], atol=1e-6, rtol=0)
+
+
+def test_value_target_is_copied_every_period():
+    wm, _, _, value_loss = _agent()
+    value_loss = DreamerRAPSValueLoss(value_loss.value_network, target_update_period=100)
+    with torch.no_grad():
+        for p in value_loss.value_network.parameters():
+            p.add_(1.0)
+    online = next(iter(value_loss.value_network.parameters()))
+    target = next(iter(value_loss.target_value_network.parameters()))
+    copies = [value_loss.step() for _ in range(100)]
+    assert copies.count(True) == 1 and copies[-1]
+    torch.testing.assert_close(online, target)
+    assert not target.requires_grad
+    assert len(list(value_loss.parameters())) == len(list(value_loss.value_network.parameters()))
+
+
+# ---------------------------------------------------------------------- shapes
+@pytest.mark.parametrize("horizon", [5, 15])
+def test_shapes_for_primitive_horizons(horizon):
+    torch.manual_seed(0)
+    wm, _, actor_loss, value_loss = _agent(horizon=horizon)
+    batch = _episodes(2, horizon)
+    out = _model_loss(wm, raps_discount(horizon))(batch)
+    assert all(out[k].shape == () for k in out.keys() if k.startswith("loss_"))
+    assert batch["state"].shape == (2, horizon, 4) and batch["next", "belief"].shape == (2, horizon, 8)
+    losses, imagined = actor_loss(batch)
+    assert imagined.batch_size == (2 * horizon, horizon)
+    assert imagined["action"].shape == (2 * horizon, horizon, K + A)
+    assert imagined["lambda_target"].shape == (2 * horizon, horizon, 1)
+    assert value_loss(imagined)["loss_value"].shape == ()
+
+
+def test_model_loss_rejects_bad_input():
+    wm = DreamerRAPSWorldModel(action_dim=K + A, **TINY)
+    loss = _model_loss(wm, 0.8)
+    with pytest.raises(ValueError, match=r"\[batch, time\]"):
+        loss(_episodes(2, 5)[:, 0])
+    with pytest.raises(ValueError, match="features"):
+        loss(_episodes(2, 5, action_dim=K + A + 1))
+    with pytest.raises(ValueError, match="gradient"):
+        _agent(gradient="pathwise")
+
+
+def test_world_model_loss_goes_down():
+    torch.manual_seed(0)
+    wm = DreamerRAPSWorldModel(action_dim=K + A, **TINY)
+    loss = _model_loss(wm, 0.8)
+    batch = _episodes(4, 5)
+    for key in ("pixels", ("next", "pixels")):  # learnable frames: a left-right gradient
+        batch[key] = torch.linspace(0, 255, 64).to(torch.uint8).expand_as(batch[key]).clone()
+    optim = torch.optim.Adam(wm.parameters(), lr=3e-3)
+    totals = []
+    for _ in range(30):
+        out = loss(batch)
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        optim.zero_grad()
+        total.backward()
+        optim.step()
+        totals.append(total.item())
+    assert totals[-1] < 0.5 * totals[0]
+
+
+# ---------------------------------------------------------------------- end to end
+def test_tiny_dreamer_learns_a_one_step_task():
+    """One-step episodes from a fixed frame; only primitive 2 pays. The world model learns reward
+    and termination from random data; the REINFORCE actor, trained only in imagination, then
+    picks primitive 2 from the filtered latent."""
+    torch.manual_seed(0)
+    n = 256
+    wm, actor, actor_loss, value_loss = _agent(horizon=1, deter=32, rssm_hidden=32, hidden=32)
+    frames = torch.linspace(0, 255, 64).to(torch.uint8).expand(n, 1, 3, 64, 64).clone()
+    actions = explore_hybrid(torch.zeros(n, 1, K + A), K, random_prob=1.0, noise=0.5)
+    reward = (actions[..., :K].argmax(-1, keepdim=True) == 2).float()
+    data = TensorDict(
+        {"pixels": frames, "action": actions, ("next", "pixels"): frames,
+         ("next", "reward"): reward, ("next", "done"): torch.ones(n, 1, 1, dtype=torch.bool)},
+        [n, 1],
+    )
+    model_loss = _model_loss(wm, raps_discount(5))
+    wm_optim = torch.optim.Adam(wm.parameters(), lr=3e-3)
+    ac_optim = torch.optim.Adam([*actor.parameters(), *value_loss.parameters()], lr=1e-3)
+    for step in range(STEPS):
+        batch = data[torch.randint(0, n, (32,))]
+        out = model_loss(batch)
+        wm_optim.zero_grad()
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        wm_optim.step()
+        if step >= STEPS // 3:
+            losses, imagined = actor_loss(batch)
+            total = losses["loss_actor"] + value_loss(imagined)["loss_value"]
+            ac_optim.zero_grad()
+            total.backward()
+            ac_optim.step()
+            value_loss.step()
+    assert out["reward_mse"] < 0.05  # reward learned from the action alone
+    with torch.no_grad():
+        probe = data[:16].clone()
+        model_loss(probe)
+        probs = actor.get_dist(probe[:, 0].select("state", "belief")).probs
+    assert (probs[:, 2] > 0.9).all(), probs

@@ -1,0 +1,50 @@
+"""Dreamer-RAPS losses: world model (RSSM + decoder + reward + continuation), REINFORCE actor, value.
+
+Pure loss math lives in :mod:`torchrl_raps.objectives.functional`; TorchRL ``LossModule`` s in
+:mod:`~torchrl_raps.objectives.world_model` and :mod:`~torchrl_raps.objectives.behaviour`.
+"""
+from __future__ import annotations
+
+from torchrl_raps.objectives.behaviour import (
+    DreamerRAPSActorLoss,
+    DreamerRAPSValueLoss,
+    explore_hybrid,
+    imagine,
+    make_latent_actor,
+    make_latent_value,
+)
+from torchrl_raps.objectives.functional import (
+    continuation_weights,
+    kl_balance_loss,
+    lambda_return,
+    raps_discount,
+    reinforce_actor_loss,
+    weighted_value_loss,
+)
+from torchrl_raps.objectives.world_model import (
+    DreamerRAPSModelLoss,
+    DreamerRAPSWorldModel,
+    LayerNormGRUCell,
+    PixelDecoder,
+    RSSM,
+)
+
+__all__ = [
+    "DreamerRAPSActorLoss",
+    "DreamerRAPSModelLoss",
+    "DreamerRAPSValueLoss",
+    "DreamerRAPSWorldModel",
+    "LayerNormGRUCell",
+    "PixelDecoder",
+    "RSSM",
+    "continuation_weights",
+    "explore_hybrid",
+    "imagine",
+    "kl_balance_loss",
+    "lambda_return",
+    "make_latent_actor",
+    "make_latent_value",
+    "raps_discount",
+    "reinforce_actor_loss",
+    "weighted_value_loss",
+]

@@ -1,0 +1,379 @@
+"""Dreamer-RAPS world model (RSSM with a layer-normed GRU, pixel decoder, reward and continuation
+heads) and its loss, :class:`DreamerRAPSModelLoss`.
+
+TorchRL's :class:`~torchrl.modules.models.model_based.RSSMPrior` uses a plain ``GRUCell`` (no
+layer norm), so the RSSM here is a compact one at RAPS' sizes (``rlkit/.../world_models.py``):
+Gaussian stochastic state 50, deterministic state 200, RSSM hidden 200, heads 400 wide, embedding
+1024. The encoder is TorchRL's :class:`~torchrl.modules.models.model_based.ObsEncoder`; the decoder
+is the same network as TorchRL's :class:`~torchrl.modules.models.model_based.ObsDecoder` with its
+first transposed convolution (1x1 -> 5x5) written as a ``Linear``, which is ~1.7x faster on CPU.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+from torchrl.modules import MLP
+from torchrl.modules.models.model_based import ObsEncoder
+from torchrl.objectives import LossModule
+
+from torchrl_raps.objectives.functional import kl_balance_loss
+
+__all__ = ["DreamerRAPSModelLoss", "DreamerRAPSWorldModel", "LayerNormGRUCell", "PixelDecoder", "RSSM"]
+
+IMAGE_SHAPE = (3, 64, 64)
+
+
+def _std(raw: Tensor, min_std: float = 0.1) -> Tensor:
+    # RAPS' "sigmoid2": 2 * sigmoid(x / 2) + min_std, in (min_std, 2 + min_std).
+    return 2.0 * torch.sigmoid(raw / 2.0) + min_std
+
+
+class LayerNormGRUCell(nn.Module):
+    """DreamerV2's GRU cell: one linear map of ``[x, h]``, layer norm, update-gate bias -1.
+
+    Args:
+        input_size: size of ``x``.
+        hidden_size: size of ``h``.
+    """
+
+    def __init__(self, input_size: int, hidden_size: int) -> None:
+        super().__init__()
+        self.hidden_size = hidden_size
+        self.linear = nn.Linear(input_size + hidden_size, 3 * hidden_size)
+        self.norm = nn.LayerNorm(3 * hidden_size)
+
+    def forward(self, x: Tensor, h: Tensor) -> Tensor:
+        parts = self.norm(self.linear(torch.cat([x, h], -1)))
+        reset, cand, update = parts.split(self.hidden_size, -1)
+        cand = torch.tanh(torch.sigmoid(reset) * cand)
+        update = torch.sigmoid(update - 1.0)
+        return update * cand + (1.0 - update) * h
+
+
+class RSSM(nn.Module):
+    """Recurrent state-space model with Gaussian stochastic state (DreamerV2 layout, RAPS sizes).
+
+    ``belief`` is the deterministic GRU state ``h``, ``state`` the stochastic ``z`` (TorchRL's
+    names). The prior is ``p(z_t | h_t)`` with ``h_t = GRU(h_{t-1}, [z_{t-1}, a_{t-1}])``, the
+    posterior ``q(z_t | h_t, e_t)`` with ``e_t`` the image embedding. Standard deviations are
+    ``2 sigmoid(x/2) + 0.1``.
+
+    Args:
+        action_dim: size of the flat action.
+        embedding_dim: size of the observation embedding.
+        stoch: stochastic state size.
+        deter: deterministic state size.
+        hidden: width of the RSSM's MLPs.
+    """
+
+    def __init__(
+        self, action_dim: int, embedding_dim: int, *, stoch: int = 50, deter: int = 200, hidden: int = 200
+    ) -> None:
+        super().__init__()
+        self.stoch, self.deter = stoch, deter
+        # Linear([z, a]) and Linear([h, e]) split by input so the action / embedding parts run
+        # once for the whole sequence (same function as one Linear over the concatenation).
+        self.img_in_state = nn.Linear(stoch, hidden)
+        self.img_in_action = nn.Linear(action_dim, hidden, bias=False)
+        self.gru = LayerNormGRUCell(hidden, deter)
+        self.prior_head = nn.Sequential(nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch))
+        self.post_in_belief = nn.Linear(deter, hidden, bias=False)
+        self.post_in_embed = nn.Linear(embedding_dim, hidden)
+        self.post_out = nn.Linear(hidden, 2 * stoch)
+
+    def initial(self, batch: int, *, device=None, dtype=None) -> tuple[Tensor, Tensor]:
+        """Zero ``(state, belief)`` for ``batch`` sequences."""
+        z = torch.zeros(batch, self.stoch, device=device, dtype=dtype)
+        return z, torch.zeros(batch, self.deter, device=device, dtype=dtype)
+
+    def prior(self, belief: Tensor) -> tuple[Tensor, Tensor]:
+        """``(mean, std)`` of ``p(z | h)``."""
+        mean, raw = self.prior_head(belief).chunk(2, -1)
+        return mean, _std(raw)
+
+    def img_step(self, state: Tensor, belief: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        """One imagined step: ``(z, h, a) -> (z' ~ p(. | h'), h')``."""
+        x = F.elu(self.img_in_state(state) + self.img_in_action(action.to(state.dtype)))
+        belief = self.gru(x, belief)
+        mean, std = self.prior(belief)
+        return mean + std * torch.randn_like(std), belief
+
+    def observe(self, embedding: Tensor, action: Tensor) -> dict[str, Tensor]:
+        """Filters ``[B, T]`` embeddings; ``action[:, t]`` is the action that led to frame ``t``.
+
+        Starts from the zero state. Returns ``[B, T, .]`` tensors: ``state`` (posterior sample),
+        ``belief``, ``post_mean``, ``post_std``, ``prior_mean``, ``prior_std``.
+        """
+        batch, steps = embedding.shape[:2]
+        state, belief = self.initial(batch, device=embedding.device, dtype=embedding.dtype)
+        embed_in = self.post_in_embed(embedding)
+        action_in = self.img_in_action(action.to(embedding.dtype))
+        beliefs, states, means, stds = [], [], [], []
+        for t in range(steps):
+            belief = self.gru(F.elu(self.img_in_state(state) + action_in[:, t]), belief)
+            mean, raw = self.post_out(F.elu(self.post_in_belief(belief) + embed_in[:, t])).chunk(2, -1)
+            std = _std(raw)
+            state = mean + std * torch.randn_like(std)
+            beliefs.append(belief), states.append(state), means.append(mean), stds.append(std)
+        belief_seq = torch.stack(beliefs, 1)
+        prior_mean, prior_std = self.prior(belief_seq)  # off the recurrent path: batched
+        return {
+            "state": torch.stack(states, 1),
+            "belief": belief_seq,
+            "post_mean": torch.stack(means, 1),
+            "post_std": torch.stack(stds, 1),
+            "prior_mean": prior_mean,
+            "prior_std": prior_std,
+        }
+
+
+class PixelDecoder(nn.Module):
+    """64x64 RGB decoder: TorchRL's ``ObsDecoder`` network (Dreamer's), first layer as a ``Linear``.
+
+    ``Linear(feature -> 32 depth) -> ReLU -> ConvT(32 depth -> 4 depth, 5) -> ReLU ->
+    ConvT(-> 2 depth, 5) -> ReLU -> ConvT(-> depth, 6) -> ReLU -> ConvT(-> 3, 6)``, stride 2. The
+    first transposed convolution sees a 1x1 input, so it is a matrix product (``to_grid``) plus a
+    per-channel bias.
+
+    Args:
+        feature_dim: input size (``stoch + deter``).
+        depth: channel multiplier (32 in the paper).
+    """
+
+    def __init__(self, feature_dim: int, depth: int = 32) -> None:
+        super().__init__()
+        self.depth = depth
+        self.fc = nn.Linear(feature_dim, 32 * depth)
+        self.to_grid = nn.Linear(32 * depth, 4 * depth * 25, bias=False)
+        self.grid_bias = nn.Parameter(torch.zeros(4 * depth, 1, 1))
+        self.deconv = nn.Sequential(
+            nn.ReLU(),
+            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2),
+            nn.ReLU(),
+            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2),
+            nn.ReLU(),
+            nn.ConvTranspose2d(depth, 3, 6, stride=2),
+        )
+
+    def forward(self, features: Tensor) -> Tensor:
+        batch = features.shape[:-1]
+        grid = self.to_grid(F.relu(self.fc(features.reshape(-1, features.shape[-1]))))
+        grid = grid.view(-1, 4 * self.depth, 5, 5) + self.grid_bias
+        return self.deconv(grid).view(*batch, *IMAGE_SHAPE)
+
+
+class DreamerRAPSWorldModel(nn.Module):
+    """Encoder + :class:`RSSM` + decoder + reward head + continuation head (RAPS' ``WorldModel``).
+
+    Features are ``[state, belief]``. The reward head is an MLP with 2 hidden layers, the
+    continuation head (Bernoulli logits) one with 3, both ``hidden`` wide with ELU.
+
+    Args:
+        action_dim: size of the flat action (``K + A`` for RAPS).
+        stoch, deter, rssm_hidden, hidden: sizes (paper: 50, 200, 200, 400).
+        depth: conv channel multiplier (32: embedding 1024).
+
+    Examples:
+        >>> wm = DreamerRAPSWorldModel(action_dim=29)
+        >>> wm.encode(torch.zeros(2, 3, 64, 64, dtype=torch.uint8)).shape
+        torch.Size([2, 1024])
+    """
+
+    def __init__(
+        self,
+        action_dim: int,
+        *,
+        stoch: int = 50,
+        deter: int = 200,
+        rssm_hidden: int = 200,
+        hidden: int = 400,
+        depth: int = 32,
+    ) -> None:
+        super().__init__()
+        self.action_dim = action_dim
+        self.embedding_dim = 32 * depth  # 64x64 -> 2x2 x 8 depth
+        self.encoder = ObsEncoder(channels=depth, num_layers=4, in_channels=3)
+        self.rssm = RSSM(action_dim, self.embedding_dim, stoch=stoch, deter=deter, hidden=rssm_hidden)
+        self.decoder = PixelDecoder(stoch + deter, depth)
+        self.reward_head = MLP(
+            in_features=stoch + deter, out_features=1, depth=2, num_cells=hidden, activation_class=nn.ELU
+        )
+        self.continuation_head = MLP(
+            in_features=stoch + deter, out_features=1, depth=3, num_cells=hidden, activation_class=nn.ELU
+        )
+
+    @staticmethod
+    def preprocess(pixels: Tensor) -> Tensor:
+        """uint8 ``[0, 255]`` or float ``[0, 1]`` pixels -> float in ``[-0.5, 0.5]``."""
+        if pixels.shape[-3:] != IMAGE_SHAPE:
+            raise ValueError(f"pixels must be [..., 3, 64, 64], got shape {tuple(pixels.shape)}")
+        if pixels.dtype == torch.uint8:
+            return pixels.float().div_(255.0).sub_(0.5)
+        if not pixels.is_floating_point():
+            raise TypeError(f"pixels must be uint8 or floating point, got {pixels.dtype}")
+        return pixels - 0.5
+
+    def encode(self, pixels: Tensor) -> Tensor:
+        """Embeds pixels ``[..., 3, 64, 64]`` -> ``[..., embedding_dim]``."""
+        return self.encoder(self.preprocess(pixels))
+
+    def reward(self, state: Tensor, belief: Tensor) -> Tensor:
+        return self.reward_head(state, belief)
+
+    def continuation(self, state: Tensor, belief: Tensor) -> Tensor:
+        """Predicted discount ``P(continue) * gamma`` (the probability of the Bernoulli head)."""
+        return torch.sigmoid(self.continuation_head(state, belief))
+
+
+class DreamerRAPSModelLoss(LossModule):
+    """World-model loss of Dreamer-RAPS on batches of whole primitive episodes.
+
+    The input is a ``[B, T]`` TensorDict of transitions (``T = H``, one row per episode, as sampled
+    by a slice sampler). The model filters the ``T + 1`` frames ``pixels[:, 0], next.pixels[:, :]``
+    from the zero state, feeding a zero action into the first frame (RAPS' episode layout). The
+    reward and continuation targets of the first frame are 0 and ``gamma``. Losses:
+
+    - ``loss_model_kl``: :func:`~torchrl_raps.objectives.functional.kl_balance_loss` (balance 0.8,
+      free nats 1);
+    - ``loss_model_reco``: ``sum_pixels 1/2 (x - x_hat)^2`` (unit Gaussian NLL), mean over frames;
+    - ``loss_model_reward``: ``reward_scale * 1/2 (r - r_hat)^2`` (RAPS reward loss scale 2);
+    - ``loss_model_continuation``: ``continuation_scale * BCE(logit, gamma * (1 - terminated))``
+      (scale 10).
+
+    As a side effect the posterior ``state``/``belief`` of frames ``0..T-1`` are written (detached)
+    into the input at the root and those of frames ``1..T`` under ``"next"``: the root ones are the
+    imagination starts (the terminal last frame is not one).
+
+    Args:
+        world_model: a :class:`DreamerRAPSWorldModel`.
+        gamma: the discount of the continuation target (RAPS: ``1 - 1/H``).
+        kl_balance: :math:`\\alpha` of the KL balancing.
+        free_nats: free nats of each KL term.
+        reward_scale: weight of the reward loss.
+        continuation_scale: weight of the continuation loss.
+        image_scale: weight of the reconstruction loss.
+
+    Examples:
+        >>> wm = DreamerRAPSWorldModel(action_dim=3, stoch=4, deter=8, rssm_hidden=8, hidden=8, depth=2)
+        >>> loss = DreamerRAPSModelLoss(wm, gamma=0.8)
+        >>> B, T = 2, 5
+        >>> td = TensorDict({
+        ...     "pixels": torch.zeros(B, T, 3, 64, 64, dtype=torch.uint8), "action": torch.zeros(B, T, 3),
+        ...     ("next", "pixels"): torch.zeros(B, T, 3, 64, 64, dtype=torch.uint8),
+        ...     ("next", "reward"): torch.zeros(B, T, 1), ("next", "terminated"): torch.zeros(B, T, 1, dtype=torch.bool),
+        ... }, [B, T])
+        >>> out = loss(td)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_model_continuation', 'loss_model_kl', 'loss_model_reco', 'loss_model_reward']
+        >>> td["state"].shape
+        torch.Size([2, 5, 4])
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable tensordict keys.
+
+        Attributes:
+            pixels: observation, read at the root (first frame) and under ``"next"``.
+            action: the flat action.
+            reward: reward, read under ``"next"``.
+            terminated: termination flag, read under ``"next"``.
+            state: written: posterior stochastic state.
+            belief: written: deterministic state.
+        """
+
+        pixels: NestedKey = "pixels"
+        action: NestedKey = "action"
+        reward: NestedKey = "reward"
+        terminated: NestedKey = "terminated"
+        state: NestedKey = "state"
+        belief: NestedKey = "belief"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        world_model: DreamerRAPSWorldModel,
+        *,
+        gamma: float,
+        kl_balance: float = 0.8,
+        free_nats: float = 1.0,
+        reward_scale: float = 2.0,
+        continuation_scale: float = 10.0,
+        image_scale: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        self.world_model = world_model
+        self.gamma = float(gamma)
+        self.kl_balance = float(kl_balance)
+        self.free_nats = float(free_nats)
+        self.reward_scale = float(reward_scale)
+        self.continuation_scale = float(continuation_scale)
+        self.image_scale = float(image_scale)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        keys = self.tensor_keys
+        if tensordict.batch_dims != 2:
+            raise ValueError(
+                f"expected a [batch, time] tensordict of episodes, got batch_size {tuple(tensordict.batch_size)}"
+            )
+        wm = self.world_model
+        pixels = tensordict.get(keys.pixels)
+        next_pixels = tensordict.get(("next", keys.pixels))
+        frames = torch.cat([pixels[:, :1], next_pixels], 1)  # [B, T+1, 3, 64, 64]
+        action = tensordict.get(keys.action)
+        if action.shape[-1] != wm.action_dim:
+            raise ValueError(f"action must have {wm.action_dim} features, got shape {tuple(action.shape)}")
+        action = torch.cat([torch.zeros_like(action[:, :1]), action], 1).float()
+        reward = tensordict.get(("next", keys.reward)).float()
+        reward = torch.cat([torch.zeros_like(reward[:, :1]), reward], 1)
+        terminated = tensordict.get(("next", keys.terminated)).float()
+        terminated = torch.cat([torch.zeros_like(terminated[:, :1]), terminated], 1)
+
+        target = wm.preprocess(frames)
+        seq = wm.rssm.observe(wm.encoder(target), action)
+        state, belief = seq["state"], seq["belief"]
+        kl_loss, kl = kl_balance_loss(
+            seq["post_mean"], seq["post_std"], seq["prior_mean"], seq["prior_std"],
+            balance=self.kl_balance, free_nats=self.free_nats,
+        )
+        features = torch.cat([state, belief], -1)
+        reco = wm.decoder(features)
+        reco_loss = 0.5 * (reco - target).pow(2).sum((-3, -2, -1)).mean()
+        reward_pred = wm.reward_head(features)
+        reward_loss = 0.5 * (reward_pred - reward).pow(2).mean()
+        continuation_logit = wm.continuation_head(features)
+        continuation_target = self.gamma * (1.0 - terminated)
+        continuation_loss = F.binary_cross_entropy_with_logits(continuation_logit, continuation_target)
+
+        with torch.no_grad():
+            tensordict.set(keys.state, state[:, :-1].detach())
+            tensordict.set(keys.belief, belief[:, :-1].detach())
+            tensordict.set(("next", keys.state), state[:, 1:].detach())
+            tensordict.set(("next", keys.belief), belief[:, 1:].detach())
+        return TensorDict(
+            {
+                "loss_model_kl": kl_loss,
+                "loss_model_reco": self.image_scale * reco_loss,
+                "loss_model_reward": self.reward_scale * reward_loss,
+                "loss_model_continuation": self.continuation_scale * continuation_loss,
+                "kl": kl,
+                "reco_mse": (reco - target).detach().pow(2).mean(),
+                "reward_mse": (reward_pred - reward).detach().pow(2).mean(),
+                "continuation_mean": torch.sigmoid(continuation_logit.detach()).mean(),
+                "prior_std": seq["prior_std"].detach().mean(),
+                "post_std": seq["post_std"].detach().mean(),
+            },
+            [],
+        )
