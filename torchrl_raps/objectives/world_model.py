@@ -103,6 +103,14 @@ class RSSM(nn.Module):
         mean, std = self.prior(belief)
         return mean + std * torch.randn_like(std), belief
 
+    def obs_step(self, state: Tensor, belief: Tensor, action: Tensor, embedding: Tensor) -> tuple[Tensor, Tensor]:
+        """One filtering step (acting): ``(z, h, a, e') -> (z' ~ q(. | h', e'), h')``."""
+        x = F.elu(self.img_in_state(state) + self.img_in_action(action.to(state.dtype)))
+        belief = self.gru(x, belief)
+        mean, raw = self.post_out(F.elu(self.post_in_belief(belief) + self.post_in_embed(embedding))).chunk(2, -1)
+        std = _std(raw)
+        return mean + std * torch.randn_like(std), belief
+
     def observe(self, embedding: Tensor, action: Tensor) -> dict[str, Tensor]:
         """Filters ``[B, T]`` embeddings; ``action[:, t]`` is the action that led to frame ``t``.
 

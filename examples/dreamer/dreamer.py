@@ -1,0 +1,260 @@
+"""Dreamer-RAPS (and the raw-action Dreamer baseline) from 64x64 pixels.
+
+World model: RSSM with a layer-normed GRU, pixel decoder, reward head and a continuation head
+trained on gamma * (1 - terminal), KL balancing 0.8, free nats 1 (``DreamerRAPSModelLoss``).
+RAPS actor: the hybrid distribution (categorical over K primitives + tanh-normal over their A
+arguments) trained by REINFORCE in imagination, horizon = primitive horizon, weighted by the
+cumulative predicted continuation (``DreamerRAPSActorLoss``); value regressed on lambda-returns
+with a target network copied every 100 updates (``DreamerRAPSValueLoss``). Raw actions: a
+tanh-normal actor trained by backprop through the dynamics (``--raw_gradient reinforce`` to
+compare). Batches are whole primitive episodes (RAPS) or sequences of ``batch_length`` (raw).
+
+    python examples/dreamer/dreamer.py --suite metaworld --task drawer-open --action_space raps
+    python examples/dreamer/dreamer.py --preset paper        # the paper's batch (GPU-sized)
+    python examples/dreamer/dreamer.py --preset debug        # seconds on the toy robot
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import time
+from collections import Counter
+from dataclasses import asdict
+
+import torch
+import tqdm
+from tensordict import TensorDict, TensorDictBase
+from torchrl._utils import logger as torchrl_logger
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SliceSampler
+from torchrl.envs import ExplorationType, StepCounter, set_exploration_type
+from torchrl.envs.utils import exploration_type
+
+from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.objectives import (
+    DreamerRAPSActorLoss,
+    DreamerRAPSModelLoss,
+    DreamerRAPSValueLoss,
+    DreamerRAPSWorldModel,
+    explore_hybrid,
+    make_latent_actor,
+    make_latent_value,
+)
+from torchrl_raps.training import RunLog, evaluate
+from torchrl_raps.training.config import check_common, parse_config
+
+try:  # run as a script (python examples/dreamer/dreamer.py) or imported as examples.dreamer.dreamer
+    from config import PRESETS, DreamerConfig
+except ImportError:  # pragma: no cover
+    from examples.dreamer.config import PRESETS, DreamerConfig
+
+#: What the replay buffer keeps of a transition (the rest of the env's output is not learned from).
+KEYS = ["pixels", "action", "episode", ("next", "pixels"), ("next", "reward"), ("next", "done"), ("next", "terminated")]
+
+
+def check_dreamer(cfg: DreamerConfig) -> None:
+    """Fail at start, with a clear message, on Dreamer's own values."""
+    for name in ("batch_length", "buffer_size", "collect_episodes", "eval_every", "target_update_period"):
+        if getattr(cfg, name) <= 0:
+            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
+    for name in ("batch_episodes", "horizon", "imagination_horizon"):
+        if getattr(cfg, name) is not None and getattr(cfg, name) <= 0:
+            raise ValueError(f"{name} must be positive or None, got {getattr(cfg, name)}")
+    if cfg.raw_gradient not in ("dynamics", "reinforce"):
+        raise ValueError(f"raw_gradient must be 'dynamics' or 'reinforce', got {cfg.raw_gradient!r}")
+    if not 0 <= cfg.explore_prob <= 1 or cfg.explore_noise < 0:
+        raise ValueError(f"need 0 <= explore_prob <= 1 and explore_noise >= 0, got {cfg.explore_prob}, {cfg.explore_noise}")
+    if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
+        raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
+
+
+def episode_horizon(env) -> int:
+    """Outer steps per episode: the ``StepCounter`` limit that ``make_env`` put on the stack."""
+    return next(int(t.max_steps) for t in env.transform if isinstance(t, StepCounter))
+
+
+class LatentPolicy:
+    """Acts from pixels: filters the RSSM posterior along the episode, then samples the actor.
+
+    The latent restarts (zero state, zero previous action, as in the model loss) whenever the
+    env's ``step_count`` is 0. Exploration noise is added only in ``RANDOM`` exploration mode
+    (collection); :func:`~torchrl_raps.training.evaluate` sets ``DETERMINISTIC`` (the mode).
+    """
+
+    def __init__(self, world_model, actor, num_primitives: int | None, cfg: DreamerConfig, explore: bool) -> None:
+        self.world_model, self.actor, self.num_primitives = world_model, actor, num_primitives
+        self.cfg, self.explore = cfg, explore
+        self.latent = None
+
+    @torch.no_grad()
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        wm = self.world_model
+        if self.latent is None or int(td["step_count"].reshape(-1)[0]) == 0:
+            self.latent = (*wm.rssm.initial(1), torch.zeros(1, wm.action_dim))
+        state, belief, previous = self.latent
+        embedding = wm.encode(td["pixels"].unsqueeze(0))
+        state, belief = wm.rssm.obs_step(state, belief, previous, embedding)
+        action = self.actor(TensorDict(state=state, belief=belief, batch_size=[1]))["action"]
+        if self.explore and exploration_type() == ExplorationType.RANDOM:
+            if self.num_primitives is not None:
+                action = explore_hybrid(action, self.num_primitives, random_prob=self.cfg.explore_prob, noise=self.cfg.explore_noise)
+            else:
+                action = (action + self.cfg.explore_noise * torch.randn_like(action)).clamp(-1, 1)
+        self.latent = (state, belief, action)
+        return td.set("action", action.squeeze(0))
+
+
+def main(argv: list[str] | None = None) -> dict:
+    cfg = parse_config(DreamerConfig, argv, PRESETS)
+    check_common(cfg)
+    check_dreamer(cfg)
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
+
+    # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + 64x64 render + step limit)
+    def build_env():
+        return make_env(cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=True, image_size=64,
+                        seed=cfg.seed, horizon=cfg.horizon)
+
+    train_env, eval_env = build_env(), build_env()
+    raps = cfg.action_space == "raps"
+    library = primitive_transform_of(train_env).library if raps else None
+    num_primitives = library.num_primitives if raps else None
+    horizon = episode_horizon(train_env)
+    gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / horizon if raps else 0.99)
+    imagination = cfg.imagination_horizon or (horizon if raps else 15)
+    # RAPS: one sequence = one whole episode, ~2500 / H of them; raw: sequences of batch_length.
+    seq_len = horizon if raps else min(cfg.batch_length, horizon)
+    batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
+    torchrl_logger.info(
+        f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, gamma {gamma:.3f}, "
+        f"imagination {imagination}, batch {batch_seqs} x {seq_len}"
+    )
+
+    # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value + target
+    action_dim = train_env.action_spec.shape[-1]
+    world_model = DreamerRAPSWorldModel(action_dim, stoch=cfg.stoch, deter=cfg.deter, rssm_hidden=cfg.rssm_hidden,
+                                        hidden=cfg.hidden, depth=cfg.conv_depth)
+    actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden, depth=cfg.actor_layers)
+    value_loss = DreamerRAPSValueLoss(make_latent_value(world_model, hidden=cfg.hidden, depth=cfg.value_layers),
+                                      target_update_period=cfg.target_update_period)
+    model_loss = DreamerRAPSModelLoss(world_model, gamma=gamma, kl_balance=cfg.kl_balance, free_nats=cfg.free_nats,
+                                      reward_scale=cfg.reward_scale, continuation_scale=cfg.continuation_scale)
+    # RAPS stores the time limit as terminal (the imagined episode ends where the real one does);
+    # raw Dreamer does not predict the discount (paper table) and ignores time limits.
+    model_loss.set_keys(terminated="done" if raps else "terminated")
+    actor_loss = DreamerRAPSActorLoss(
+        actor, world_model, value_loss.target_value_network, horizon=imagination, gamma=gamma, lmbda=cfg.lmbda,
+        entropy_coeff=cfg.entropy_coeff, gradient="reinforce" if raps else cfg.raw_gradient, predict_continuation=raps,
+    )
+    optim_model = torch.optim.Adam(world_model.parameters(), lr=cfg.lr_model, eps=cfg.adam_eps)
+    optim_actor = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps)
+    optim_value = torch.optim.Adam(value_loss.parameters(), lr=cfg.lr_value, eps=cfg.adam_eps)
+    policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=True)
+
+    replay = ReplayBuffer(
+        storage=LazyTensorStorage(cfg.buffer_size),
+        sampler=SliceSampler(slice_len=seq_len, traj_key="episode", strict_length=True),
+        batch_size=batch_seqs * seq_len,
+    )
+    state = {"world_model": world_model, "actor": actor, "value_loss": value_loss,
+             "optim_model": optim_model, "optim_actor": optim_actor, "optim_value": optim_value}
+    resumed = cfg.resume and run.resume(state, replay if cfg.save_buffer else None)
+    if resumed:
+        torch.manual_seed(cfg.seed + run.counters.updates)  # a resumed run does not replay the same noise
+
+    def random_action(td: TensorDictBase) -> TensorDictBase:
+        action = train_env.action_spec.rand()
+        if raps:  # a uniformly random primitive (signed one-hot) with uniform args
+            action = explore_hybrid(action, num_primitives, random_prob=1.0, noise=0.0)
+        return td.set("action", action)
+
+    def collect(actor_fn) -> TensorDictBase:
+        episode = train_env.rollout(horizon, actor_fn, break_when_any_done=True)
+        episode["episode"] = torch.full(episode.shape, run.counters.frames, dtype=torch.int64)
+        replay.extend(episode.select(*KEYS))
+        run.counters.frames += episode.numel()
+        run.counters.low_level_steps += int(episode["next", "low_level_steps"].sum()) if raps else episode.numel()
+        progress.update(episode.numel())
+        return episode
+
+    def update() -> dict[str, float]:
+        batch = replay.sample().reshape(batch_seqs, seq_len)
+        metrics = {}
+        # world model: filters the sequences and writes the posterior latents (imagination starts)
+        out = model_loss(batch)
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        optim_model.zero_grad()
+        total.backward()
+        metrics["losses/grad_norm_model"] = float(torch.nn.utils.clip_grad_norm_(world_model.parameters(), cfg.grad_clip))
+        optim_model.step()
+        metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
+        # actor: imagination from every posterior latent; no gradient reaches the world model
+        out, imagined = actor_loss(batch)
+        optim_actor.zero_grad()
+        out["loss_actor"].backward()
+        torch.nn.utils.clip_grad_norm_(actor.parameters(), cfg.grad_clip)
+        optim_actor.step()
+        metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
+        # value: lambda-returns of the same imagined trajectories; target copied every period
+        out = value_loss(imagined)
+        optim_value.zero_grad()
+        out["loss_value"].backward()
+        torch.nn.utils.clip_grad_norm_(value_loss.parameters(), cfg.grad_clip)
+        optim_value.step()
+        value_loss.step()
+        metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
+        run.counters.updates += 1
+        return metrics
+
+    # ---- loop: prefill with random actions, pretrain, then collect / update / evaluate / checkpoint
+    deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
+    progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"dreamer-{cfg.action_space}",
+                         disable=not cfg.progress)
+    if not resumed:
+        while run.counters.frames < min(cfg.prefill_frames, cfg.total_frames) or len(replay) < seq_len:
+            collect(random_action)
+        for _ in range(cfg.pretrain_updates):
+            update()
+    last_eval = run.counters.frames // cfg.eval_every if resumed else -1
+    result = None
+    while True:
+        with set_exploration_type(ExplorationType.RANDOM):
+            episodes = [collect(policy) for _ in range(cfg.collect_episodes)]
+        for _ in range(cfg.updates_per_iteration):
+            metrics = update()
+        batch = torch.cat(episodes)
+        metrics.update({
+            "train/reward": batch["next", "reward"].mean().item(),
+            "train/success_at_end": batch["next", "success"][batch["next", "done"]].float().mean().item(),
+            "train/return": batch["next", "reward"].sum().item() / len(episodes),
+        })
+        if library is not None:
+            counts = Counter(batch["next", "primitive"].reshape(-1).tolist())
+            metrics.update({f"train/primitive_usage/{name}": counts[i] / batch.numel() for i, name in enumerate(library.names)})
+        run.log(metrics)
+        run.log_counters()
+
+        out_of_time = deadline is not None and time.perf_counter() > deadline
+        finished = run.counters.frames >= cfg.total_frames or out_of_time
+        eval_index = run.counters.frames // cfg.eval_every
+        if eval_index != last_eval or finished:
+            last_eval = eval_index
+            eval_policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=False)
+            result = evaluate(eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video)
+            run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
+            run.log_video(result.frames)
+            progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
+            run.save(state, replay if cfg.save_buffer else None)
+        if finished:
+            break
+    progress.close()
+    summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
+    torchrl_logger.info(f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

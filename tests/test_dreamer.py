@@ -1,0 +1,111 @@
+"""The Dreamer recipe (examples/dreamer): short runs on the toy robot and Metaworld pixels, resume,
+bad config, command line."""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_raps.envs import make_env, primitive_transform_of
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from examples.dreamer import dreamer  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+def _evaluations(run_dir: Path) -> list[dict]:
+    with (run_dir / "evaluations.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _scalar(run_dir: Path, name: str) -> list[float]:
+    (path,) = (run_dir / "logs").glob(f"*/scalars/{name}.csv")
+    return [float(line.split(",")[1]) for line in path.read_text().splitlines() if line.strip()]
+
+
+def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
+    run_dir = tmp_path / "raps"
+    summary = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir), "--video", "true"])
+    # debug: prefill 10 frames (2 episodes of 5 primitives), 2 pretrain updates, then 2 iterations
+    # of one episode + 2 updates each
+    assert summary["frames"] == 20 and summary["updates"] == 2 + 2 * 2
+    assert summary["low_level_steps"] > 20  # every outer step ran a whole primitive
+    rows = _evaluations(run_dir)
+    assert [int(r["frames"]) for r in rows] == [15, 20]
+    losses = [v for name in ("loss_model_reco", "loss_model_kl", "loss_actor", "loss_value")
+              for v in _scalar(run_dir, f"losses/{name}")]
+    assert losses and all(math.isfinite(v) for v in losses)
+    names = primitive_transform_of(make_env("toy", "reach")).library.names
+    usage = [_scalar(run_dir, f"train/primitive_usage/{name}")[-1] for name in names]
+    assert sum(usage) == pytest.approx(1.0)
+    assert list((run_dir / "videos").glob("*.gif")) and (run_dir / "checkpoint.pt").exists()
+
+
+def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):
+    run_dir = tmp_path / "raw"
+    summary = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir), "--action_space", "raw",
+                            "--horizon", "10", "--total_frames", "20"])
+    assert summary["frames"] == 20 and summary["low_level_steps"] == 20  # one sim step per outer step
+    assert summary["updates"] == 2 + 2
+    assert all(math.isfinite(v) for v in _scalar(run_dir, "losses/loss_actor"))
+
+
+def test_one_iteration_on_metaworld_pixels(tmp_path):
+    run_dir = tmp_path / "mw"
+    summary = dreamer.main([
+        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-close", "--total_frames", "10",
+        "--prefill_frames", "5", "--eval_every", "10", "--video", "true", "--run_dir", str(run_dir),
+    ])
+    assert summary["frames"] == 10 and summary["updates"] == 2 + 2
+    assert summary["low_level_steps"] > 10
+    assert list(run_dir.rglob("*.gif")), "the evaluation video was not written"
+    assert list((run_dir / "logs").glob("*/scalars/eval/primitive_usage/*.csv"))
+
+
+def test_resume_continues_from_the_saved_counters(tmp_path):
+    run_dir = tmp_path / "resume"
+    first = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir)])
+    second = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "30"])
+    assert second["frames"] == 30  # 20 restored + 2 new episodes, no new prefill
+    assert second["updates"] == first["updates"] + 2 * 2  # no new pretraining
+    assert second["low_level_steps"] > first["low_level_steps"] and second["wall_clock"] > first["wall_clock"]
+    rows = _evaluations(run_dir)
+    assert [int(r["frames"]) for r in rows] == [15, 20, 30]  # every 10 frames, and at the end
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert {int(s["step"]) for s in state["optim_model"]["state"].values()} == {second["updates"]}
+    assert int(state["value_loss"]["updates"]) == second["updates"]  # the target-copy clock continues
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--suite", "atari"], "unknown suite"),
+        (["--batch_episodes", "0"], "batch_episodes must be positive"),
+        (["--raw_gradient", "pathwise"], "raw_gradient"),
+        (["--explore_prob", "2"], "explore_prob"),
+    ],
+)
+def test_bad_config_fails_at_start(tmp_path, flags, message):
+    with pytest.raises(ValueError, match=message):
+        dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
+    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+
+
+def test_the_script_runs_from_the_command_line(tmp_path):
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    result = subprocess.run(
+        [sys.executable, "examples/dreamer/dreamer.py", "--preset", "debug", "--total_frames", "10",
+         "--prefill_frames", "5", "--run_dir", str(tmp_path / "cli")],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (tmp_path / "cli" / "evaluations.csv").exists()
