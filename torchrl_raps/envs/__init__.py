@@ -4,7 +4,7 @@ Suite adapters are imported lazily by :func:`make_env` (each pulls in a heavy si
 """
 from __future__ import annotations
 
-from torchrl_raps.envs.make import SUITES, make_env, primitive_transform_of, suite_tasks
+from torchrl_raps.envs.make import SUITES, episode_horizon, make_env, primitive_transform_of, suite_tasks
 from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.envs.toy import TOY_TASKS, ToyRobotEnv
 
@@ -14,6 +14,7 @@ __all__ = [
     "TOY_TASKS",
     "ToyRobotEnv",
     "make_env",
+    "episode_horizon",
     "primitive_transform_of",
     "suite_tasks",
 ]

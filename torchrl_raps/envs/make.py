@@ -157,3 +157,16 @@ def primitive_transform_of(env: EnvBase) -> PrimitiveTransform:
         if isinstance(candidate, PrimitiveTransform):
             return candidate
     raise ValueError(f"{type(env).__name__} has no PrimitiveTransform (is it a raw-action env?)")
+
+
+def episode_horizon(env: EnvBase) -> int:
+    """Outer steps per episode of an env built by :func:`make_env` (its ``StepCounter`` limit).
+
+    The RAPS discount is ``1 - 1 / episode_horizon(env)`` (5 primitive calls: 0.8).
+    """
+    transform = getattr(env, "transform", None)
+    candidates = list(transform) if isinstance(transform, Compose) else [transform]
+    for candidate in candidates:
+        if isinstance(candidate, StepCounter) and candidate.max_steps is not None:
+            return int(candidate.max_steps)
+    raise ValueError(f"{type(env).__name__} has no StepCounter with max_steps (was it built by make_env?)")

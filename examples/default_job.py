@@ -1,0 +1,80 @@
+"""The default job: SAC with RAPS against SAC with raw actions on Metaworld drawer-open-v3, from state.
+
+Both runs get the same wall-clock budget and run side by side, one process (one torch thread) each,
+so on a 2-core machine each has a core. At the end it prints both evaluation success rates (the
+deterministic policy) and writes the success-vs-wall-clock / vs-updates plot.
+
+    python examples/default_job.py                       # 15 minutes
+    python examples/default_job.py --budget_minutes 5 --seeds 0 1
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse
+import csv
+import multiprocessing as mp
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from plot import plot_groups  # noqa: E402
+from sac import sac  # noqa: E402
+
+
+def train(argv: list[str]) -> dict:
+    return sac.main(argv)
+
+
+def best_and_final(run_dir: Path) -> tuple[float, float]:
+    with (run_dir / "evaluations.csv").open() as f:
+        rates = [float(row["success_rate"]) for row in csv.DictReader(f)]
+    return (max(rates), rates[-1]) if rates else (0.0, 0.0)
+
+
+def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--suite", default="metaworld")
+    parser.add_argument("--task", default="drawer-open")
+    parser.add_argument("--budget_minutes", type=float, default=15.0, help="wall-clock per run")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--run_dir", default="runs/default")
+    parser.add_argument("--workers", type=int, default=2, help="runs trained at the same time")
+    args, recipe_flags = parser.parse_known_args(argv)
+    if args.budget_minutes <= 0:
+        parser.error(f"--budget_minutes must be positive, got {args.budget_minutes}")
+
+    root = Path(args.run_dir)
+    jobs, groups = [], {"raps": [], "raw": []}
+    for seed in args.seeds:
+        for position, action_space in enumerate(("raps", "raw")):
+            run_dir = root / f"sac-{action_space}-s{seed}"
+            groups[action_space].append(str(run_dir))
+            jobs.append([
+                "--preset", f"{action_space}", "--suite", args.suite, "--task", args.task,
+                "--action_space", action_space, "--seed", str(seed), "--budget_minutes", str(args.budget_minutes),
+                "--total_frames", "100000000", "--run_dir", str(run_dir), "--progress_position", str(position),
+                *recipe_flags,
+            ])
+    # spawn: each run gets a fresh interpreter (MuJoCo/EGL state and torch threads are per process)
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        summaries = pool.map(train, jobs)
+
+    print(f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run")
+    print(f"{'action space':<13}{'seed':>5}{'final eval':>11}{'best eval':>10}{'updates':>9}{'frames':>9}{'low-level':>11}")
+    results: dict[str, list[dict]] = {"raps": [], "raw": []}
+    for job, summary in zip(jobs, summaries):
+        action_space, seed = job[job.index("--action_space") + 1], job[job.index("--seed") + 1]
+        best, final = best_and_final(Path(job[job.index("--run_dir") + 1]))
+        results[action_space].append(summary)
+        print(f"{action_space:<13}{seed:>5}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
+              f"{summary['frames']:>9}{summary['low_level_steps']:>11}")
+    print("plot:", plot_groups(groups, root / "success.png"))
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""SAC on a RAPS (or raw-action) robot env with stock TorchRL: SACLoss, Collector, replay buffer.
+
+RAPS uses the flat layout (the paper's continuous relaxation): one tanh-Gaussian over the K primitive
+scores and the A arguments; the env's argmax picks the primitive.
+
+    python examples/sac/sac.py --suite metaworld --task drawer-open --action_space raps
+    python examples/sac/sac.py --preset debug            # a few seconds on the toy robot
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+import tqdm
+from torchrl._utils import logger as torchrl_logger
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from torchrl_raps.envs import episode_horizon, make_env
+from torchrl_raps.modules import make_sac_actor, make_qvalue
+from torchrl_raps.training import RunLog, evaluate
+from torchrl_raps.training.config import check_common, parse_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
+from sac_config import PRESETS, SACConfig  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> dict:
+    cfg = parse_config(SACConfig, argv, PRESETS)
+    check_common(cfg)
+    if cfg.batch_size <= 0 or cfg.frames_per_batch <= 0:
+        raise ValueError(f"batch_size and frames_per_batch must be positive, got {cfg.batch_size}, {cfg.frames_per_batch}")
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
+
+    # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit)
+    def env_maker(from_pixels: bool):
+        return lambda: make_env(
+            cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels, seed=cfg.seed,
+            tolerance=cfg.tolerance, stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
+        )
+
+    train_env = env_maker(cfg.from_pixels)()
+    eval_env = env_maker(cfg.from_pixels or cfg.video)()
+    raps = cfg.action_space == "raps"
+    # the paper: 1 - 1/H for RAPS, H the primitive calls per episode (5 -> 0.8); 0.99 for raw actions
+    gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / episode_horizon(train_env) if raps else 0.99)
+
+    # ---- agent: tanh-Gaussian actor over the (flat) action, twin Q networks
+    actor = make_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+    qvalue = make_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+    loss = SACLoss(actor, qvalue, num_qvalue_nets=2, target_entropy=-float(train_env.action_spec.shape[-1]), alpha_init=cfg.alpha_init)
+    loss.make_value_estimator(gamma=gamma)
+    target_update = SoftUpdate(loss, tau=cfg.tau)
+    optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
+
+    replay = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
+    resumed = cfg.resume and run.resume({"loss": loss, "optim": optim}, replay)
+    remaining = cfg.total_frames - run.counters.frames
+    collector = Collector(
+        train_env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=max(remaining, cfg.frames_per_batch),
+        init_random_frames=0 if resumed else cfg.init_random_frames,
+        auto_register_policy_transforms=False,  # a feed-forward policy: no InitTracker needed
+    )
+
+    # ---- loop: collect, store, update, evaluate, checkpoint
+    deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
+    progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"sac-{cfg.action_space}", disable=not cfg.progress, position=cfg.progress_position)
+    last_eval = -1
+    result = None
+    for batch in collector:
+        batch = batch.reshape(-1)
+        replay.extend(batch)
+        run.counters.frames += batch.numel()
+        run.counters.low_level_steps += int(batch["next", "low_level_steps"].sum()) if raps else batch.numel()
+        progress.update(batch.numel())
+        if run.counters.frames >= cfg.init_random_frames:
+            for _ in range(cfg.updates_per_batch):
+                losses = loss(replay.sample().clone())
+                total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+                optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.grad_clip)
+                optim.step()
+                target_update.step()
+                run.counters.updates += 1
+            run.log({f"losses/{k}": v.item() for k, v in losses.items() if v.numel() == 1})
+        run.log({"train/reward": batch["next", "reward"].mean().item(), "train/success_steps": batch["next", "success"].float().mean().item()})
+        collector.update_policy_weights_()
+        out_of_time = deadline is not None and time.perf_counter() > deadline
+        done = run.counters.frames >= cfg.total_frames or out_of_time
+        eval_index = run.counters.frames // cfg.eval_every
+        if eval_index != last_eval or done:
+            last_eval = eval_index
+            result = evaluate(eval_env, actor, episodes=cfg.eval_episodes, max_steps=10_000, record_frames=cfg.video)
+            run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
+            run.log_counters()
+            run.log_video(result.frames)
+            progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
+            run.save({"loss": loss, "optim": optim}, replay if cfg.save_buffer else None)
+        if done:
+            break
+    collector.shutdown()
+    progress.close()
+    summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
+    torchrl_logger.info(f"sac {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
