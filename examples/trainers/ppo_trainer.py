@@ -3,7 +3,7 @@
 The policy is the hybrid distribution of ``make_actor``: a categorical over the K primitives and a
 tanh-Gaussian over all A arguments, with its exact log-prob (flat layout), or the same as a
 tensordict ``CompositeDistribution`` (composite layout). Nothing of the trainer is changed: the
-RAPS-specific bits are configuration (see ``config.py``).
+RAPS-specific bits are configuration (see ``trainer_config.py``).
 
     python examples/trainers/ppo_trainer.py                                   # Metaworld, 2 worker processes
     python examples/trainers/ppo_trainer.py --collector ray --workers 2       # the same on Ray
@@ -30,9 +30,9 @@ from torchrl_raps.modules import make_actor, make_critic
 from torchrl_raps.training.config import parse_config
 
 try:  # run as a script, or imported as examples.trainers.ppo_trainer
-    from config import PPO_PRESETS, LossHistory, PPOTrainerConfig, check_config
+    from trainer_config import PPO_PRESETS, LossHistory, PPOTrainerConfig, check_config
 except ImportError:  # pragma: no cover
-    from examples.trainers.config import PPO_PRESETS, LossHistory, PPOTrainerConfig, check_config
+    from examples.trainers.trainer_config import PPO_PRESETS, LossHistory, PPOTrainerConfig, check_config
 
 
 def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = None) -> dict:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         total_frames=cfg.total_frames,
     )
 
-    # ---- the stock trainer, configured for RAPS (see config.py for why each RAPS-specific value)
+    # ---- the stock trainer, configured for RAPS (see trainer_config.py for why each RAPS-specific value)
     trainer = PPOTrainer(
         collector=collector,
         total_frames=cfg.total_frames,

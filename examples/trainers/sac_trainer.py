@@ -2,7 +2,7 @@
 
 The flat layout (the paper's continuous relaxation): one tanh-Gaussian over the K primitive scores
 and the A arguments; the env's argmax picks the primitive. Nothing of the trainer is changed: the
-RAPS-specific bits are configuration (see ``config.py``).
+RAPS-specific bits are configuration (see ``trainer_config.py``).
 
     python examples/trainers/sac_trainer.py                                   # Metaworld, 2 worker processes
     python examples/trainers/sac_trainer.py --collector ray --workers 2       # the same on Ray
@@ -29,9 +29,9 @@ from torchrl_raps.modules import make_qvalue, make_sac_actor
 from torchrl_raps.training.config import parse_config
 
 try:  # run as a script, or imported as examples.trainers.sac_trainer
-    from config import SAC_PRESETS, LossHistory, SACTrainerConfig, check_config
+    from trainer_config import SAC_PRESETS, LossHistory, SACTrainerConfig, check_config
 except ImportError:  # pragma: no cover
-    from examples.trainers.config import SAC_PRESETS, LossHistory, SACTrainerConfig, check_config
+    from examples.trainers.trainer_config import SAC_PRESETS, LossHistory, SACTrainerConfig, check_config
 
 
 def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = None) -> dict:
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         total_frames=cfg.total_frames, init_random_frames=cfg.init_random_frames,
     )
 
-    # ---- the stock trainer, configured for RAPS (see config.py for why each RAPS-specific value)
+    # ---- the stock trainer, configured for RAPS (see trainer_config.py for why each RAPS-specific value)
     trainer = SACTrainer(
         collector=collector,
         total_frames=cfg.total_frames,
