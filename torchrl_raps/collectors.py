@@ -32,6 +32,7 @@ __all__ = ["EnvSpec", "make_collector", "local_ray_init_config", "COLLECTOR_KIND
 
 COLLECTOR_KINDS = ("single", "sync", "async", "ray")
 CollectorKind = Literal["single", "sync", "async", "ray"]
+_NEVER = 2**62  # "no frame budget" for collectors that have no -1 convention
 
 
 @dataclass(frozen=True)
@@ -179,6 +180,8 @@ def make_collector(
     except ImportError as err:
         raise ImportError('kind="ray" needs Ray: pip install -e ".[distributed]"') from err
     common.setdefault("sync", True)
+    if total_frames < 0:  # RayCollector stops when collected >= total_frames, so -1 would yield nothing
+        common["total_frames"] = _NEVER
     return RayCollector(
         [env] * num_workers,
         policy,
