@@ -18,7 +18,7 @@ command -v "$PYTHON" >/dev/null || PYTHON=python3
 # shellcheck disable=SC1091
 . .venv/bin/activate
 python -m pip install -q --upgrade pip
-python -m pip install -q -e ".[test]"
+python -m pip install -q -e ".[test,distributed]"  # distributed: Ray, for the RayCollector tests
 
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 export PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-$MUJOCO_GL}
