@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
@@ -21,12 +22,30 @@ def ensure_mujoco_gl() -> str:
         backend = "egl"
         os.environ["MUJOCO_GL"] = backend
         os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+        _switch_loaded_mujoco_to(backend)
     elif backend.lower() not in _GL_BACKENDS:
         raise ValueError(
             f"MUJOCO_GL={backend!r} is not a MuJoCo GL backend; expected one of {_GL_BACKENDS} "
             "(headless machines: 'egl' with libegl1, or 'osmesa' with libosmesa6)."
         )
     return backend
+
+
+def _switch_loaded_mujoco_to(backend: str) -> None:
+    """Point an already imported MuJoCo at ``backend``.
+
+    ``mujoco`` picks its GL context class once, at import (``import torchrl.envs`` already imports
+    it): with ``MUJOCO_GL`` unset that is GLFW, which needs a display. ``mujoco.Renderer`` looks the
+    class up at construction, so replacing it here is enough.
+    """
+    gl_context = sys.modules.get("mujoco.gl_context")
+    if gl_context is None or getattr(gl_context, "_MUJOCO_GL", None) != "":
+        return  # not imported yet (it will read MUJOCO_GL), or the user chose a backend
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    else:
+        from mujoco.osmesa import GLContext
+    gl_context.GLContext = GLContext
 
 
 class MujocoFrameRenderer:

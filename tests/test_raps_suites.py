@@ -1,0 +1,239 @@
+"""The real suites through ``make_env``: specs (raw and RAPS, pixels on and off, ParallelEnv),
+scripted primitives by name that solve a task per suite, pixels on the RAPS path, bad input.
+
+The per-suite files (``test_env_metaworld.py``, ``test_env_robosuite.py``, ``test_env_kitchen.py``)
+already check the bare robot envs (raw actions, no pixels, alone and in a ``ParallelEnv``), the
+robot keys against the simulator, unknown task names at the class level and multitask rewards at
+the low level; this file covers what ``make_env`` adds on top.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+import sys
+import textwrap
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+from torchrl.envs import ParallelEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
+
+from torchrl_raps.envs import make_env, primitive_transform_of  # noqa: E402
+
+torch.set_num_threads(1)
+
+pytest.importorskip("metaworld")
+pytest.importorskip("robosuite")
+pytest.importorskip("gymnasium_robotics")
+
+SUITE_TASKS = [("metaworld", "drawer-close"), ("robosuite", "Lift"), ("robosuite", "Door"), ("kitchen", "microwave")]
+RAW_ACTION_DIM = {"metaworld": 4, "robosuite": 4, "kitchen": 7}
+MICROWAVE_QPOS = 22  # qpos index of the microwave door hinge
+MICROWAVE_SOLVED = -0.45  # the hinge angle below which the door is within 0.3 of its goal (-0.75)
+
+
+class Script:
+    """Steps a RAPS env one named primitive at a time (``library.encode``), keeping the outputs."""
+
+    def __init__(self, env, td):
+        self.env, self.td = env, td
+        self.library = primitive_transform_of(env).library
+        self.outputs = []
+
+    def __call__(self, name: str, *args: float):
+        self.td["action"] = self.library.encode(name, *(float(a) for a in args))
+        stepped = self.env.step(self.td)
+        self.outputs.append(stepped["next"])
+        self.td = step_mdp(stepped)
+        return stepped["next"]
+
+    @property
+    def ee(self) -> np.ndarray:
+        return self.td["robot", "ee_pos"].double().numpy()
+
+
+# ---------------------------------------------------------------------------- specs
+@pytest.mark.parametrize("suite, task", SUITE_TASKS)
+@pytest.mark.parametrize(
+    "action_space, from_pixels", [("raw", True), ("raps", False), ("raps", True)]
+)  # raw without pixels: the per-suite files check the bare robot envs
+def test_check_env_specs(suite, task, action_space, from_pixels):
+    env = make_env(suite, task, action_space=action_space, from_pixels=from_pixels, seed=0)
+    try:
+        check_env_specs(env, seed=0)
+        action = env.action_spec
+        if action_space == "raw":
+            assert action.shape == (RAW_ACTION_DIM[suite],)
+        else:
+            assert action.shape == (primitive_transform_of(env).library.flat_dim,)
+        td = env.reset()
+        assert ("pixels" in td.keys()) == from_pixels
+        if from_pixels:
+            assert td["pixels"].shape == (3, 64, 64) and td["pixels"].dtype == torch.uint8
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def start_method() -> str:
+    """Workers forked from one preloaded server start ~3x faster than spawned ones (which re-import
+    torch, torchrl and the simulator each); a plain fork of this process hangs once it rendered."""
+    import multiprocessing
+
+    multiprocessing.set_forkserver_preload(
+        ["torchrl_raps.envs", "torchrl_raps.envs.metaworld", "torchrl_raps.envs.robosuite",
+         "torchrl_raps.envs.kitchen", "metaworld", "robosuite", "gymnasium_robotics"]
+    )  # fmt: skip
+    return "forkserver"
+
+
+@pytest.mark.parametrize("suite, task", [("metaworld", "drawer-close"), ("robosuite", "Door"), ("kitchen", "microwave")])
+def test_raps_with_pixels_in_a_parallel_env(suite, task, start_method):
+    make = functools.partial(make_env, suite, task, from_pixels=True, seed=0)
+    env = ParallelEnv(2, make, mp_start_method=start_method)
+    try:
+        check_env_specs(env, seed=0)
+        td = env.rollout(2, break_when_any_done=False)
+        assert td["next", "pixels"].shape == (2, 2, 3, 64, 64)
+        assert (td["next", "pixels"].float().mean((-3, -2, -1)) > 20).all()  # no black frames
+        assert (td["next", "low_level_steps"] > 0).all()
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------------- scripted primitives
+def test_primitives_by_name_close_the_metaworld_drawer():
+    env = make_env("metaworld", "drawer-close", seed=0)
+    run = Script(env, env.reset())
+    handle = run.td["observation"][4:7].double().numpy()  # a scripted policy may read the object
+    out = run("go_to_pose", *(handle + [0.0, -0.05, 0.045] - run.ee))  # in front of the handle
+    assert not out["success"].item() and out["reward"].item() == 0.0
+    out = run("push", 0.25)  # push it in
+    assert out["success"].item() and out["reward"].item() == 1.0
+    assert out["robot", "ee_pos"][1].item() > handle[1] + 0.1
+    env.close()
+
+
+def test_primitives_by_name_lift_the_robosuite_cube():
+    env = make_env("robosuite", "Lift", seed=0)
+    run = Script(env, env.reset())
+    robot = env.base_env
+    cube = robot.object_pos  # read at reset only, as a scripted policy would
+    run("go_to_pose", *(cube + [0.0, 0.0, 0.06] - run.ee))
+    out = run("top_z_grasp", 0.06, 1.0)
+    assert not out["success"].item() and 0.1 < out["robot", "gripper"].item() < 0.9  # on the cube
+    out = run("lift", 0.2)
+    assert out["success"].item() and out["reward"].item() == 1.0
+    assert robot.object_pos[2] > cube[2] + 0.1
+    env.close()
+
+
+def test_primitives_by_name_open_the_kitchen_microwave():
+    """Grasp the handle bar deep between the pads, then one straight pull to where the handle is
+    with the door at -0.6 rad (a pull along -y alone, or a shallow grasp, lets the bar slip out)."""
+    env = make_env("kitchen", "microwave", seed=0)
+    run = Script(env, env.reset())
+    model, data = env.base_env.model, env.base_env.data
+    # object poses at reset, for the script only (the primitives never see them)
+    handle = data.site_xpos[model.site("microhandle_site").id].copy()
+    hinge = data.xpos[model.body("microdoorroot").id].copy()
+    grasp = handle + [0.0, -0.01, 0.0]  # the bar 1 cm from the palm side of the pads' middle
+    out = run("go_to_pose", *(grasp - [0.0, 0.12, 0.0] - run.ee))  # 12 cm in front of the bar
+    out = run("angled_forward_grasp", 0.0, 0.0, 0.12, 1.0)  # forward onto the bar, close
+    assert 0.2 < out["robot", "gripper"].item() < 0.8  # closed on the 4 cm bar
+    assert not out["success"].item()
+    angle = -0.6
+    c, s = np.cos(angle), np.sin(angle)
+    pulled = hinge + np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ (grasp - hinge)
+    out = run("go_to_pose", *(pulled - grasp))
+    assert data.qpos[MICROWAVE_QPOS] < MICROWAVE_SOLVED, data.qpos[MICROWAVE_QPOS]
+    assert out["success"].item() and out["reward"].item() == 1.0
+    assert not out["done"].item()  # within the paper's 5 primitive calls
+    env.close()
+
+
+def test_multitask_raps_reward_counts_each_subtask_once():
+    """Through the primitive transform (reward ``sum`` over a call's low-level steps), a subtask
+    achieved for a whole primitive is still worth 1, once (the low level is in test_env_kitchen)."""
+    env = make_env("kitchen", "multitask-1", seed=0)
+    for _ in range(2):  # the second episode: reset forgets what was completed
+        run = Script(env, env.reset())
+        data = env.base_env.data
+        data.qpos[MICROWAVE_QPOS] = -0.75  # the microwave's goal: one subtask done
+        rewards = [run("grasp", 1.0)["reward"].item(), run("lift", 0.05)["reward"].item()]
+        assert rewards == [1.0, 0.0]
+        assert not run.outputs[-1]["success"].item()  # three subtasks to go
+    assert env.transform[-1].max_steps == 15  # the paper's multitask horizon
+    env.close()
+
+
+# ---------------------------------------------------------------------------- pixels (RAPS path)
+MOVES = {
+    "metaworld": ("lift", 0.15),
+    "robosuite": ("drop", 0.15),
+    "kitchen": ("go_to_pose", 0.15, 0.0, 0.15),
+}
+
+
+@pytest.mark.parametrize("suite, task", SUITE_TASKS)
+def test_raps_pixels_are_rendered_once_per_primitive_and_follow_the_arm(suite, task):
+    env = make_env(suite, task, from_pixels=True, seed=0)
+    robot = env.base_env
+    try:
+        run = Script(env, env.reset())
+        first = run.td["pixels"].clone()
+        assert first.float().mean() > 20 and first.float().std() > 5  # not black, not flat
+        start, rendered = run.ee, robot.frames_rendered
+        out = run(*MOVES[suite])
+        assert out["low_level_steps"].item() > 1
+        assert robot.frames_rendered == rendered + 1  # one frame per outer step, none per low-level step
+        assert np.linalg.norm(run.ee - start) > 0.08
+        moved = out["pixels"]
+        assert (moved.int() - first.int()).abs().float().mean() > 1.0
+        # the frame is of the state the primitive ended in
+        final = torch.from_numpy(robot.render()).permute(2, 0, 1)
+        torch.testing.assert_close(moved, final)
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "suite, task, listed",
+    [
+        ("metaworld", "drawer-opn", r"valid tasks: \['assembly', .*'drawer-open'.*'window-close'\]"),
+        ("robosuite", "Stack", r"valid tasks: \['Lift', 'Door'\]"),
+        ("kitchen", "fridge", r"valid tasks: \['microwave', .*'multitask-2'\]"),
+    ],
+)
+def test_make_env_rejects_unknown_tasks_of_real_suites(suite, task, listed):
+    # unknown suites (and toy tasks) are in test_robot_env.py
+    with pytest.raises(ValueError, match=listed):
+        make_env(suite, task)
+
+
+def test_unset_mujoco_gl_gets_a_working_headless_default():
+    """``import torchrl`` imports MuJoCo, which picks its GL backend then (GLFW when ``MUJOCO_GL``
+    is unset: no display, a FatalError at the first render); the renderer must still work."""
+    script = textwrap.dedent(
+        """
+        import os, torch
+        torch.set_num_threads(1)
+        from torchrl_raps.envs import make_env
+        env = make_env("metaworld", "drawer-close", from_pixels=True, seed=0)
+        pixels = env.reset()["pixels"]
+        print("MUJOCO_GL", os.environ["MUJOCO_GL"], "mean", float(pixels.float().mean()))
+        """
+    )
+    environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=240, env=environ
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    line = [ln for ln in result.stdout.splitlines() if ln.startswith("MUJOCO_GL")][-1]
+    _, backend, _, mean = line.split()
+    assert backend == "egl" and float(mean) > 20, line
