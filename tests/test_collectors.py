@@ -7,7 +7,6 @@ process (bounded by the test timeout, never a hang).
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
 import tempfile
@@ -23,7 +22,12 @@ from torchrl.envs import Transform
 from torchrl_raps.collectors import EnvSpec, local_ray_init_config, make_collector
 from torchrl_raps.modules import TanhNormalHead, make_sac_actor
 
-HAS_RAY = importlib.util.find_spec("ray") is not None
+try:
+    import ray  # noqa: F401  (optional: pip install -e ".[distributed]")
+
+    HAS_RAY = True
+except ImportError:
+    HAS_RAY = False
 NO_RAY = 'ray is not installed (pip install -e ".[distributed]")'
 
 WORKERS = 2
@@ -80,6 +84,7 @@ class Run:
     batches_before: list[TensorDictBase] = field(default_factory=list)  # with the initial weights
     batches_after: list[TensorDictBase] = field(default_factory=list)  # after update_policy_weights_
     error: BaseException | None = None
+    shutdown_error: BaseException | None = None
     stderr: str = ""
     seconds: float = 0.0
 
@@ -93,24 +98,25 @@ def _collect(kind: str) -> Run:
     num_workers = 1 if kind == "single" else WORKERS
     start = time.perf_counter()
     with tempfile.NamedTemporaryFile("r", suffix=".log") as log, _stderr_to(log.name):
+        collector = make_collector(
+            ExplodingEnv(SPEC, EXPLODE_AFTER), actor, kind=kind, num_workers=num_workers, frames_per_batch=FRAMES
+        )
         try:
-            collector = make_collector(
-                ExplodingEnv(SPEC, EXPLODE_AFTER), actor, kind=kind, num_workers=num_workers, frames_per_batch=FRAMES
-            )
-            try:
-                for i, batch in enumerate(collector):
-                    (run.batches_before if i < 2 else run.batches_after).append(batch.clone())
-                    if i == 1:  # new weights: the head now outputs the same loc for every observation
-                        head = next(m for m in actor.modules() if isinstance(m, TanhNormalHead))
-                        with torch.no_grad():
-                            head.linear.weight.zero_()
-                            head.linear.bias.fill_(CONSTANT_LOC)
-                        collector.update_policy_weights_(TensorDict.from_module(actor))
-            finally:
-                collector.shutdown()
+            for i, batch in enumerate(collector):
+                (run.batches_before if i < 2 else run.batches_after).append(batch.clone())
+                if i == 1:  # new weights: the head now outputs the same loc for every observation
+                    head = next(m for m in actor.modules() if isinstance(m, TanhNormalHead))
+                    with torch.no_grad():
+                        head.linear.weight.zero_()
+                        head.linear.bias.fill_(CONSTANT_LOC)
+                    collector.update_policy_weights_(TensorDict.from_module(actor))
         except Exception as err:  # the point of the run: the workers' error must reach us
             run.error = err
         run.seconds = time.perf_counter() - start
+        try:
+            collector.shutdown()
+        except Exception as err:  # MultiAsyncCollector cannot close a worker that is still collecting
+            run.shutdown_error = err
         run.stderr = log.read()
     return run
 
@@ -185,8 +191,12 @@ def test_a_worker_error_surfaces_in_the_main_process(runs, kind):
     # the env's own message reaches this process: in the exception (Ray, single) or on our stderr
     # (worker processes print their traceback; the collector raises naming the failed worker)
     assert "worker env exploded" in f"{run.error}\n{run.stderr}"
-    if kind in ("sync", "async"):
+    if kind in ("sync", "async") and isinstance(run.error, RuntimeError):
         assert "worker" in str(run.error) and "failed" in str(run.error)
+    elif kind in ("sync", "async"):
+        # torchrl 0.14.1 race: on finding the dead worker it terminates the others and closes them
+        # after 0.1 s; a worker still exiting then makes close() raise this instead
+        assert isinstance(run.error, ValueError) and "still running" in str(run.error)
     assert run.seconds < 120
 
 
@@ -211,3 +221,9 @@ def test_bad_arguments_name_the_valid_values():
         make_collector(spec, kind="single", num_workers=2, frames_per_batch=4)
     with pytest.raises(ValueError, match="must be a multiple of num_workers=2"):
         make_collector(spec, kind="ray", num_workers=2, frames_per_batch=5)
+
+
+def test_ray_kind_without_ray_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` sees where Ray is not installed
+    with pytest.raises(ImportError, match=r'pip install -e "\.\[distributed\]"'):
+        make_collector(EnvSpec("toy", "reach"), kind="ray", num_workers=2, frames_per_batch=4)
