@@ -7,7 +7,6 @@ and on Metaworld; and that they run with worker-process and Ray collectors and f
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -26,7 +25,12 @@ sys.path.insert(0, str(TRAINERS))  # the recipes import their config as a siblin
 import ppo_trainer  # noqa: E402
 import sac_trainer  # noqa: E402
 
-HAS_RAY = importlib.util.find_spec("ray") is not None
+try:
+    import ray  # noqa: F401  (optional: pip install -e ".[distributed]")
+
+    HAS_RAY = True
+except ImportError:
+    HAS_RAY = False
 
 
 class _ConstantReward(Transform):
@@ -65,7 +69,7 @@ def test_sac_trainer_qvalue_loss_goes_down(suite, task):
     assert out["frames"] == 75
     assert len(out["losses"]) == 15  # one entry per collected batch of 5 primitive calls
     first, last = _first_last(out["losses"], "loss_qvalue")
-    assert last < 0.5 * first, f"loss_qvalue {first:.3f} -> {last:.3f}"
+    assert last < 0.25 * first, f"loss_qvalue {first:.3f} -> {last:.3f}"
 
 
 @pytest.mark.timeout(120)
@@ -77,7 +81,7 @@ def test_ppo_trainer_critic_loss_goes_down(suite, task):
     assert out["frames"] == 100
     assert len(out["losses"]) == 10
     first, last = _first_last(out["losses"], "loss_critic")
-    assert last < 0.5 * first, f"loss_critic {first:.3f} -> {last:.3f}"
+    assert last < 0.25 * first, f"loss_critic {first:.3f} -> {last:.3f}"
 
 
 @pytest.mark.timeout(150)

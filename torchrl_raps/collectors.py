@@ -16,6 +16,12 @@ Nothing here re-implements collection: the factory only picks the class and tran
 arguments (``num_workers``, ``frames_per_batch``, ...) to each class's own names. Every worker
 builds its env from the :class:`EnvSpec` (which also sets ``torch.set_num_threads(1)`` there: a
 RAPS step is a few hundred tiny numpy/MuJoCo calls, and intra-op threads only fight over cores).
+
+On a multi-machine Ray cluster the same call runs unchanged: start the cluster with ``ray start``
+(every node with this package installed and ``MUJOCO_GL`` exported), then either set
+``RAY_ADDRESS`` or pass ``ray_init_config={"address": "auto"}``; each of the ``num_workers`` actors
+(one CPU each) may land on any node, builds its env from the pickled :class:`EnvSpec` and gets
+the policy weights through TorchRL's Ray weight-sync scheme.
 """
 from __future__ import annotations
 
