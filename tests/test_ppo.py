@@ -32,7 +32,9 @@ def _scalar(run_dir: Path, name: str) -> list[float]:
 
 
 @pytest.mark.parametrize(
-    "flags", [["--action_space", "raps"], ["--layout", "composite"], ["--action_space", "raw"]], ids=["raps", "composite", "raw"]
+    "flags",
+    [["--action_space", "raps"], ["--layout", "composite"], ["--action_space", "raw"], ["--from_pixels", "true"]],
+    ids=["raps", "composite", "raw", "raps-pixels"],
 )
 def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
     run_dir = tmp_path / "run"
@@ -67,6 +69,14 @@ def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     assert list(run_dir.rglob("*.gif")), "the evaluation video was not written"
     usage = list((run_dir / "logs").glob("*/scalars/eval/primitive_usage/*.csv"))
     assert usage, "eval primitive usage was not logged"
+
+
+def test_two_workers_use_a_multi_sync_collector(tmp_path):
+    run_dir = tmp_path / "workers"
+    summary = ppo.main(["--preset", "debug", "--workers", "2", "--run_dir", str(run_dir)])
+    # each batch is (2 workers, 10 steps): still 40 frames and 2 epochs x 2 minibatches per batch
+    assert summary["frames"] == 40 and summary["updates"] == 8
+    assert summary["low_level_steps"] > 40
 
 
 def test_resume_continues_from_the_saved_counters(tmp_path):
