@@ -128,22 +128,35 @@ def explore_hybrid(action: Tensor, num_primitives: int, *, random_prob: float = 
 
 
 def imagine(
-    world_model: DreamerRAPSWorldModel, actor: ProbabilisticActor, state: Tensor, belief: Tensor, horizon: int
-) -> tuple[Tensor, Tensor, Tensor]:
+    world_model: DreamerRAPSWorldModel,
+    actor: ProbabilisticActor,
+    state: Tensor,
+    belief: Tensor,
+    horizon: int,
+    *,
+    through_dynamics: bool = False,
+) -> tuple[Tensor, Tensor, Tensor, TensorDict]:
     """Rolls the actor out in the RSSM prior for ``horizon`` steps from ``[N]`` start latents.
 
-    Returns ``(states [N, H+1, stoch], beliefs [N, H+1, deter], actions [N, H, action_dim])``;
-    step ``t`` takes ``actions[:, t]`` from latent ``t`` to ``t + 1``. Gradients flow wherever the
-    caller lets them (REINFORCE calls it under ``no_grad``).
+    Returns ``(states [N, H+1, stoch], beliefs [N, H+1, deter], actions [N, H, action_dim],
+    params)``; step ``t`` takes ``actions[:, t]`` from latent ``t`` to ``t + 1`` and ``params`` is
+    the ``[N, H]`` TensorDict of the actor's distribution parameters (``actor.module[-1].get_dist``
+    rebuilds the per-step distributions from it, differentiably in the actor's weights).
+    With ``through_dynamics=False`` (REINFORCE) the RSSM runs under ``no_grad`` and the actor sees
+    detached latents, so nothing differentiable connects the actor to the imagined states; with
+    ``True`` the reparameterised actions flow through the dynamics (the caller holds the world
+    model's weights out).
     """
-    states, beliefs, actions = [state], [belief], []
+    states, beliefs, actions, params = [state], [belief], [], []
     with set_exploration_type(ExplorationType.RANDOM):
         for _ in range(horizon):
             td = actor(TensorDict(state=state, belief=belief, batch_size=state.shape[:-1]))
             action = td.get("action")
-            state, belief = world_model.rssm.img_step(state, belief, action)
+            with torch.set_grad_enabled(through_dynamics and torch.is_grad_enabled()):
+                state, belief = world_model.rssm.img_step(state, belief, action if through_dynamics else action.detach())
+            params.append(td.exclude("state", "belief", "action"))
             states.append(state), beliefs.append(belief), actions.append(action)
-    return torch.stack(states, 1), torch.stack(beliefs, 1), torch.stack(actions, 1)
+    return torch.stack(states, 1), torch.stack(beliefs, 1), torch.stack(actions, 1), torch.stack(params, 1)
 
 
 class DreamerRAPSActorLoss(LossModule):
@@ -158,7 +171,7 @@ class DreamerRAPSActorLoss(LossModule):
 
     - ``gradient="reinforce"`` (RAPS):
       :math:`L = -\overline{w_t(\log\pi(a_t|s_t)\,\mathrm{sg}(G_t - V_{targ}(s_t)) + \eta\mathcal{H}_t)}`.
-      The rollout runs under ``no_grad`` and the actions are scored from detached latents, so no
+      The RSSM runs under ``no_grad`` and the actions are scored at detached latents, so no
       gradient reaches the actor through the dynamics (and none reaches the world model).
     - ``gradient="dynamics"`` (DreamerV2's default for continuous actions, our raw-action baseline):
       :math:`L = -\overline{w_t(G_t + \eta\mathcal{H}_t)}` with reparameterised actions; the world
@@ -251,12 +264,11 @@ class DreamerRAPSActorLoss(LossModule):
         start_state = tensordict.get(keys.state).detach().reshape(-1, wm.rssm.stoch)
         start_belief = tensordict.get(keys.belief).detach().reshape(-1, wm.rssm.deter)
 
+        reinforce = self.gradient == "reinforce"
         with hold_out_net(wm), hold_out_net(target_value):
-            if self.gradient == "reinforce":
-                with torch.no_grad():
-                    states, beliefs, actions = imagine(wm, self.actor, start_state, start_belief, self.horizon)
-            else:
-                states, beliefs, actions = imagine(wm, self.actor, start_state, start_belief, self.horizon)
+            states, beliefs, actions, params = imagine(
+                wm, self.actor, start_state, start_belief, self.horizon, through_dynamics=not reinforce
+            )
             reward = wm.reward(states[:, 1:], beliefs[:, 1:])
             if self.predict_continuation:
                 discount = wm.continuation(states[:, 1:], beliefs[:, 1:])
@@ -266,10 +278,11 @@ class DreamerRAPSActorLoss(LossModule):
         returns = lambda_return(reward, values[:, 1:], discount, self.lmbda)
         weight = continuation_weights(discount)
 
-        with set_exploration_type(ExplorationType.RANDOM):
-            dist = self.actor.get_dist(self._latent_td(states[:, :-1].detach(), beliefs[:, :-1].detach()))
+        # the per-step policies of the rollout itself (no second actor pass): under REINFORCE
+        # their inputs were detached latents, so their gradient is the score function only
+        dist = self.actor.module[-1].get_dist(params)
         entropy = dist.entropy().unsqueeze(-1)
-        if self.gradient == "reinforce":
+        if reinforce:
             log_prob = dist.log_prob(actions.detach()).unsqueeze(-1)
             advantage = returns - values[:, :-1]
             loss = reinforce_actor_loss(log_prob, advantage, weight, entropy, self.entropy_coeff)
