@@ -123,3 +123,44 @@ def test_the_script_runs_from_the_command_line(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "'frames': 20" in result.stderr + result.stdout
+
+
+def test_clip_ppo_loss_on_the_hybrid_distribution_learns_a_bandit():
+    """Stock ClipPPOLoss with HybridActionDistribution: the rewarded primitive and arg become likely."""
+    from tensordict import TensorDict
+    from torch import nn
+    from torchrl.modules import ValueOperator
+    from torchrl.objectives import ClipPPOLoss
+
+    from torchrl_raps.modules import HybridHead, make_hybrid_actor
+
+    torch.manual_seed(0)
+    k, a = 5, 3
+    actor = make_hybrid_actor(nn.Sequential(nn.Linear(4, 32), nn.ELU(), HybridHead(32, k, a)), ["observation"], num_primitives=k)
+    critic = ValueOperator(nn.Linear(4, 1), in_keys=["observation"])
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.0, normalize_advantage=True)
+    optim = torch.optim.Adam(loss.parameters(), lr=3e-3)
+    obs = TensorDict(observation=torch.ones(256, 4), batch_size=[256])
+
+    def probe():
+        with torch.no_grad():
+            dist = actor.get_dist(actor(obs[:1].clone()))
+        return dist.probs[0, 2].item(), dist.deterministic_sample[0, k].item()
+
+    p_before, arg_before = probe()
+    for _ in range(40):
+        with torch.no_grad():
+            batch = actor(obs.clone())
+        action = batch["action"]
+        # reward: primitive 2, with its first arg near 0.5
+        reward = (action[:, :k].argmax(-1) == 2).float() * (1 - (action[:, k] - 0.5).abs())
+        batch["advantage"] = (reward - reward.mean()).unsqueeze(-1)
+        batch["value_target"] = reward.unsqueeze(-1)
+        for _ in range(4):
+            out = loss(batch)
+            optim.zero_grad()
+            (out["loss_objective"] + out["loss_critic"]).backward()
+            optim.step()
+    p_after, arg_after = probe()
+    assert p_before < 0.35 and p_after > 0.9
+    assert abs(arg_after - 0.5) < abs(arg_before - 0.5) and abs(arg_after - 0.5) < 0.2
