@@ -48,6 +48,9 @@ def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
     usage = [_scalar(run_dir, f"train/primitive_usage/{name}")[-1] for name in names]
     assert sum(usage) == pytest.approx(1.0)
     assert list((run_dir / "videos").glob("*.gif")) and (run_dir / "checkpoint.pt").exists()
+    from examples import plot
+
+    assert list(plot.load_run(run_dir)["updates"]) == [int(r["updates"]) for r in rows]  # plot reads the run
 
 
 def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):

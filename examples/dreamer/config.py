@@ -13,6 +13,7 @@ class DreamerConfig:
     task: str = "drawer-open"
     action_space: str = "raps"
     seed: int = 0
+    device: str | None = None  # learner device; None: cuda when available, else cpu (envs stay on cpu)
     total_frames: int = 25_000  # outer steps (primitive calls for RAPS)
     budget_minutes: float | None = None  # wall-clock cap, checked after each iteration
     horizon: int | None = None  # outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)

@@ -85,15 +85,16 @@ class LatentPolicy:
     def __init__(self, world_model, actor, num_primitives: int | None, cfg: DreamerConfig, explore: bool) -> None:
         self.world_model, self.actor, self.num_primitives = world_model, actor, num_primitives
         self.cfg, self.explore = cfg, explore
+        self.device = next(world_model.parameters()).device
         self.latent = None
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         wm = self.world_model
         if self.latent is None or int(td["step_count"].reshape(-1)[0]) == 0:
-            self.latent = (*wm.rssm.initial(1), torch.zeros(1, wm.action_dim))
+            self.latent = (*wm.rssm.initial(1, device=self.device), torch.zeros(1, wm.action_dim, device=self.device))
         state, belief, previous = self.latent
-        embedding = wm.encode(td["pixels"].unsqueeze(0))
+        embedding = wm.encode(td["pixels"].unsqueeze(0).to(self.device))
         state, belief = wm.rssm.obs_step(state, belief, previous, embedding)
         action = self.actor(TensorDict(state=state, belief=belief, batch_size=[1]))["action"]
         if self.explore and exploration_type() == ExplorationType.RANDOM:
@@ -102,7 +103,7 @@ class LatentPolicy:
             else:
                 action = (action + self.cfg.explore_noise * torch.randn_like(action)).clamp(-1, 1)
         self.latent = (state, belief, action)
-        return td.set("action", action.squeeze(0))
+        return td.set("action", action.squeeze(0).to(td.device or "cpu"))
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -111,6 +112,7 @@ def main(argv: list[str] | None = None) -> dict:
     check_dreamer(cfg)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
+    device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + 64x64 render + step limit)
@@ -130,16 +132,16 @@ def main(argv: list[str] | None = None) -> dict:
     batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
     torchrl_logger.info(
         f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, gamma {gamma:.3f}, "
-        f"imagination {imagination}, batch {batch_seqs} x {seq_len}"
+        f"imagination {imagination}, batch {batch_seqs} x {seq_len}, learner on {device}"
     )
 
     # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value + target
     action_dim = train_env.action_spec.shape[-1]
     world_model = DreamerRAPSWorldModel(action_dim, stoch=cfg.stoch, deter=cfg.deter, rssm_hidden=cfg.rssm_hidden,
-                                        hidden=cfg.hidden, depth=cfg.conv_depth)
-    actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden, depth=cfg.actor_layers)
+                                        hidden=cfg.hidden, depth=cfg.conv_depth).to(device)
+    actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden, depth=cfg.actor_layers).to(device)
     value_loss = DreamerRAPSValueLoss(make_latent_value(world_model, hidden=cfg.hidden, depth=cfg.value_layers),
-                                      target_update_period=cfg.target_update_period)
+                                      target_update_period=cfg.target_update_period).to(device)
     model_loss = DreamerRAPSModelLoss(world_model, gamma=gamma, kl_balance=cfg.kl_balance, free_nats=cfg.free_nats,
                                       reward_scale=cfg.reward_scale, continuation_scale=cfg.continuation_scale)
     # RAPS stores the time limit as terminal (the imagined episode ends where the real one does);
@@ -181,7 +183,7 @@ def main(argv: list[str] | None = None) -> dict:
         return episode
 
     def update() -> dict[str, float]:
-        batch = replay.sample().reshape(batch_seqs, seq_len)
+        batch = replay.sample().reshape(batch_seqs, seq_len).to(device)
         metrics = {}
         # world model: filters the sequences and writes the posterior latents (imagination starts)
         out = model_loss(batch)
