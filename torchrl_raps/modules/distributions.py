@@ -76,9 +76,10 @@ class TanhNormalWithEntropy(TanhNormal):
     Everything else (sampling, ``log_prob``, ``deterministic_sample = tanh(loc)``) is TorchRL's.
 
     Args:
-        loc, scale, low, high, event_dims: as :class:`~torchrl.modules.TanhNormal`
-            (``tanh_loc`` is off: ``loc`` is the pre-tanh mean).
+        loc, scale, low, high, event_dims: as :class:`~torchrl.modules.TanhNormal`.
         entropy_points: Gauss-Hermite nodes of the entropy.
+        upscale, tanh_loc: as :class:`~torchrl.modules.TanhNormal` (``tanh_loc`` off by default:
+            ``loc`` is the pre-tanh mean; the entropy is computed from the root Normal either way).
 
     Examples:
         >>> dist = TanhNormalWithEntropy(torch.zeros(4, 3), torch.ones(4, 3))
@@ -95,8 +96,11 @@ class TanhNormalWithEntropy(TanhNormal):
         event_dims: int | None = None,
         *,
         entropy_points: int = 32,
+        upscale: torch.Tensor | Number = 5.0,
+        tanh_loc: bool = False,
     ) -> None:
-        super().__init__(loc, scale, low=low, high=high, event_dims=event_dims, tanh_loc=False)
+        # upscale / tanh_loc keep TanhNormal's keywords working (its get_mode rebuilds type(self)(...))
+        super().__init__(loc, scale, upscale=upscale, low=low, high=high, event_dims=event_dims, tanh_loc=tanh_loc)
         self.entropy_points = entropy_points
 
     def entropy(self) -> torch.Tensor:
