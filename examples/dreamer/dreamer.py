@@ -50,7 +50,8 @@ except ImportError:  # pragma: no cover
     from examples.dreamer.config import PRESETS, DreamerConfig
 
 #: What the replay buffer keeps of a transition (the rest of the env's output is not learned from).
-KEYS = ["pixels", "action", "episode", ("next", "pixels"), ("next", "reward"), ("next", "done"), ("next", "terminated")]
+KEYS = ["pixels", "action", "episode",
+        ("next", "pixels"), ("next", "reward"), ("next", "done"), ("next", "terminated")]
 
 
 def check_dreamer(cfg: DreamerConfig) -> None:
@@ -64,7 +65,9 @@ def check_dreamer(cfg: DreamerConfig) -> None:
     if cfg.raw_gradient not in ("dynamics", "reinforce"):
         raise ValueError(f"raw_gradient must be 'dynamics' or 'reinforce', got {cfg.raw_gradient!r}")
     if not 0 <= cfg.explore_prob <= 1 or cfg.explore_noise < 0:
-        raise ValueError(f"need 0 <= explore_prob <= 1 and explore_noise >= 0, got {cfg.explore_prob}, {cfg.explore_noise}")
+        raise ValueError(
+            f"need 0 <= explore_prob <= 1 and explore_noise >= 0, got {cfg.explore_prob}, {cfg.explore_noise}"
+        )
     if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
         raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
 
@@ -99,7 +102,8 @@ class LatentPolicy:
         action = self.actor(TensorDict(state=state, belief=belief, batch_size=[1]))["action"]
         if self.explore and exploration_type() == ExplorationType.RANDOM:
             if self.num_primitives is not None:
-                action = explore_hybrid(action, self.num_primitives, random_prob=self.cfg.explore_prob, noise=self.cfg.explore_noise)
+                action = explore_hybrid(action, self.num_primitives,
+                                        random_prob=self.cfg.explore_prob, noise=self.cfg.explore_noise)
             else:
                 action = (action + self.cfg.explore_noise * torch.randn_like(action)).clamp(-1, 1)
         self.latent = (state, belief, action)
@@ -139,7 +143,8 @@ def main(argv: list[str] | None = None) -> dict:
     action_dim = train_env.action_spec.shape[-1]
     world_model = DreamerRAPSWorldModel(action_dim, stoch=cfg.stoch, deter=cfg.deter, rssm_hidden=cfg.rssm_hidden,
                                         hidden=cfg.hidden, depth=cfg.conv_depth).to(device)
-    actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden, depth=cfg.actor_layers).to(device)
+    actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden,
+                              depth=cfg.actor_layers).to(device)
     value_loss = DreamerRAPSValueLoss(make_latent_value(world_model, hidden=cfg.hidden, depth=cfg.value_layers),
                                       target_update_period=cfg.target_update_period).to(device)
     model_loss = DreamerRAPSModelLoss(world_model, gamma=gamma, kl_balance=cfg.kl_balance, free_nats=cfg.free_nats,
@@ -149,7 +154,8 @@ def main(argv: list[str] | None = None) -> dict:
     model_loss.set_keys(terminated="done" if raps else "terminated")
     actor_loss = DreamerRAPSActorLoss(
         actor, world_model, value_loss.target_value_network, horizon=imagination, gamma=gamma, lmbda=cfg.lmbda,
-        entropy_coeff=cfg.entropy_coeff, gradient="reinforce" if raps else cfg.raw_gradient, predict_continuation=raps,
+        entropy_coeff=cfg.entropy_coeff, gradient="reinforce" if raps else cfg.raw_gradient,
+        predict_continuation=raps,
     )
     optim_model = torch.optim.Adam(world_model.parameters(), lr=cfg.lr_model, eps=cfg.adam_eps)
     optim_actor = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps)
@@ -190,7 +196,8 @@ def main(argv: list[str] | None = None) -> dict:
         total = sum(v for k, v in out.items() if k.startswith("loss_"))
         optim_model.zero_grad()
         total.backward()
-        metrics["losses/grad_norm_model"] = float(torch.nn.utils.clip_grad_norm_(world_model.parameters(), cfg.grad_clip))
+        grad_norm = torch.nn.utils.clip_grad_norm_(world_model.parameters(), cfg.grad_clip)
+        metrics["losses/grad_norm_model"] = float(grad_norm)
         optim_model.step()
         metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
         # actor: imagination from every posterior latent; no gradient reaches the world model
@@ -215,9 +222,11 @@ def main(argv: list[str] | None = None) -> dict:
     deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
     progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"dreamer-{cfg.action_space}",
                          disable=not cfg.progress)
-    if not resumed:
-        while run.counters.frames < min(cfg.prefill_frames, cfg.total_frames) or len(replay) < seq_len:
+    if not resumed or len(replay) < seq_len:  # (a resumed run without its buffer refills it)
+        prefill_until = run.counters.frames + min(cfg.prefill_frames, cfg.total_frames)
+        while run.counters.frames < prefill_until or len(replay) < seq_len:
             collect(random_action)
+    if not resumed:
         for _ in range(cfg.pretrain_updates):
             update()
     last_eval = run.counters.frames // cfg.eval_every if resumed else -1
@@ -235,7 +244,8 @@ def main(argv: list[str] | None = None) -> dict:
         })
         if library is not None:
             counts = Counter(batch["next", "primitive"].reshape(-1).tolist())
-            metrics.update({f"train/primitive_usage/{name}": counts[i] / batch.numel() for i, name in enumerate(library.names)})
+            metrics.update({f"train/primitive_usage/{name}": counts[i] / batch.numel()
+                            for i, name in enumerate(library.names)})
         run.log(metrics)
         run.log_counters()
 
@@ -245,7 +255,8 @@ def main(argv: list[str] | None = None) -> dict:
         if eval_index != last_eval or finished:
             last_eval = eval_index
             eval_policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=False)
-            result = evaluate(eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video)
+            result = evaluate(eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon,
+                              record_frames=cfg.video)
             run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
             run.log_video(result.frames)
             progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
