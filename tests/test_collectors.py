@@ -227,3 +227,11 @@ def test_ray_kind_without_ray_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` sees where Ray is not installed
     with pytest.raises(ImportError, match=r'pip install -e "\.\[distributed\]"'):
         make_collector(EnvSpec("toy", "reach"), kind="ray", num_workers=2, frames_per_batch=4)
+
+
+@pytest.mark.skipif(not HAS_RAY, reason=NO_RAY)
+def test_local_ray_cluster_listens_on_loopback_only(ray_cluster):
+    # conftest sets RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 before Ray is imported (see local_ray_init_config)
+    assert ray_cluster.get_runtime_context().gcs_address.startswith("127.0.0.1:")
+    assert {node["NodeManagerAddress"] for node in ray_cluster.nodes()} == {"127.0.0.1"}
+    assert ray_cluster.cluster_resources()["CPU"] == WORKERS

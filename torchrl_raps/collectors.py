@@ -89,7 +89,11 @@ class EnvSpec:
 
 
 def local_ray_init_config(num_cpus: int | None = None) -> dict[str, Any]:
-    """``ray.init`` arguments for this machine alone: loopback only, no dashboard.
+    """``ray.init`` arguments for this machine alone: a local cluster, no dashboard.
+
+    Ray turns ``127.0.0.1`` into the machine's outward address and listens on every interface
+    unless ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` is in the environment before Ray is first
+    imported (TorchRL imports it at start-up): then it binds loopback only (the tests do this).
 
     When ``RAY_ADDRESS`` is set (a cluster started with ``ray start``), the returned config is
     ``{"address": RAY_ADDRESS}`` instead: Ray refuses ``num_cpus`` when joining a cluster.
