@@ -1,5 +1,6 @@
 """Policy heads: the hybrid distribution (exact log-prob, straight-through one-hot, entropy, mode),
-the composite-layout actor, encoders, and the actor / critic factories on the toy robot and Metaworld."""
+the composite-layout actor, encoders, and the actor / critic factories on the toy robot and
+Metaworld."""
 from __future__ import annotations
 
 import math
@@ -55,9 +56,12 @@ def test_log_prob_equals_hand_computation():
     action = dist.sample()
     torch.testing.assert_close(dist.log_prob(action), _hand_log_prob(logits, loc, scale, action))
     # any flat action, e.g. a scripted one: only the argmax of the scores matters
-    scripted = torch.cat([torch.tensor([0.3, 0.9, -0.2, 0.1]), torch.linspace(-0.9, 0.9, A)]).double().expand(8, -1)
-    torch.testing.assert_close(dist.log_prob(scripted), _hand_log_prob(logits, loc, scale, scripted))
-    assert (dist.primitive_log_prob(scripted) == D.Categorical(logits=logits).log_prob(torch.ones(8).long())).all()
+    scores = torch.tensor([0.3, 0.9, -0.2, 0.1])
+    scripted = torch.cat([scores, torch.linspace(-0.9, 0.9, A)]).double().expand(8, -1)
+    hand = _hand_log_prob(logits, loc, scale, scripted)
+    torch.testing.assert_close(dist.log_prob(scripted), hand)
+    primitive_1 = D.Categorical(logits=logits).log_prob(torch.ones(8).long())
+    assert (dist.primitive_log_prob(scripted) == primitive_1).all()
 
 
 def test_rsample_and_log_prob_scores_the_same_draw():
@@ -121,7 +125,8 @@ def test_entropy_is_categorical_plus_tanh_normal():
     # a uniform categorical has log K nats; a narrow tanh-normal at 0 has the Normal's entropy
     narrow = HybridActionDistribution(torch.zeros(K), torch.zeros(A), torch.full((A,), 1e-3))
     assert narrow.primitive_entropy().item() == pytest.approx(math.log(K))
-    assert narrow.args_dist.entropy().item() == pytest.approx(A * D.Normal(0.0, 1e-3).entropy().item(), abs=1e-4)
+    normal = D.Normal(0.0, 1e-3).entropy().item()
+    assert narrow.args_dist.entropy().item() == pytest.approx(A * normal, abs=1e-4)
     # the entropy shrinks as the std shrinks
     assert (tanh_normal_entropy(torch.zeros(3), torch.tensor([0.1, 0.5, 1.0])).diff() > 0).all()
 
@@ -179,7 +184,9 @@ def test_tanh_normal_with_entropy_matches_torchrl_elsewhere():
     dist = TanhNormalWithEntropy(loc, scale, low=-2.0, high=2.0)
     x = dist.sample()
     assert ((x > -2) & (x < 2)).all()
-    hand = (D.Normal(loc, scale).log_prob(torch.atanh(x / 2)) - torch.log1p(-(x / 2).pow(2)) - math.log(2)).sum(-1)
+    u = x / 2  # the tanh output before the affine map to [-2, 2]
+    normal = D.Normal(loc, scale).log_prob(torch.atanh(u))
+    hand = (normal - torch.log1p(-u.pow(2)) - math.log(2)).sum(-1)
     torch.testing.assert_close(dist.log_prob(x), hand, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(dist.deterministic_sample, 2 * torch.tanh(loc))
 
@@ -268,7 +275,9 @@ def test_factories_on_toy(kwargs):
 
 
 @pytest.mark.parametrize(
-    "kwargs", [dict(action_space="raps"), dict(action_space="raw", from_pixels=True)], ids=["raps-state", "raw-pixels"]
+    "kwargs",
+    [dict(action_space="raps"), dict(action_space="raw", from_pixels=True)],
+    ids=["raps-state", "raw-pixels"],
 )
 def test_factories_on_metaworld(kwargs):
     env = make_env("metaworld", "drawer-close", seed=0, **kwargs)

@@ -26,14 +26,19 @@ def _evaluations(run_dir: Path) -> list[dict]:
 
 
 def _scalar(run_dir: Path, name: str) -> list[float]:
-    """Values of one scalar written by the CSV logger (``logs/<exp>/scalars/<name>.csv``: step,value)."""
+    """One scalar as the CSV logger wrote it: ``logs/<exp>/scalars/<name>.csv``, rows step,value."""
     (path,) = (run_dir / "logs").glob(f"*/scalars/{name}.csv")
     return [float(line.split(",")[1]) for line in path.read_text().splitlines() if line.strip()]
 
 
 @pytest.mark.parametrize(
     "flags",
-    [["--action_space", "raps"], ["--layout", "composite"], ["--action_space", "raw"], ["--from_pixels", "true"]],
+    [
+        ["--action_space", "raps"],
+        ["--layout", "composite"],
+        ["--action_space", "raw"],
+        ["--from_pixels", "true"],
+    ],
     ids=["raps", "composite", "raw", "raps-pixels"],
 )
 def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
@@ -61,8 +66,9 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
 def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"
     summary = ppo.main([
-        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-close", "--total_frames", "10",
-        "--frames_per_batch", "10", "--eval_every", "10", "--video", "true", "--run_dir", str(run_dir),
+        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-close",
+        "--total_frames", "10", "--frames_per_batch", "10", "--eval_every", "10",
+        "--video", "true", "--run_dir", str(run_dir),
     ])
     assert summary["frames"] == 10 and summary["updates"] == 2 * 2
     assert summary["low_level_steps"] > 10
@@ -82,7 +88,9 @@ def test_two_workers_use_a_multi_sync_collector(tmp_path):
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = ppo.main(["--preset", "debug", "--run_dir", str(run_dir)])
-    second = ppo.main(["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "60"])
+    second = ppo.main(
+        ["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "60"]
+    )
     assert second["frames"] == 60  # 40 restored + 20 new, not 60 new
     assert second["updates"] == first["updates"] + 4
     assert second["low_level_steps"] > first["low_level_steps"]
@@ -118,7 +126,8 @@ def test_bad_config_fails_at_start(tmp_path, flags, message):
 def test_the_script_runs_from_the_command_line(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(
-        [sys.executable, "examples/ppo/ppo.py", "--preset", "debug", "--total_frames", "20", "--run_dir", str(tmp_path / "cli")],
+        [sys.executable, "examples/ppo/ppo.py", "--preset", "debug", "--total_frames", "20",
+         "--run_dir", str(tmp_path / "cli")],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
     assert result.returncode == 0, result.stderr[-2000:]
@@ -126,7 +135,7 @@ def test_the_script_runs_from_the_command_line(tmp_path):
 
 
 def test_clip_ppo_loss_on_the_hybrid_distribution_learns_a_bandit():
-    """Stock ClipPPOLoss with HybridActionDistribution: the rewarded primitive and arg become likely."""
+    """Stock ClipPPOLoss + HybridActionDistribution: the rewarded primitive and arg get likely."""
     from tensordict import TensorDict
     from torch import nn
     from torchrl.modules import ValueOperator
@@ -136,7 +145,8 @@ def test_clip_ppo_loss_on_the_hybrid_distribution_learns_a_bandit():
 
     torch.manual_seed(0)
     k, a = 5, 3
-    actor = make_hybrid_actor(nn.Sequential(nn.Linear(4, 32), nn.ELU(), HybridHead(32, k, a)), ["observation"], num_primitives=k)
+    network = nn.Sequential(nn.Linear(4, 32), nn.ELU(), HybridHead(32, k, a))
+    actor = make_hybrid_actor(network, ["observation"], num_primitives=k)
     critic = ValueOperator(nn.Linear(4, 1), in_keys=["observation"])
     loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.0, normalize_advantage=True)
     optim = torch.optim.Adam(loss.parameters(), lr=3e-3)

@@ -26,7 +26,7 @@ class PPOConfig:
     critic_coeff: float = 0.5
     max_grad_norm: float = 0.5
     gae_lambda: float = 0.95
-    gamma: float | None = None  # default: 1 - 1/H for RAPS (H = make_env's primitive horizon), 0.99 raw
+    gamma: float | None = None  # None: 1 - 1/H for RAPS (H: make_env's primitive horizon), 0.99 raw
     hidden: int = 256
     depth: int = 2
     tolerance: float | None = 0.005

@@ -1,9 +1,10 @@
 """PPO on a RAPS (or raw-action) robot env with stock TorchRL: ClipPPOLoss, GAE, Collector.
 
 RAPS uses the hybrid distribution of ``make_actor``: a categorical over the K primitives (a signed
-one-hot in the flat action, or an int64 one-hot with ``--layout composite``) and a tanh-Gaussian over
-their A arguments, with the exact joint log-prob that the PPO ratio needs. Raw actions use a
-tanh-Gaussian over the ee-delta. The discount is the paper's 1 - 1/H for RAPS, H the primitive horizon.
+one-hot in the flat action, or an int64 one-hot with ``--layout composite``) and a tanh-Gaussian
+over their A arguments, with the exact joint log-prob that the PPO ratio needs. Raw actions use a
+tanh-Gaussian over the ee-delta. The discount is the paper's 1 - 1/H for RAPS (H: the primitive
+horizon, 5 single-task, 15 multitask), 0.99 for raw actions.
 
     python examples/ppo/ppo.py --suite metaworld --task drawer-open --action_space raps
     python examples/ppo/ppo.py --workers 4           # MultiSyncCollector, one env per process
@@ -21,6 +22,7 @@ from dataclasses import asdict
 
 import torch
 import tqdm
+from tensordict import is_tensor_collection
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import StepCounter
@@ -47,12 +49,13 @@ def check_ppo(cfg: PPOConfig) -> None:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
     if cfg.frames_per_batch % cfg.workers or cfg.frames_per_batch < cfg.minibatches:
         raise ValueError(
-            f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of workers ({cfg.workers}) "
-            f"and at least minibatches ({cfg.minibatches})"
+            f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of workers "
+            f"({cfg.workers}) and at least minibatches ({cfg.minibatches})"
         )
     if not 0 < cfg.clip_epsilon < 1 or not 0 <= cfg.gae_lambda <= 1 or cfg.lr <= 0:
         raise ValueError(
-            f"need 0 < clip_epsilon < 1, 0 <= gae_lambda <= 1, lr > 0; got {cfg.clip_epsilon}, {cfg.gae_lambda}, {cfg.lr}"
+            "need 0 < clip_epsilon < 1, 0 <= gae_lambda <= 1, lr > 0; "
+            f"got {cfg.clip_epsilon}, {cfg.gae_lambda}, {cfg.lr}"
         )
     if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
         raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
@@ -75,16 +78,16 @@ def main(argv: list[str] | None = None) -> dict:
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit).
-    # Every worker process gets the same env seed (for Metaworld it picks the fixed task configuration)
-    # and its own torch seed, so that the workers' policies sample different actions.
+    # Every worker process gets the same env seed (for Metaworld it picks the fixed task
+    # configuration) and its own torch seed, so that the workers' policies sample different actions.
     def env_maker(from_pixels: bool, worker: int | None = None):
         def build():
             if worker is not None:
                 torch.manual_seed(cfg.seed * 1_000 + worker + 1)
                 torch.set_num_threads(1)
             return make_env(
-                cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels, seed=cfg.seed,
-                layout=cfg.layout, tolerance=cfg.tolerance,
+                cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels,
+                seed=cfg.seed, layout=cfg.layout, tolerance=cfg.tolerance,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )
         return build
@@ -95,7 +98,7 @@ def main(argv: list[str] | None = None) -> dict:
     library = primitive_transform_of(train_env).library if raps else None
     horizon = episode_horizon(train_env)
     gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / horizon if raps else 0.99)
-    torchrl_logger.info(f"ppo {cfg.action_space} {cfg.suite}/{cfg.task}: horizon {horizon}, gamma {gamma:.3f}")
+    torchrl_logger.info(f"ppo {cfg.action_space}: episodes of H={horizon} steps, gamma={gamma:.3f}")
 
     # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
     actor = make_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, depth=cfg.depth)
@@ -108,7 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=1e-5)
     resumed = cfg.resume and run.resume({"loss": loss, "optim": optim})
     if resumed:
-        torch.manual_seed(cfg.seed + run.counters.updates)  # a resumed run does not replay the same noise
+        torch.manual_seed(cfg.seed + run.counters.updates)  # not the first segment's noise again
 
     remaining = max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch)
     if cfg.workers > 1:
@@ -126,12 +129,16 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
     deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
-    progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"ppo-{cfg.action_space}", disable=not cfg.progress)
+    progress = tqdm.tqdm(
+        total=cfg.total_frames, initial=run.counters.frames, desc=f"ppo-{cfg.action_space}",
+        disable=not cfg.progress,
+    )
     last_eval = run.counters.frames // cfg.eval_every if resumed else -1
     result = None
     for batch in collector:
         run.counters.frames += batch.numel()
-        run.counters.low_level_steps += int(batch["next", "low_level_steps"].sum()) if raps else batch.numel()
+        steps = batch["next", "low_level_steps"].sum() if raps else batch.numel()
+        run.counters.low_level_steps += int(steps)
         progress.update(batch.numel())
         with torch.no_grad():
             advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
@@ -147,18 +154,22 @@ def main(argv: list[str] | None = None) -> dict:
                 run.counters.updates += 1
         collector.update_policy_weights_()
 
-        metrics = {f"losses/{k}": v.mean().item() for k, v in losses.items() if isinstance(v, torch.Tensor)}
+        # the last minibatch's losses; the composite layout's per-leaf entropy TensorDict is skipped
+        metrics = {
+            f"losses/{k}": v.mean().item() for k, v in losses.items() if not is_tensor_collection(v)
+        }
         metrics["losses/grad_norm"] = float(grad_norm)
-        done = batch["next", "done"]
+        done, success = batch["next", "done"], batch["next", "success"].float()
         metrics.update({
             "train/reward": batch["next", "reward"].mean().item(),
-            "train/success_steps": batch["next", "success"].float().mean().item(),
+            "train/success_steps": success.mean().item(),
             "train/episodes": int(done.sum()),
-            "train/success_at_end": batch["next", "success"][done].float().mean().item() if done.any() else 0.0,
+            "train/success_at_end": success[done].mean().item() if done.any() else 0.0,
         })
         if library is not None:
             counts = Counter(batch["next", "primitive"].reshape(-1).tolist())
-            metrics.update({f"train/primitive_usage/{name}": counts[i] / batch.numel() for i, name in enumerate(library.names)})
+            for i, name in enumerate(library.names):
+                metrics[f"train/primitive_usage/{name}"] = counts[i] / batch.numel()
         run.log(metrics)
         run.log_counters()
 
@@ -167,7 +178,10 @@ def main(argv: list[str] | None = None) -> dict:
         eval_index = run.counters.frames // cfg.eval_every
         if eval_index != last_eval or finished:
             last_eval = eval_index
-            result = evaluate(eval_env, actor, episodes=cfg.eval_episodes, max_steps=10_000, record_frames=cfg.video)
+            result = evaluate(
+                eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon,
+                record_frames=cfg.video,
+            )
             run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
             run.log_video(result.frames)
             progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
