@@ -201,6 +201,17 @@ def test_raps_pixels_are_rendered_once_per_primitive_and_follow_the_arm(suite, t
         env.close()
 
 
+def test_no_black_frames_after_another_env_was_closed():
+    """The gymnasium offscreen viewer's bug: its shared GL context renders black once an env is
+    closed. Ours own one context per env, across suites and within one."""
+    sequence = [("metaworld", "drawer-close"), ("kitchen", "kettle"), ("robosuite", "Lift"), ("metaworld", "drawer-close")]
+    for suite, task in sequence:
+        env = make_env(suite, task, from_pixels=True, seed=0)
+        pixels = env.reset()["pixels"].float()
+        env.close()
+        assert pixels.mean() > 20 and pixels.std() > 5, (suite, task)
+
+
 # ---------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     "suite, task, listed",
