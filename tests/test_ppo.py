@@ -15,9 +15,9 @@ import torch
 from torchrl_raps.envs import make_env, primitive_transform_of
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "examples" / "ppo"))
 
-from examples.ppo import ppo  # noqa: E402
+import ppo  # noqa: E402
 
 
 def _evaluations(run_dir: Path) -> list[dict]:

@@ -16,28 +16,27 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import sys
 import time
 from collections import Counter
 from dataclasses import asdict
+from pathlib import Path
 
 import torch
 import tqdm
 from tensordict import is_tensor_collection
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.envs import StepCounter
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
 from torchrl_raps.training import RunLog, evaluate
 from torchrl_raps.training.config import check_common, parse_config
 
-try:  # run as a script (python examples/ppo/ppo.py) or imported as examples.ppo.ppo
-    from config import PRESETS, PPOConfig
-except ImportError:  # pragma: no cover
-    from examples.ppo.config import PRESETS, PPOConfig
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
+from ppo_config import PRESETS, PPOConfig  # noqa: E402
 
 
 def check_ppo(cfg: PPOConfig) -> None:
@@ -59,14 +58,6 @@ def check_ppo(cfg: PPOConfig) -> None:
         )
     if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
         raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
-
-
-def episode_horizon(env) -> int:
-    """Outer steps per episode: the ``StepCounter`` limit that ``make_env`` put on the stack."""
-    for transform in env.transform:
-        if isinstance(transform, StepCounter):
-            return int(transform.max_steps)
-    raise ValueError(f"{type(env).__name__} has no StepCounter; pass --gamma explicitly")
 
 
 def main(argv: list[str] | None = None) -> dict:
