@@ -123,7 +123,7 @@ def measure(name: str, seconds: float, frames: int, episodes: int, calls: int, s
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--suites", nargs="+", default=list(SUITES), choices=list(SUITES))
-    parser.add_argument("--seconds", type=float, default=4.0, help="timed stepping per env and suite")
+    parser.add_argument("--seconds", type=float, default=4.0, help="timed stepping per env")
     parser.add_argument("--frames", type=int, default=30, help="frames timed per suite")
     parser.add_argument("--episodes", type=int, default=2, help="episodes of the A/B overhead")
     parser.add_argument("--calls", type=int, default=3, help="primitive calls per A/B episode")
@@ -146,14 +146,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "A/B = transform / bare loop (goal <= 1.05)"
     )
     header = (
-        f"{'suite':<22} {'prims/s x1':>10} {'steps/s x1':>10} {'prims/s x2':>10} {'steps/s x2':>10} "
+        f"{'suite':<22} {'prims/s x1':>10} {'steps/s x1':>10} "
+        f"{'prims/s x2':>10} {'steps/s x2':>10} "
         f"{'ratio':>6} {'ms/frame':>8} {'A/B':>6}"
     )
     print(header)
     print("-" * len(header))
     for r in rows:
         print(
-            f"{r['suite']:<22} {r['prims/s 1']:>10.2f} {r['steps/s 1']:>10.0f} {r['prims/s 2']:>10.2f} "
+            f"{r['suite']:<22} {r['prims/s 1']:>10.2f} {r['steps/s 1']:>10.0f} "
+            f"{r['prims/s 2']:>10.2f} "
             f"{r['steps/s 2']:>10.0f} {r['ratio']:>5.2f}x {r['ms/frame']:>8.2f} {r['A/B']:>6.3f}"
         )
     return rows

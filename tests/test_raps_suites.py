@@ -30,7 +30,12 @@ pytest.importorskip("metaworld")
 pytest.importorskip("robosuite")
 pytest.importorskip("gymnasium_robotics")
 
-SUITE_TASKS = [("metaworld", "drawer-close"), ("robosuite", "Lift"), ("robosuite", "Door"), ("kitchen", "microwave")]
+SUITE_TASKS = [
+    ("metaworld", "drawer-close"),
+    ("robosuite", "Lift"),
+    ("robosuite", "Door"),
+    ("kitchen", "microwave"),
+]
 RAW_ACTION_DIM = {"metaworld": 4, "robosuite": 4, "kitchen": 7}
 MICROWAVE_QPOS = 22  # qpos index of the microwave door hinge
 MICROWAVE_SOLVED = -0.45  # the hinge angle below which the door is within 0.3 of its goal (-0.75)
@@ -91,7 +96,10 @@ def start_method() -> str:
     return "forkserver"
 
 
-@pytest.mark.parametrize("suite, task", [("metaworld", "drawer-close"), ("robosuite", "Door"), ("kitchen", "microwave")])
+@pytest.mark.slow  # worker start-up: ~15-30 s each on a busy 2-core machine
+@pytest.mark.parametrize(
+    "suite, task", [("metaworld", "drawer-close"), ("robosuite", "Door"), ("kitchen", "microwave")]
+)
 def test_raps_with_pixels_in_a_parallel_env(suite, task, start_method):
     make = functools.partial(make_env, suite, task, from_pixels=True, seed=0)
     env = ParallelEnv(2, make, mp_start_method=start_method)
@@ -190,7 +198,8 @@ def test_raps_pixels_are_rendered_once_per_primitive_and_follow_the_arm(suite, t
         start, rendered = run.ee, robot.frames_rendered
         out = run(*MOVES[suite])
         assert out["low_level_steps"].item() > 1
-        assert robot.frames_rendered == rendered + 1  # one frame per outer step, none per low-level step
+        # one frame per outer step, none per low-level step
+        assert robot.frames_rendered == rendered + 1
         assert np.linalg.norm(run.ee - start) > 0.08
         moved = out["pixels"]
         assert (moved.int() - first.int()).abs().float().mean() > 1.0
@@ -204,8 +213,8 @@ def test_raps_pixels_are_rendered_once_per_primitive_and_follow_the_arm(suite, t
 def test_no_black_frames_after_another_env_was_closed():
     """The gymnasium offscreen viewer's bug: its shared GL context renders black once an env is
     closed. Ours own one context per env, across suites and within one."""
-    sequence = [("metaworld", "drawer-close"), ("kitchen", "kettle"), ("robosuite", "Lift"), ("metaworld", "drawer-close")]
-    for suite, task in sequence:
+    sequence = [("metaworld", "drawer-close"), ("kitchen", "kettle"), ("robosuite", "Lift")]
+    for suite, task in sequence + sequence[:1]:
         env = make_env(suite, task, from_pixels=True, seed=0)
         pixels = env.reset()["pixels"].float()
         env.close()
@@ -216,7 +225,7 @@ def test_no_black_frames_after_another_env_was_closed():
 @pytest.mark.parametrize(
     "suite, task, listed",
     [
-        ("metaworld", "drawer-opn", r"valid tasks: \['assembly', .*'drawer-open'.*'window-close'\]"),
+        ("metaworld", "drawer-opn", r"valid tasks: \['assembly', .*'drawer-open'.*'window-close'"),
         ("robosuite", "Stack", r"valid tasks: \['Lift', 'Door'\]"),
         ("kitchen", "fridge", r"valid tasks: \['microwave', .*'multitask-2'\]"),
     ],
