@@ -4,7 +4,10 @@ For each suite (Metaworld drawer-open, Robosuite Lift and Door, Kitchen microwav
 ``make_env(..., action_space="raps")`` and uniformly random primitive actions (fixed seed):
 
   - primitives/s and low-level steps/s of one env, and of a ``ParallelEnv`` of 2 (workers forked
-    from a preloaded forkserver; start-up and the first step are not timed), and the 2-env/1-env
+    from a preloaded forkserver; start-up and the first step are not timed; ``use_buffers=False``
+    by default: with shared buffers TorchRL 0.14's parent spin-polls the workers' done flags, a
+    whole core of the two, measured 0.4-0.7x against 0.85-1.1x without, side by side on a busy
+    machine; ``--use-buffers`` measures TorchRL's default), and the 2-env/1-env
     ratio of low-level steps/s (goal >= 1.8x on 2 free cores; random primitives differ in length,
     so steps/s is the steadier column). Episodes end after the default 5 calls and are reset, as
     in training, so resets are part of the rates;
@@ -88,7 +91,9 @@ def overhead(env, episodes: int, calls: int, seed: int) -> float:
     return statistics.median(ratios)
 
 
-def measure(name: str, seconds: float, frames: int, episodes: int, calls: int, seed: int) -> dict:
+def measure(
+    name: str, seconds: float, frames: int, episodes: int, calls: int, seed: int, use_buffers: bool
+) -> dict:
     suite, task = SUITES[name]
     env = make_env(suite, task, seed=seed)
     try:
@@ -99,7 +104,10 @@ def measure(name: str, seconds: float, frames: int, episodes: int, calls: int, s
         env.close()
     start = time.perf_counter()
     penv = ParallelEnv(
-        2, functools.partial(make_env, suite, task, seed=seed), mp_start_method="forkserver"
+        2,
+        functools.partial(make_env, suite, task, seed=seed),
+        mp_start_method="forkserver",
+        use_buffers=use_buffers,
     )
     try:
         penv.reset()
@@ -128,6 +136,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--episodes", type=int, default=2, help="episodes of the A/B overhead")
     parser.add_argument("--calls", type=int, default=3, help="primitive calls per A/B episode")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--use-buffers", action="store_true", help="ParallelEnv with shared buffers (spin-polling)"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     multiprocessing.set_forkserver_preload(_PRELOAD)
@@ -135,14 +146,17 @@ def main(argv: list[str] | None = None) -> list[dict]:
     begin = time.perf_counter()
     rows = []
     for name in args.suites:
-        row = measure(name, args.seconds, args.frames, args.episodes, args.calls, args.seed)
+        row = measure(
+            name, args.seconds, args.frames, args.episodes, args.calls, args.seed, args.use_buffers
+        )
         rows.append(row)
         print(f"  {row['suite']}: done (ParallelEnv start-up {row['startup']:.1f} s, "
               f"{time.perf_counter() - begin:.0f} s so far)", flush=True)
 
     print(
         f"\nRAPS envs, random primitives, seed {args.seed}, {os.cpu_count()} cores, "
-        f"{args.seconds:g} s per rate; ratio = 2-env / 1-env low-level steps/s (goal >= 1.8x), "
+        f"{args.seconds:g} s per rate, ParallelEnv use_buffers={args.use_buffers}\n"
+        "ratio = 2-env / 1-env low-level steps/s (goal >= 1.8x), "
         "A/B = transform / bare loop (goal <= 1.05)"
     )
     header = (
