@@ -8,11 +8,14 @@ action, imagination = primitive horizon), ``DreamerRAPSValueLoss`` (target netwo
 ``DreamerEnv``)/``DreamerValueLoss``, wired as its Dreamer recipe does — at the same sizes (stoch 50,
 deter 200, RSSM hidden 200, heads 400, conv depth 32), same batch of ``B`` episodes x ``H`` steps of
 64x64 pixels, same imagination horizon and the same flat action (K + A of the Metaworld library).
-TorchRL's update has no continuation head and uses dynamics backprop (its only actor gradient).
+TorchRL's update has no continuation head, encodes and decodes only the H "next" frames of each
+episode (ours: H + 1, the reset frame too) and uses dynamics backprop (its only actor gradient).
 
 Each side runs in its own spawned process (so the peak RSS is its own): build the models and the
 batch, then 2 warm-up and ``--updates`` timed updates, alternating with the other side's so that a
-shared machine's load falls on both alike; updates/s = 1 / the median update time. Memory: the process's peak RSS
+shared machine's load falls on both alike. Speed: 1 / the median update time, in CPU time of the
+process (``time.process_time``: what the update costs, robust to other jobs on a shared machine;
+the headline ratio) and in wall-clock. Memory: the process's peak RSS
 (``getrusage``), and that peak minus the RSS once built (what the updates need: activations,
 gradients, Adam state, allocator caches). A ratio > 1 means ours is faster / lighter.
 
@@ -204,9 +207,9 @@ def _worker(name: str, args: dict, conn) -> None:
     built = _rss_mb()
     conn.send("ready")
     while conn.recv() == "go":
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         update()
-        conn.send(time.perf_counter() - start)
+        conn.send((time.perf_counter() - wall, time.process_time() - cpu))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB -> MB (Linux)
     conn.send({"peak_rss_mb": peak, "update_mem_mb": peak - built, "built_rss_mb": built})
 
@@ -228,17 +231,20 @@ def run(args: dict) -> dict:
     for i in range(2 + args["updates"]):  # 2 warm-up rounds
         for name, (proc, conn) in sides.items():
             conn.send("go")
-            seconds = conn.recv()
+            wall_cpu = conn.recv()
             if i >= 2:
-                times[name].append(seconds)
+                times[name].append(wall_cpu)
     results = {}
     for name, (proc, conn) in sides.items():
         conn.send("stop")
         results[name] = conn.recv()
         proc.join()
-        ordered = sorted(times[name])
-        median = ordered[len(ordered) // 2]
-        results[name].update(updates_per_s=1.0 / median, seconds_per_update=times[name])
+        wall, cpu = (sorted(t[i] for t in times[name]) for i in (0, 1))
+        results[name].update(
+            updates_per_s=1.0 / wall[len(wall) // 2],  # median wall-clock
+            updates_per_cpu_s=1.0 / cpu[len(cpu) // 2],  # median CPU time of the process
+            wall_s=[round(t[0], 3) for t in times[name]], cpu_s=[round(t[1], 3) for t in times[name]],
+        )
     return results
 
 
@@ -255,15 +261,23 @@ def main(argv: list[str] | None = None) -> dict:
     args.update(num_primitives=library.num_primitives, action_dim=library.flat_dim)
     results = run(args)
     ours, theirs = results["ours"], results["torchrl"]
+    # ours filters and reconstructs H + 1 frames per episode (the reset frame too, as RAPS trains),
+    # TorchRL's Dreamer only the H "next" frames: the same update on 20% more images for H=5
+    frames = {"ours": args["batch"] * (args["horizon"] + 1), "torchrl": args["batch"] * args["horizon"]}
+    for name in ("ours", "torchrl"):
+        results[name]["frames_per_cpu_s"] = frames[name] * results[name]["updates_per_cpu_s"]
     results["ratio"] = {
+        "updates_per_cpu_s (ours / torchrl)": ours["updates_per_cpu_s"] / theirs["updates_per_cpu_s"],
         "updates_per_s (ours / torchrl)": ours["updates_per_s"] / theirs["updates_per_s"],
         "peak_rss (torchrl / ours)": theirs["peak_rss_mb"] / ours["peak_rss_mb"],
+        "frames_per_cpu_s (ours / torchrl)": ours["frames_per_cpu_s"] / theirs["frames_per_cpu_s"],
     }
     print(f"Dreamer update, batch {args['batch']} episodes x H={args['horizon']}, 64x64 pixels, action "
           f"K+A={args['action_dim']}, {args['threads']} thread(s), {args['updates']} timed updates")
     for name in ("ours", "torchrl"):
         r = results[name]
-        print(f"  {name:8s} {r['updates_per_s']:7.3f} updates/s   peak RSS {r['peak_rss_mb']:7.0f} MB "
+        print(f"  {name:8s} {r['updates_per_cpu_s']:7.3f} updates/CPU-s  {r['updates_per_s']:7.3f} updates/s (wall)  "
+              f"peak RSS {r['peak_rss_mb']:7.0f} MB "
               f"(+{r['update_mem_mb']:.0f} MB over the built model)")
     for key, value in results["ratio"].items():
         print(f"  ratio {key}: {value:.2f}")
