@@ -3,10 +3,14 @@ heads) and its loss, :class:`DreamerRAPSModelLoss`.
 
 TorchRL's :class:`~torchrl.modules.models.model_based.RSSMPrior` uses a plain ``GRUCell`` (no
 layer norm), so the RSSM here is a compact one at RAPS' sizes (``rlkit/.../world_models.py``):
-Gaussian stochastic state 50, deterministic state 200, RSSM hidden 200, heads 400 wide, embedding
-1024. The encoder is TorchRL's :class:`~torchrl.modules.models.model_based.ObsEncoder`; the decoder
-is the same network as TorchRL's :class:`~torchrl.modules.models.model_based.ObsDecoder` with its
-first transposed convolution (1x1 -> 5x5) written as a ``Linear``, which is ~1.7x faster on CPU.
+Gaussian stochastic state 50, deterministic state 200, RSSM hidden 200 (the paper's table), heads
+400 wide ("model hidden size"), embedding 1024. The encoder is TorchRL's
+:class:`~torchrl.modules.models.model_based.ObsEncoder` (run channels-last, ~1.4x faster on CPU);
+the decoder is the same network as TorchRL's :class:`~torchrl.modules.models.model_based.ObsDecoder`
+with its first transposed convolution (1x1 -> 5x5) written as a ``Linear`` (forward + backward
+~1.45x faster on CPU, 300 frames, one thread). The loss is our own too: TorchRL's
+``DreamerModelLoss`` (V1) has no continuation head and no KL balancing, and ``DreamerV3ModelLoss``
+works on categorical latents with symlog/two-hot heads, not RAPS' Gaussian DreamerV2 model.
 """
 from __future__ import annotations
 
