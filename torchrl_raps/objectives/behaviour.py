@@ -10,8 +10,10 @@ terminal)``); its weights start at ``c(s_0)`` instead of 1; and it bootstraps an
 online value network (RAPS: the target network, hard-copied every 100 updates). It also imagines
 through a :class:`~torchrl.envs.model_based.dreamer.DreamerEnv`, one TensorDict step per imagined
 step; here the rollout is a plain tensor loop over the RSSM. :class:`DreamerV3ValueLoss` regresses
-a two-hot distributional value; RAPS regresses a unit-variance Gaussian. So both are written here,
-with the math in :mod:`torchrl_raps.objectives.functional`.
+in symlog space (or two-hot) with an optional EMA slow-critic regulariser; RAPS regresses a
+unit-variance Gaussian on raw returns with a hard-copied target. So both are written here, with the
+math in :mod:`torchrl_raps.objectives.functional` (whose ``lambda_return`` is TorchRL's
+``td_lambda_return_estimate`` with per-step discounts).
 """
 from __future__ import annotations
 
