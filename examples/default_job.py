@@ -19,10 +19,11 @@ import multiprocessing as mp
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+HERE = Path(__file__).resolve().parent
+sys.path[:0] = [str(HERE / "sac"), str(HERE)]  # the SAC recipe module, then plot.py
 
+import sac  # noqa: E402
 from plot import plot_groups  # noqa: E402
-from sac import sac  # noqa: E402
 
 
 def train(argv: list[str]) -> dict:

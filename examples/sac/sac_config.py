@@ -23,7 +23,7 @@ class SACConfig:
     lr: float = 2e-4
     tau: float = 0.01  # Polyak
     gamma: float | None = None  # default: 1 - 1/H for RAPS (H primitive calls per episode: 0.8), 0.99 raw
-    alpha_init: float = 0.1
+    alpha_init: float = 0.01  # 0.1 kept the sparse-reward policy near uniform (entropy ~17 after 2.5k updates)
     grad_clip: float = 10.0
     hidden: int = 256
     tolerance: float | None = 0.005
