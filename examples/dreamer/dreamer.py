@@ -56,7 +56,8 @@ KEYS = ["pixels", "action", "episode",
 
 def check_dreamer(cfg: DreamerConfig) -> None:
     """Fail at start, with a clear message, on Dreamer's own values."""
-    for name in ("batch_length", "buffer_size", "collect_episodes", "eval_every", "target_update_period"):
+    for name in ("batch_length", "buffer_size", "collect_episodes", "updates_per_iteration", "eval_every",
+                 "target_update_period"):
         if getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
     for name in ("batch_episodes", "horizon", "imagination_horizon"):
