@@ -15,9 +15,10 @@ import torch
 from torchrl_raps.envs import make_env, primitive_transform_of
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT))  # examples.plot
+sys.path.insert(0, str(ROOT / "examples" / "dreamer"))
 
-from examples.dreamer import dreamer  # noqa: E402
+import dreamer  # noqa: E402
 
 torch.set_num_threads(1)
 

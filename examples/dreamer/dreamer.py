@@ -19,19 +19,21 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import sys
 import time
 from collections import Counter
 from dataclasses import asdict
+from pathlib import Path
 
 import torch
 import tqdm
 from tensordict import TensorDict, TensorDictBase
 from torchrl._utils import logger as torchrl_logger
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SliceSampler
-from torchrl.envs import ExplorationType, StepCounter, set_exploration_type
+from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import exploration_type
 
-from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.objectives import (
     DreamerRAPSActorLoss,
     DreamerRAPSModelLoss,
@@ -44,10 +46,8 @@ from torchrl_raps.objectives import (
 from torchrl_raps.training import RunLog, evaluate
 from torchrl_raps.training.config import check_common, parse_config
 
-try:  # run as a script (python examples/dreamer/dreamer.py) or imported as examples.dreamer.dreamer
-    from config import PRESETS, DreamerConfig
-except ImportError:  # pragma: no cover
-    from examples.dreamer.config import PRESETS, DreamerConfig
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
+from dreamer_config import PRESETS, DreamerConfig  # noqa: E402
 
 #: What the replay buffer keeps of a transition (the rest of the env's output is not learned from).
 KEYS = ["pixels", "action", "episode",
@@ -71,11 +71,6 @@ def check_dreamer(cfg: DreamerConfig) -> None:
         )
     if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
         raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
-
-
-def episode_horizon(env) -> int:
-    """Outer steps per episode: the ``StepCounter`` limit that ``make_env`` put on the stack."""
-    return next(int(t.max_steps) for t in env.transform if isinstance(t, StepCounter))
 
 
 class LatentPolicy:
