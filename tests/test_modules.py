@@ -296,3 +296,20 @@ def test_factories_reject_what_they_cannot_build():
         make_actor(state, from_pixels=True)
     with pytest.raises(ValueError, match="depth must be >= 1"):
         make_critic(state, depth=0)
+
+
+def test_batched_raps_env_needs_the_library_and_is_never_mistaken_for_raw():
+    from torchrl.envs import SerialEnv
+
+    from torchrl_raps.primitives import full_library
+
+    env = SerialEnv(2, lambda: make_env("toy", "reach"))
+    with pytest.raises(ValueError, match="pass library="):
+        make_actor(env, hidden=16)
+    actor = make_actor(env, hidden=16, library=full_library())
+    action = actor(env.reset())["action"]
+    assert action.shape == (2, full_library().flat_dim)
+    raw = SerialEnv(2, lambda: make_env("toy", "reach", action_space="raw"))
+    assert raw.action_spec.is_in(make_actor(raw, hidden=16)(raw.reset())["action"])
+    env.close()
+    raw.close()

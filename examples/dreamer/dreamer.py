@@ -20,8 +20,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import sys
-import time
-from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 
@@ -43,7 +41,7 @@ from torchrl_raps.objectives import (
     make_latent_actor,
     make_latent_value,
 )
-from torchrl_raps.training import RunLog, evaluate
+from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
@@ -215,7 +213,7 @@ def main(argv: list[str] | None = None) -> dict:
         return metrics
 
     # ---- loop: prefill with random actions, pretrain, then collect / update / evaluate / checkpoint
-    deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
+    schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
     progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"dreamer-{cfg.action_space}",
                          disable=not cfg.progress)
     if not resumed or len(replay) < seq_len:  # (a resumed run without its buffer refills it)
@@ -225,7 +223,6 @@ def main(argv: list[str] | None = None) -> dict:
     if not resumed:
         for _ in range(cfg.pretrain_updates):
             update()
-    last_eval = run.counters.frames // cfg.eval_every if resumed else -1
     result = None
     while True:
         with set_exploration_type(ExplorationType.RANDOM):
@@ -239,24 +236,18 @@ def main(argv: list[str] | None = None) -> dict:
             "train/return": batch["next", "reward"].sum().item() / len(episodes),
         })
         if library is not None:
-            counts = Counter(batch["next", "primitive"].reshape(-1).tolist())
-            metrics.update({f"train/primitive_usage/{name}": counts[i] / batch.numel()
-                            for i, name in enumerate(library.names)})
+            metrics.update(primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/"))
         run.log(metrics)
         run.log_counters()
 
-        out_of_time = deadline is not None and time.perf_counter() > deadline
-        finished = run.counters.frames >= cfg.total_frames or out_of_time
-        eval_index = run.counters.frames // cfg.eval_every
-        if eval_index != last_eval or finished:
-            last_eval = eval_index
+        evaluate_now, finished = schedule.check(run.counters.frames)
+        if evaluate_now:
             eval_policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=False)
-            result = evaluate(eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon,
-                              record_frames=cfg.video)
-            run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
-            run.log_video(result.frames)
+            result = run.evaluate_and_save(
+                eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
+                modules=state, replay_buffer=replay if cfg.save_buffer else None,
+            )
             progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
-            run.save(state, replay if cfg.save_buffer else None)
         if finished:
             break
     progress.close()

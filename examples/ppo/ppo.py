@@ -17,8 +17,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import sys
-import time
-from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 
@@ -32,7 +30,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
-from torchrl_raps.training import RunLog, evaluate
+from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
@@ -119,12 +117,11 @@ def main(argv: list[str] | None = None) -> dict:
     minibatch_size = cfg.frames_per_batch // cfg.minibatches
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
-    deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
+    schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
     progress = tqdm.tqdm(
         total=cfg.total_frames, initial=run.counters.frames, desc=f"ppo-{cfg.action_space}",
         disable=not cfg.progress,
     )
-    last_eval = run.counters.frames // cfg.eval_every if resumed else -1
     result = None
     for batch in collector:
         run.counters.frames += batch.numel()
@@ -158,25 +155,17 @@ def main(argv: list[str] | None = None) -> dict:
             "train/success_at_end": success[done].mean().item() if done.any() else 0.0,
         })
         if library is not None:
-            counts = Counter(batch["next", "primitive"].reshape(-1).tolist())
-            for i, name in enumerate(library.names):
-                metrics[f"train/primitive_usage/{name}"] = counts[i] / batch.numel()
+            metrics.update(primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/"))
         run.log(metrics)
         run.log_counters()
 
-        out_of_time = deadline is not None and time.perf_counter() > deadline
-        finished = run.counters.frames >= cfg.total_frames or out_of_time
-        eval_index = run.counters.frames // cfg.eval_every
-        if eval_index != last_eval or finished:
-            last_eval = eval_index
-            result = evaluate(
-                eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon,
-                record_frames=cfg.video,
+        evaluate_now, finished = schedule.check(run.counters.frames)
+        if evaluate_now:
+            result = run.evaluate_and_save(
+                eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
+                modules={"loss": loss, "optim": optim},
             )
-            run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
-            run.log_video(result.frames)
             progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
-            run.save({"loss": loss, "optim": optim})
         if finished:
             break
     collector.shutdown()

@@ -13,7 +13,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import sys
-import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -24,9 +23,9 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from torchrl_raps.envs import episode_horizon, make_env
+from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_sac_actor, make_qvalue
-from torchrl_raps.training import RunLog, evaluate
+from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
@@ -73,9 +72,13 @@ def main(argv: list[str] | None = None) -> dict:
     )
 
     # ---- loop: collect, store, update, evaluate, checkpoint
-    deadline = time.perf_counter() + 60 * cfg.budget_minutes if cfg.budget_minutes else None
-    progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"sac-{cfg.action_space}", disable=not cfg.progress, position=cfg.progress_position)
-    last_eval = -1
+    schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
+    progress = tqdm.tqdm(
+        total=cfg.total_frames, initial=run.counters.frames, desc=f"sac-{cfg.action_space}",
+        disable=not cfg.progress, position=cfg.progress_position,
+    )
+    library = primitive_transform_of(train_env).library if raps else None
+    horizon = episode_horizon(eval_env)
     result = None
     for batch in collector:
         batch = batch.reshape(-1)
@@ -94,20 +97,22 @@ def main(argv: list[str] | None = None) -> dict:
                 target_update.step()
                 run.counters.updates += 1
             run.log({f"losses/{k}": v.item() for k, v in losses.items() if v.numel() == 1})
-        run.log({"train/reward": batch["next", "reward"].mean().item(), "train/success_steps": batch["next", "success"].float().mean().item()})
+        metrics = {
+            "train/reward": batch["next", "reward"].mean().item(),
+            "train/success_steps": batch["next", "success"].float().mean().item(),
+        }
+        if library is not None:
+            metrics.update(primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/"))
+        run.log(metrics)
         collector.update_policy_weights_()
-        out_of_time = deadline is not None and time.perf_counter() > deadline
-        done = run.counters.frames >= cfg.total_frames or out_of_time
-        eval_index = run.counters.frames // cfg.eval_every
-        if eval_index != last_eval or done:
-            last_eval = eval_index
-            result = evaluate(eval_env, actor, episodes=cfg.eval_episodes, max_steps=10_000, record_frames=cfg.video)
-            run.log_evaluation(result.success_rate, result.mean_return, result.metrics())
-            run.log_counters()
-            run.log_video(result.frames)
+        evaluate_now, finished = schedule.check(run.counters.frames)
+        if evaluate_now:
+            result = run.evaluate_and_save(
+                eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
+                modules={"loss": loss, "optim": optim}, replay_buffer=replay if cfg.save_buffer else None,
+            )
             progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
-            run.save({"loss": loss, "optim": optim}, replay if cfg.save_buffer else None)
-        if done:
+        if finished:
             break
     collector.shutdown()
     progress.close()

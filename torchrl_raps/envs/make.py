@@ -8,6 +8,7 @@ from typing import Callable
 import numpy as np
 import torch
 from torchrl.envs import Compose, EnvBase, StepCounter, TransformedEnv
+from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.record import PixelRenderTransform
 
 from torchrl_raps.primitives import (
@@ -149,14 +150,24 @@ def make_env(
     return TransformedEnv(robot, Compose(*transforms))
 
 
+def _transforms_of(env: EnvBase) -> list:
+    # a batched env's sub-envs live in other processes (or are not built yet): nothing to inspect
+    # here, and its attribute forwarding recurses on ``.transform`` before it has started
+    if isinstance(env, BatchedEnvBase):
+        return []
+    transform = getattr(env, "transform", None)
+    return list(transform) if isinstance(transform, Compose) else [transform]
+
+
 def primitive_transform_of(env: EnvBase) -> PrimitiveTransform:
     """The :class:`PrimitiveTransform` inside an env built by :func:`make_env` (or any stack)."""
-    transform = getattr(env, "transform", None)
-    candidates = list(transform) if isinstance(transform, Compose) else [transform]
-    for candidate in candidates:
+    for candidate in _transforms_of(env):
         if isinstance(candidate, PrimitiveTransform):
             return candidate
-    raise ValueError(f"{type(env).__name__} has no PrimitiveTransform (is it a raw-action env?)")
+    raise ValueError(
+        f"{type(env).__name__} has no PrimitiveTransform of its own (a raw-action env, or a batched env "
+        "whose sub-envs hold it)"
+    )
 
 
 def episode_horizon(env: EnvBase) -> int:
@@ -164,9 +175,7 @@ def episode_horizon(env: EnvBase) -> int:
 
     The RAPS discount is ``1 - 1 / episode_horizon(env)`` (5 primitive calls: 0.8).
     """
-    transform = getattr(env, "transform", None)
-    candidates = list(transform) if isinstance(transform, Compose) else [transform]
-    for candidate in candidates:
+    for candidate in _transforms_of(env):
         if isinstance(candidate, StepCounter) and candidate.max_steps is not None:
             return int(candidate.max_steps)
     raise ValueError(f"{type(env).__name__} has no StepCounter with max_steps (was it built by make_env?)")

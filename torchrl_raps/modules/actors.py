@@ -266,9 +266,11 @@ def _action_layout(env: EnvBase, library: PrimitiveLibrary | None) -> tuple[str,
         try:
             library = primitive_transform_of(env).library
         except ValueError:
-            if isinstance(spec, Composite):
+            # a batched RAPS env (SerialEnv/ParallelEnv) hides its transform but still writes the
+            # transform's outputs: building a raw actor for it would silently be wrong
+            if isinstance(spec, Composite) or "low_level_steps" in env.full_observation_spec.keys(True, True):
                 raise ValueError(
-                    f"{type(env).__name__} has a composite action spec but no PrimitiveTransform was found "
+                    f"{type(env).__name__} is a RAPS env but no PrimitiveTransform was found in it "
                     "(e.g. a batched env): pass library=... explicitly"
                 ) from None
             return "raw", None

@@ -1,16 +1,27 @@
 """What the recipes share: evaluation, annotated videos, logging, counters and checkpoints."""
 from __future__ import annotations
 
-from torchrl_raps.training.evaluation import EvalResult, annotate_frame, describe_action, evaluate, save_video
-from torchrl_raps.training.run import EVAL_COLUMNS, Counters, RunLog
+from torchrl_raps.training.evaluation import (
+    EvalResult,
+    annotate_frame,
+    count_primitives,
+    describe_action,
+    evaluate,
+    primitive_usage,
+    save_video,
+)
+from torchrl_raps.training.run import EVAL_COLUMNS, Counters, RunLog, Schedule
 
 __all__ = [
     "Counters",
     "EVAL_COLUMNS",
     "EvalResult",
     "RunLog",
+    "Schedule",
     "annotate_frame",
+    "count_primitives",
     "describe_action",
     "evaluate",
+    "primitive_usage",
     "save_video",
 ]

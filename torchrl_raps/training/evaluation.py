@@ -12,7 +12,18 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-__all__ = ["EvalResult", "evaluate", "annotate_frame", "save_video", "describe_action"]
+__all__ = ["EvalResult", "evaluate", "annotate_frame", "save_video", "describe_action", "primitive_usage"]
+
+
+def primitive_usage(counts: Counter | dict[str, int], prefix: str) -> dict[str, float]:
+    """``{prefix + "primitive_usage/" + name: share of the calls}`` from counts by primitive name."""
+    total = max(1, sum(counts.values()))
+    return {f"{prefix}primitive_usage/{name}": count / total for name, count in counts.items()}
+
+
+def count_primitives(library, indices: torch.Tensor) -> Counter:
+    """Calls per primitive name of a batch's ``("next", "primitive")`` (resets, -1, are not calls)."""
+    return Counter(library.names[i] for i in indices.reshape(-1).tolist() if i >= 0)
 
 
 @dataclass
@@ -27,10 +38,7 @@ class EvalResult:
 
     def metrics(self, prefix: str = "eval/") -> dict[str, float]:
         out = {f"{prefix}success_rate": self.success_rate, f"{prefix}return": self.mean_return}
-        total = sum(self.primitive_counts.values())
-        for name, count in self.primitive_counts.items():
-            out[f"{prefix}primitive_usage/{name}"] = count / max(1, total)
-        return out
+        return {**out, **primitive_usage(self.primitive_counts, prefix)}
 
 
 def _library_of(env: EnvBase):
@@ -103,8 +111,7 @@ def evaluate(
             successes.append(bool(success.any()) if success is not None else False)
             returns.append(float(rollout["next", "reward"].sum()))
             if library is not None:
-                for index in rollout["next", "primitive"].reshape(-1).tolist():
-                    counts[library.names[index]] += 1
+                counts.update(count_primitives(library, rollout["next", "primitive"]))
             if record_frames and episode == 0:
                 for t in range(rollout.shape[0]):
                     text = f"t={t} {describe_action(library, rollout['action'][t])}"

@@ -12,7 +12,7 @@ import torch
 from torchrl._utils import logger as torchrl_logger
 from torchrl.record.loggers import get_logger
 
-__all__ = ["Counters", "RunLog", "EVAL_COLUMNS"]
+__all__ = ["Counters", "RunLog", "Schedule", "EVAL_COLUMNS"]
 
 #: Columns of ``evaluations.csv``, one row per evaluation; ``examples/plot.py`` reads them.
 EVAL_COLUMNS = ("updates", "low_level_steps", "frames", "wall_clock", "success_rate", "return")
@@ -26,6 +26,41 @@ class Counters:
     low_level_steps: int = 0  # simulator steps those took
     updates: int = 0  # gradient steps
     wall_clock: float = 0.0  # seconds of training, summed over resumed segments
+
+
+class Schedule:
+    """When a recipe's loop evaluates and when it stops.
+
+    It evaluates at the first batch, each time the frame counter enters a new multiple of
+    ``eval_every``, and at the end; it stops at ``total_frames`` or when ``budget_minutes`` of
+    wall-clock have passed (checked once per batch, so a run may overshoot by one batch).
+
+    Args:
+        total_frames: outer steps to collect in all (resumed segments included).
+        eval_every: outer steps between evaluations.
+        budget_minutes: wall-clock cap of this segment, or ``None``.
+        frames: the counter at start; a resumed run does not evaluate again at the frames it resumed from.
+
+    Examples:
+        >>> schedule = Schedule(total_frames=30, eval_every=20)
+        >>> [schedule.check(frames) for frames in (10, 20, 30)]
+        [(True, False), (True, False), (True, True)]
+    """
+
+    def __init__(self, total_frames: int, eval_every: int, budget_minutes: float | None = None, frames: int = 0) -> None:
+        self.total_frames = total_frames
+        self.eval_every = eval_every
+        self.deadline = time.perf_counter() + 60 * budget_minutes if budget_minutes else None
+        self._last_eval = frames // eval_every if frames else -1
+
+    def check(self, frames: int) -> tuple[bool, bool]:
+        """``(evaluate_now, finished)`` after a batch brought the counter to ``frames``."""
+        finished = frames >= self.total_frames or (self.deadline is not None and time.perf_counter() > self.deadline)
+        index = frames // self.eval_every
+        evaluate_now = finished or index != self._last_eval
+        if evaluate_now:
+            self._last_eval = index
+        return evaluate_now, finished
 
 
 class RunLog:
@@ -83,6 +118,27 @@ class RunLog:
         if not frames:
             return None
         return save_video(frames, self.run_dir / "videos" / f"{name.replace('/', '_')}_{self.counters.updates:07d}.gif")
+
+    def evaluate_and_save(
+        self,
+        env,
+        policy,
+        *,
+        episodes: int,
+        max_steps: int,
+        record_frames: bool,
+        modules: dict[str, Any],
+        replay_buffer=None,
+    ):
+        """Evaluate the deterministic policy, log it (table, scalars, video), then checkpoint."""
+        from torchrl_raps.training.evaluation import evaluate
+
+        result = evaluate(env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames)
+        self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
+        self.log_counters()
+        self.log_video(result.frames)
+        self.save(modules, replay_buffer)
+        return result
 
     # ------------------------------------------------------------------ checkpoints
     @property
