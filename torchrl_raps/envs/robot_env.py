@@ -15,6 +15,18 @@ from torchrl_raps.transforms.robot import LowLevelResult, RobotSpec, RobotState
 __all__ = ["RobotEnv"]
 
 
+class _StepState:
+    """What changes every simulator step, on a plain object: attribute writes on an ``EnvBase``
+    go through ``nn.Module.__setattr__`` (~5 us each), five of them a step were 9% of a toy step."""
+
+    __slots__ = ("robot", "episode_steps", "success")
+
+    def __init__(self) -> None:
+        self.robot: RobotState | None = None  # the cached robot state of the current step
+        self.episode_steps = 0
+        self.success = False
+
+
 class RobotEnv(EnvBase):
     """A single (unbatched) robot env with raw end-effector-delta control and a numpy fast path.
 
@@ -53,9 +65,7 @@ class RobotEnv(EnvBase):
         self.robot_spec = robot_spec
         self.max_episode_steps = max_episode_steps
         self.terminate_on_success = terminate_on_success
-        self.episode_steps = 0
-        self._state_cache: RobotState | None = None
-        self._last_success = False
+        self._step_state = _StepState()
         self._make_specs(observation_size)
 
     # ------------------------------------------------------------------ hooks for suites
@@ -101,6 +111,11 @@ class RobotEnv(EnvBase):
             return f"non-finite end-effector state {state.ee_pos}, {state.ee_quat}"
         return None
 
+    @property
+    def episode_steps(self) -> int:
+        """Low-level steps since the last reset."""
+        return self._step_state.episode_steps
+
     # ------------------------------------------------------------------ fast path
     def robot_state(self) -> RobotState:
         """The current end effector and gripper (the primitives' only input).
@@ -108,31 +123,33 @@ class RobotEnv(EnvBase):
         Read once per simulator step and cached (the controller, the instability check and the
         output all ask for it); subclasses' ``_sim_observation`` should use it too.
         """
-        if self._state_cache is None:
-            self._state_cache = self._sim_robot_state()
-        return self._state_cache
+        step = self._step_state
+        if step.robot is None:
+            step.robot = self._sim_robot_state()
+        return step.robot
 
     def step_low_level(self, action: np.ndarray) -> LowLevelResult:
         """Apply one raw action on numpy, with no TensorDict and no render.
 
         The caller is trusted: ``action`` must be a finite ``(action_dim,)`` array; it is clipped.
         """
-        self._state_cache = None
+        step = self._step_state
+        step.robot = None
         self._sim_apply(np.clip(action, -1.0, 1.0))
-        self._state_cache = None
-        self.episode_steps += 1
+        step.robot = None
+        step.episode_steps += 1
         problem = self._sim_instability()
         if problem is not None:
             torchrl_logger.warning(
                 f"{type(self).__name__}: simulator unstable ({problem}); truncating the episode."
             )
-            self._last_success = False
+            step.success = False
             return LowLevelResult(0.0, False, False, True)
         success = bool(self._sim_success())
-        self._last_success = success
+        step.success = success
         reward = self._sim_reward(success)
         terminated = self.terminate_on_success and success
-        truncated = self.max_episode_steps is not None and self.episode_steps >= self.max_episode_steps
+        truncated = self.max_episode_steps is not None and step.episode_steps >= self.max_episode_steps
         return LowLevelResult(reward, success, terminated, truncated and not terminated)
 
     def robot_output(self) -> dict:
@@ -145,7 +162,7 @@ class RobotEnv(EnvBase):
                 "ee_quat": torch.as_tensor(state.ee_quat, dtype=torch.float32),
                 "gripper": torch.tensor([state.gripper], dtype=torch.float32),
             },
-            "success": torch.tensor([self._last_success]),
+            "success": torch.tensor([self._step_state.success]),
         }
 
     def render(self) -> np.ndarray:
@@ -207,11 +224,12 @@ class RobotEnv(EnvBase):
         return self._output(result.reward, result.terminated, result.truncated)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        self._state_cache = None
+        step = self._step_state
+        step.robot = None
         self._sim_reset()
-        self._state_cache = None
-        self.episode_steps = 0
-        self._last_success = bool(self._sim_success())
+        step.robot = None
+        step.episode_steps = 0
+        step.success = bool(self._sim_success())
         return self._output(0.0, False, False).exclude("reward")
 
     def _set_seed(self, seed: int | None) -> int | None:
