@@ -22,8 +22,14 @@ def primitive_usage(counts: Counter | dict[str, int], prefix: str) -> dict[str, 
 
 
 def count_primitives(library, indices: torch.Tensor) -> Counter:
-    """Calls per primitive name of a batch's ``("next", "primitive")`` (resets, -1, are not calls)."""
-    return Counter(library.names[i] for i in indices.reshape(-1).tolist() if i >= 0)
+    """Calls per primitive name of a batch's ``("next", "primitive")`` (resets, -1, are not calls).
+
+    Every name of the library is present, unused ones at 0, so each logged usage curve has a point
+    at every batch.
+    """
+    counts = Counter({name: 0 for name in library.names})
+    counts.update(library.names[i] for i in indices.reshape(-1).tolist() if i >= 0)
+    return counts
 
 
 @dataclass
@@ -122,6 +128,6 @@ def evaluate(
         success_rate=float(np.mean(successes)),
         mean_return=float(np.mean(returns)),
         episodes=episodes,
-        primitive_counts=dict(counts),
+        primitive_counts=dict(+counts),  # the primitives it used
         frames=frames,
     )
