@@ -104,6 +104,7 @@ def main(argv: list[str] | None = None) -> dict:
         if library is not None:
             metrics.update(primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/"))
         run.log(metrics)
+        run.log_counters()
         collector.update_policy_weights_()
         evaluate_now, finished = schedule.check(run.counters.frames)
         if evaluate_now:

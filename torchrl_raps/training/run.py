@@ -135,7 +135,6 @@ class RunLog:
 
         result = evaluate(env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames)
         self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
-        self.log_counters()
         self.log_video(result.frames)
         self.save(modules, replay_buffer)
         return result
