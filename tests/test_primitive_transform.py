@@ -33,9 +33,14 @@ def test_one_outer_step_runs_the_primitive_horizon():
     run = Script(toy_raps())
     out = run("lift", 0.1)
     lib = run.library
-    assert out["low_level_steps"].item() == lib.primitive("lift").horizon
+    # H_k is simulated seconds; the toy's low-level step is 10 physics steps of 2 ms
+    period = run.env.base_env.robot_spec.control_period
+    assert period == pytest.approx(0.02)
+    steps = lib.primitive("lift").steps(period)
+    assert steps == round(lib.primitive("lift").horizon / 0.02) == 100
+    assert out["low_level_steps"].item() == steps
     assert out["primitive"].item() == lib.index("lift")
-    assert run.env.base_env.episode_steps == lib.primitive("lift").horizon
+    assert run.env.base_env.episode_steps == steps
 
 
 def test_done_mid_primitive_stops_the_loop_at_that_step():

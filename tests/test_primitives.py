@@ -19,6 +19,9 @@ from torchrl_raps.primitives import (
 from torchrl_raps.primitives.quaternion import quat_angle_between
 
 
+TUNED = {"semantics": "tuned"}  # the layout tests below were written against the tuned ranges
+
+
 def _state():
     return RobotState(np.array([0.1, 0.2, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), 1.0)
 
@@ -58,7 +61,7 @@ def test_arg_slices_tile_the_args():
 
 
 def test_encode_decode_round_trip_in_physical_units():
-    lib = metaworld_library()
+    lib = metaworld_library(**TUNED)
     action = lib.encode("top_grasp", 0.05, -0.1, 0.2, 0.8)
     assert action.shape == (lib.flat_dim,) and action.dtype == torch.float32
     decision = lib.decode(action)
@@ -77,7 +80,7 @@ def test_composite_encoding_matches_flat():
 
 
 def test_out_of_range_args_are_clipped_on_decode():
-    lib = metaworld_library()
+    lib = metaworld_library(**TUNED)
     action = lib.encode("lift", 0.3)
     action[lib.num_primitives + lib.arg_slice("lift").start] = 7.0
     assert lib.decode(action).physical_args[0] == pytest.approx(0.3)
@@ -104,7 +107,7 @@ def test_argmax_of_scores_picks_the_primitive():
 )
 def test_bad_input_names_the_expected_spec(call, match):
     with pytest.raises(ValueError, match=match):
-        call(metaworld_library())
+        call(metaworld_library(**TUNED))
 
 
 def test_targets_are_state_plus_args():
@@ -121,14 +124,17 @@ def test_targets_are_state_plus_args():
 
 def test_multi_phase_primitives_split_the_horizon():
     state = _state()
-    phases = make_primitive("top_grasp", 300).phases(state, np.array([0.1, 0.0, 0.05, 1.0]))
-    assert sum(p.steps for p in phases) == 300
+    primitive = make_primitive("top_grasp", 3.75)  # seconds: 300 steps of Metaworld's 12.5 ms
+    phases = primitive.phases(state, np.array([0.1, 0.0, 0.05, 1.0]))
+    assert sum(p.duration for p in phases) == pytest.approx(3.75)
+    assert primitive.steps(0.0125) == 300
     assert [p.grip for p in phases] == [-1.0, -1.0, 1.0]  # open, open, close fully
     np.testing.assert_allclose(phases[-1].position, state.ee_pos + [0.1, 0, -0.05])
 
 
 def test_horizon_overrides_and_unknown_names():
-    lib = metaworld_library(horizons={"lift": 40})
-    assert lib.primitive("lift").horizon == 40
+    lib = metaworld_library(horizons={"lift": 0.4})
+    assert lib.primitive("lift").horizon == 0.4
+    assert metaworld_library(semantics="tuned", horizons={"lift": 0.5}).primitive("lift").horizon == 0.5
     with pytest.raises(ValueError, match="not in this library"):
         metaworld_library(horizons={"x_twist": 10})

@@ -114,23 +114,58 @@ def test_raps_with_pixels_in_a_parallel_env(suite, task, start_method):
 
 
 # ---------------------------------------------------------------------------- scripted primitives
-def test_primitives_by_name_close_the_metaworld_drawer():
-    env = make_env("metaworld", "drawer-close", seed=0)
+# Under "paper" semantics the authors' controller closes only part of the error in a primitive's
+# fixed horizon (~45-65% of a move), so the scripts ask for about twice the distance they need.
+def _twice(offset: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    return np.clip(2.0 * offset, -scale, scale)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_primitives_by_name_close_the_metaworld_drawer(seed):
+    env = make_env("metaworld", "drawer-close", seed=seed)
     run = Script(env, env.reset())
     handle = run.td["observation"][4:7].double().numpy()  # a scripted policy may read the object
-    out = run("go_to_pose", *(handle + [0.0, -0.05, 0.045] - run.ee))  # in front of the handle
+    out = run("pull", 0.3)  # back off: the hand starts over the open drawer
+    out = run("go_to_pose", *_twice(handle + [0.0, -0.06, 0.045] - run.ee))  # in front of the handle
     assert not out["success"].item() and out["reward"].item() == 0.0
-    out = run("push", 0.25)  # push it in
+    out = run("push", 0.5)  # push it in
     assert out["success"].item() and out["reward"].item() == 1.0
     assert out["robot", "ee_pos"][1].item() > handle[1] + 0.1
     env.close()
 
 
-def test_primitives_by_name_lift_the_robosuite_cube():
-    env = make_env("robosuite", "Lift", seed=0)
+def test_tuned_primitives_by_name_close_the_metaworld_drawer():
+    env = make_env("metaworld", "drawer-close", seed=0, semantics="tuned")
+    run = Script(env, env.reset())
+    handle = run.td["observation"][4:7].double().numpy()
+    out = run("go_to_pose", *(handle + [0.0, -0.05, 0.045] - run.ee))  # in front of the handle
+    assert not out["success"].item() and out["reward"].item() == 0.0
+    out = run("push", 0.25)  # push it in
+    assert out["success"].item() and out["reward"].item() == 1.0
+    env.close()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_primitives_by_name_lift_the_robosuite_cube(seed):
+    env = make_env("robosuite", "Lift", seed=seed)
     run = Script(env, env.reset())
     robot = env.base_env
     cube = robot.object_pos  # read at reset only, as a scripted policy would
+    for _ in range(2):  # two calls: the authors' OSC gain (0.05 x error) reaches ~60% in one
+        run("go_to_pose", *(cube + [0.0, 0.0, 0.04] - run.ee))
+    out = run("top_z_grasp", 0.15)  # descend |z| (~half of it), then a full close
+    assert not out["success"].item() and 0.1 < out["robot", "gripper"].item() < 0.9  # on the cube
+    out = run("lift", 0.5)
+    assert out["success"].item() and out["reward"].item() == 1.0
+    assert robot.object_pos[2] > cube[2] + 0.1
+    env.close()
+
+
+def test_tuned_primitives_by_name_lift_the_robosuite_cube():
+    env = make_env("robosuite", "Lift", seed=0, semantics="tuned")
+    run = Script(env, env.reset())
+    robot = env.base_env
+    cube = robot.object_pos
     run("go_to_pose", *(cube + [0.0, 0.0, 0.06] - run.ee))
     out = run("top_z_grasp", 0.06, 1.0)
     assert not out["success"].item() and 0.1 < out["robot", "gripper"].item() < 0.9  # on the cube
@@ -150,14 +185,15 @@ def test_primitives_by_name_open_the_kitchen_microwave():
     handle = data.site_xpos[model.site("microhandle_site").id].copy()
     hinge = data.xpos[model.body("microdoorroot").id].copy()
     grasp = handle + [0.0, -0.01, 0.0]  # the bar 1 cm from the palm side of the pads' middle
-    out = run("go_to_pose", *(grasp - [0.0, 0.12, 0.0] - run.ee))  # 12 cm in front of the bar
-    out = run("angled_forward_grasp", 0.0, 0.0, 0.12, 1.0)  # forward onto the bar, close
+    for _ in range(2):  # 12 cm in front of the bar (args are metres, within the 1.4 action scale)
+        out = run("go_to_pose", *_twice(grasp - [0.0, 0.12, 0.0] - run.ee, 1.4))
+    out = run("angled_forward_grasp", 0.0, 0.0, 0.2, 1.0)  # forward onto the bar, full close
     assert 0.2 < out["robot", "gripper"].item() < 0.8  # closed on the 4 cm bar
     assert not out["success"].item()
     angle = -0.6
     c, s = np.cos(angle), np.sin(angle)
     pulled = hinge + np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ (grasp - hinge)
-    out = run("go_to_pose", *(pulled - grasp))
+    out = run("go_to_pose", *_twice(pulled - run.ee, 1.4))
     assert data.qpos[MICROWAVE_QPOS] < MICROWAVE_SOLVED, data.qpos[MICROWAVE_QPOS]
     assert out["success"].item() and out["reward"].item() == 1.0
     assert not out["done"].item()  # within the paper's 5 primitive calls

@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> dict:
             return make_env(
                 cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels,
                 seed=cfg.seed, layout=cfg.layout, tolerance=cfg.tolerance,
+                semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )
         return build

@@ -29,8 +29,11 @@ class PPOConfig:
     gamma: float | None = None  # None: 1 - 1/H for RAPS (H: make_env's primitive horizon), 0.99 raw
     hidden: int = 256
     depth: int = 2
-    tolerance: float | None = 0.005
-    stall_window: int | None = 10
+    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    semantics: str | None = None
+    # early exits are opt-in (the paper uses fixed horizons): e.g. --tolerance 0.005 --stall_window 10
+    tolerance: float | None = None
+    stall_window: int | None = None
     stall_distance: float = 1e-3
     eval_every: int = 2_000  # outer steps between evaluations
     eval_episodes: int = 10

@@ -1,10 +1,13 @@
 """SAC on a RAPS (or raw-action) robot env with stock TorchRL: SACLoss, Collector, replay buffer.
 
-RAPS uses the flat layout (the paper's continuous relaxation): one tanh-Gaussian over the K primitive
-scores and the A arguments; the env's argmax picks the primitive.
+RAPS with ``--loss relaxed`` (default) uses the flat layout (the paper's continuous relaxation): one
+tanh-Gaussian over the K primitive scores and the A arguments; the env's argmax picks the primitive.
+``--loss hybrid`` uses the composite layout and HybridSACLoss: a categorical over the K primitives
+(expectation taken exactly), tanh-Gaussian arguments, a discrete and a continuous temperature.
 
     python examples/sac/sac.py --suite metaworld --task drawer-open --action_space raps
     python examples/sac/sac.py --preset debug            # a few seconds on the toy robot
+    python examples/sac/sac.py --preset debug --loss hybrid
 """
 from __future__ import annotations
 
@@ -21,15 +24,19 @@ import tqdm
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs import CatFrames
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
-from torchrl_raps.modules import make_sac_actor, make_qvalue
+from torchrl_raps.modules import make_hybrid_qvalue, make_hybrid_sac_actor, make_qvalue, make_sac_actor
+from torchrl_raps.objectives import HybridSACLoss
 from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
 from sac_config import PRESETS, SACConfig  # noqa: E402
+
+LOSSES = ("relaxed", "hybrid")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -37,16 +44,33 @@ def main(argv: list[str] | None = None) -> dict:
     check_common(cfg)
     if cfg.batch_size <= 0 or cfg.frames_per_batch <= 0:
         raise ValueError(f"batch_size and frames_per_batch must be positive, got {cfg.batch_size}, {cfg.frames_per_batch}")
+    if cfg.loss not in LOSSES:
+        raise ValueError(f"loss must be one of {list(LOSSES)}, got {cfg.loss!r}")
+    if cfg.frame_stack < 1 or cfg.target_update_period < 1:
+        raise ValueError(
+            f"frame_stack and target_update_period must be >= 1, got {cfg.frame_stack}, {cfg.target_update_period}"
+        )
+    hybrid = cfg.loss == "hybrid"
+    if hybrid and cfg.action_space != "raps":
+        raise ValueError(f"loss='hybrid' needs action_space='raps' (primitives to choose), got {cfg.action_space!r}")
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit)
     def env_maker(from_pixels: bool):
-        return lambda: make_env(
-            cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels, seed=cfg.seed,
-            tolerance=cfg.tolerance, stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
-        )
+        def build():
+            env = make_env(
+                cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels, seed=cfg.seed,
+                layout="composite" if hybrid else "flat",  # hybrid: {"primitive": one-hot, "args"}
+                semantics=cfg.semantics if cfg.action_space == "raps" else None,
+                tolerance=cfg.tolerance, stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
+            )
+            if from_pixels and cfg.frame_stack > 1:  # the paper's 4 stacked frames, as channels
+                env.append_transform(CatFrames(N=cfg.frame_stack, dim=-3, in_keys=["pixels"]))
+            return env
+
+        return build
 
     train_env = env_maker(cfg.from_pixels)()
     eval_env = env_maker(cfg.from_pixels or cfg.video)()
@@ -54,13 +78,29 @@ def main(argv: list[str] | None = None) -> dict:
     # the paper: 1 - 1/H for RAPS, H the primitive calls per episode (5 -> 0.8); 0.99 for raw actions
     gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / episode_horizon(train_env) if raps else 0.99)
 
-    # ---- agent: tanh-Gaussian actor over the (flat) action, twin Q networks
-    actor = make_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
-    qvalue = make_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
-    loss = SACLoss(actor, qvalue, num_qvalue_nets=2, target_entropy=-float(train_env.action_spec.shape[-1]), alpha_init=cfg.alpha_init)
+    library = primitive_transform_of(train_env).library if raps else None
+    # ---- agent: an actor, twin Q networks and their SAC loss
+    if hybrid:
+        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); one temperature each
+        actor = make_hybrid_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+        qvalue = make_hybrid_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+        loss = HybridSACLoss(
+            actor, qvalue, library=library, alpha_init_discrete=cfg.alpha_init, alpha_init_continuous=cfg.alpha_init
+        )
+        alpha_losses = ["loss_alpha_discrete", "loss_alpha_continuous"]
+    else:
+        # a tanh-Gaussian actor over the (flat) action: the paper's continuous relaxation for RAPS
+        actor = make_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+        qvalue = make_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+        loss = SACLoss(actor, qvalue, num_qvalue_nets=2, target_entropy=-float(train_env.action_spec.shape[-1]), alpha_init=cfg.alpha_init)
+        alpha_losses = ["loss_alpha"]
     loss.make_value_estimator(gamma=gamma)
     target_update = SoftUpdate(loss, tau=cfg.tau)
-    optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
+    temperatures = [p for name, p in loss.named_parameters() if "log_alpha" in name]
+    others = [p for name, p in loss.named_parameters() if "log_alpha" not in name]
+    optim = torch.optim.Adam(
+        [{"params": others}, {"params": temperatures, "lr": cfg.alpha_lr or cfg.lr}], lr=cfg.lr
+    )
 
     replay = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
     resumed = cfg.resume and run.resume({"loss": loss, "optim": optim}, replay)
@@ -74,10 +114,9 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- loop: collect, store, update, evaluate, checkpoint
     schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
     progress = tqdm.tqdm(
-        total=cfg.total_frames, initial=run.counters.frames, desc=f"sac-{cfg.action_space}",
+        total=cfg.total_frames, initial=run.counters.frames, desc=f"sac-{cfg.action_space}-{cfg.loss}",
         disable=not cfg.progress, position=cfg.progress_position,
     )
-    library = primitive_transform_of(train_env).library if raps else None
     horizon = episode_horizon(eval_env)
     result = None
     for batch in collector:
@@ -89,13 +128,14 @@ def main(argv: list[str] | None = None) -> dict:
         if run.counters.frames >= cfg.init_random_frames:
             for _ in range(cfg.updates_per_batch):
                 losses = loss(replay.sample().clone())
-                total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+                total = losses["loss_actor"] + losses["loss_qvalue"] + sum(losses[k] for k in alpha_losses)
                 optim.zero_grad()
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.grad_clip)
                 optim.step()
-                target_update.step()
                 run.counters.updates += 1
+                if run.counters.updates % cfg.target_update_period == 0:
+                    target_update.step()
             run.log({f"losses/{k}": v.item() for k, v in losses.items() if v.numel() == 1})
         metrics = {
             "train/reward": batch["next", "reward"].mean().item(),
@@ -118,7 +158,7 @@ def main(argv: list[str] | None = None) -> dict:
     collector.shutdown()
     progress.close()
     summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
-    torchrl_logger.info(f"sac {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
+    torchrl_logger.info(f"sac {cfg.action_space} ({cfg.loss}) {cfg.suite}/{cfg.task}: {summary}")
     return summary
 
 

@@ -18,7 +18,10 @@ from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
 
-__all__ = ["KitchenRobotEnv", "KITCHEN_TASKS"]
+__all__ = ["KitchenRobotEnv", "KITCHEN_TASKS", "CONTROL_MODES"]
+
+#: The control modes a Kitchen robot env offers.
+CONTROL_MODES = ("native", "sim_step")
 
 #: Task name -> the gymnasium-robotics task elements it asks for (RAPS' tasks and multitasks).
 KITCHEN_TASKS = MappingProxyType(
@@ -114,6 +117,13 @@ class KitchenRobotEnv(RobotEnv):
     them. The target is kept within ``max_lead`` of the end effector so that pushing against the
     kitchen cannot wind it up. One low-level step is 20 physics steps of 2 ms (40 ms).
 
+    ``control="sim_step"`` drives the arm as the authors' primitives do
+    (``kitchen_multitask_v0.py``: ``goto_pose``, ``rotate_ee``): one low-level step is one 2 ms
+    physics step; the mocap is placed *relative to the hand*, ``0.1 m`` per unit of translation,
+    and turned ``pi`` rad per unit of rotation (so a unit-box action reaches any target quaternion
+    in one step, as ``rotate_ee`` writes it), the turn pivoting about ``panda0_link7`` as the
+    authors' link7 weld does; no lead limit.
+
     Tasks are :data:`KITCHEN_TASKS`; an element is achieved when its object joints are within 0.3
     (norm) of gymnasium-robotics' goal. ``"success"``: every element of the task is achieved now.
     Reward: single tasks 1 when successful; multitasks +1 the first time each element is achieved in
@@ -126,6 +136,7 @@ class KitchenRobotEnv(RobotEnv):
         image_size: side of the rendered square frame.
         max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
         terminate_on_success: end the episode at the first successful step.
+        control: ``"native"`` (the raw baseline) or ``"sim_step"`` (see above).
         device: torch device of the output.
 
     Examples:
@@ -147,8 +158,12 @@ class KitchenRobotEnv(RobotEnv):
         image_size: int = 64,
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
+        control: str = "native",
         device="cpu",
     ) -> None:
+        if control not in CONTROL_MODES:
+            raise ValueError(f"unknown control {control!r}; valid: {list(CONTROL_MODES)}")
+        self.control = control
         if task not in KITCHEN_TASKS:
             raise ValueError(f"unknown kitchen task {task!r}; valid tasks: {list(KITCHEN_TASKS)}")
         import mujoco
@@ -173,6 +188,7 @@ class KitchenRobotEnv(RobotEnv):
                 "this adapter is written for gymnasium-robotics 1.4.x"
             )
         self._ee_site = self.model.site("end_effector").id
+        self._link7 = self.model.body("panda0_link7").id
         warning = mujoco.mjtWarning
         bad = (warning.mjWARN_BADQACC, warning.mjWARN_BADQPOS, warning.mjWARN_BADQVEL)
         self._bad_warnings = np.array([int(w) for w in bad])
@@ -180,13 +196,25 @@ class KitchenRobotEnv(RobotEnv):
         self._renderer: MujocoFrameRenderer | None = None
         self._quat = np.empty(4)
         self._rng = np.random.default_rng(seed)
-        spec = RobotSpec(
-            metres_per_unit=0.02,
-            radians_per_unit=0.05,
-            has_rotation=True,
-            position_gain=0.8,
-            rotation_gain=0.8,
-        )
+        timestep = float(self.model.opt.timestep)
+        if control == "sim_step":
+            spec = RobotSpec(
+                metres_per_unit=0.1,
+                radians_per_unit=np.pi,
+                has_rotation=True,
+                position_gain=0.05,
+                rotation_gain=1.0,
+                control_period=timestep,
+            )
+        else:
+            spec = RobotSpec(
+                metres_per_unit=0.02,
+                radians_per_unit=0.05,
+                has_rotation=True,
+                position_gain=0.8,
+                rotation_gain=0.8,
+                control_period=self.substeps * timestep,
+            )
         n_obs = 2 * _N_ROBOT + self.model.nq - _N_ROBOT
         super().__init__(
             robot_spec=spec,
@@ -223,6 +251,9 @@ class KitchenRobotEnv(RobotEnv):
         self.data.mocap_quat[0] = self._quat
 
     def _sim_apply(self, action: np.ndarray) -> None:
+        if self.control == "sim_step":
+            self._sim_apply_one_physics_step(action)
+            return
         mj, data, spec = self._mj, self.data, self.robot_spec
         ee = data.site_xpos[self._ee_site]
         target = np.clip(
@@ -239,6 +270,30 @@ class KitchenRobotEnv(RobotEnv):
         data.ctrl[_N_ARM:_N_ROBOT] = 0.5 * _FINGER_TRAVEL * (1.0 - action[6])
         mj.mj_step(self.model, data, nstep=self.substeps)
         mj.mj_kinematics(self.model, data)  # poses of the state just reached (read and rendered)
+
+    def _sim_apply_one_physics_step(self, action: np.ndarray) -> None:
+        """The authors' primitive control: mocap = hand pose + command, one 2 ms physics step."""
+        mj, data, spec = self._mj, self.data, self.robot_spec
+        ee = data.site_xpos[self._ee_site]
+        wrist = data.xpos[self._link7]
+        mj.mju_mat2Quat(self._quat, data.site_xmat[self._ee_site])
+        rotvec = action[3:6] * spec.radians_per_unit
+        angle = float(np.linalg.norm(rotvec))
+        offset = ee - wrist
+        quat = self._quat.copy()
+        if angle > 0.0:
+            turn = np.empty(4)
+            mj.mju_axisAngle2Quat(turn, rotvec / angle, angle)
+            mj.mju_mulQuat(quat, turn, self._quat)
+            turned = np.empty(3)
+            mj.mju_rotVecQuat(turned, offset, turn)
+            offset = turned
+        target = wrist + action[:3] * spec.metres_per_unit + offset
+        data.mocap_pos[0] = np.clip(target, _WORKSPACE_LOW, _WORKSPACE_HIGH)
+        data.mocap_quat[0] = quat / np.linalg.norm(quat)
+        data.ctrl[_N_ARM:_N_ROBOT] = 0.5 * _FINGER_TRAVEL * (1.0 - action[6])
+        mj.mj_step(self.model, data)
+        mj.mj_kinematics(self.model, data)
 
     def _rotated_target(self, rotvec: np.ndarray) -> np.ndarray:
         """The mocap quaternion turned by a world-frame rotation vector, kept near the hand."""

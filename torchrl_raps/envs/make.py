@@ -12,6 +12,7 @@ from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.record import PixelRenderTransform
 
 from torchrl_raps.primitives import (
+    SEMANTICS,
     PrimitiveLibrary,
     full_library,
     kitchen_library,
@@ -31,6 +32,14 @@ class _Suite:
     library: Callable[..., PrimitiveLibrary]
     raw_horizon: int  # low-level steps of a raw-action episode (the paper's path lengths)
     reward: str  # how a primitive aggregates its low-level rewards, as the authors' code did
+    default_semantics: str = "paper"
+    # the robot env's control for "paper" primitives: the authors ran them at the simulator step
+    paper_control: str | None = None
+    library_takes_task: bool = False  # the authors' Robosuite horizons and gains differ per task
+
+    def make_library(self, semantics: str, task: str) -> PrimitiveLibrary:
+        kwargs = {"task": task} if self.library_takes_task else {}
+        return self.library(semantics=semantics, **kwargs)
 
     def env_cls(self):
         return getattr(importlib.import_module(self.module), self.env_class)
@@ -40,15 +49,22 @@ class _Suite:
 
 
 SUITES: dict[str, _Suite] = {
-    "toy": _Suite("torchrl_raps.envs.toy", "ToyRobotEnv", "TOY_TASKS", full_library, 300, "any"),
+    # the toy is a test fixture, not a paper suite: its 14-primitive library defaults to "tuned"
+    "toy": _Suite(
+        "torchrl_raps.envs.toy", "ToyRobotEnv", "TOY_TASKS", full_library, 300, "any",
+        default_semantics="tuned",
+    ),
     "metaworld": _Suite(
-        "torchrl_raps.envs.metaworld", "MetaworldRobotEnv", "METAWORLD_TASKS", metaworld_library, 500, "any"
+        "torchrl_raps.envs.metaworld", "MetaworldRobotEnv", "METAWORLD_TASKS", metaworld_library, 500,
+        "any", paper_control="sim_step",
     ),
     "robosuite": _Suite(
-        "torchrl_raps.envs.robosuite", "RobosuiteRobotEnv", "ROBOSUITE_TASKS", robosuite_library, 500, "any"
+        "torchrl_raps.envs.robosuite", "RobosuiteRobotEnv", "ROBOSUITE_TASKS", robosuite_library, 500,
+        "any", library_takes_task=True,
     ),
     "kitchen": _Suite(
-        "torchrl_raps.envs.kitchen", "KitchenRobotEnv", "KITCHEN_TASKS", kitchen_library, 500, "last"
+        "torchrl_raps.envs.kitchen", "KitchenRobotEnv", "KITCHEN_TASKS", kitchen_library, 500, "last",
+        paper_control="sim_step",
     ),
 }
 
@@ -82,6 +98,7 @@ def make_env(
     seed: int | None = None,
     horizon: int | None = None,
     layout: str = "flat",
+    semantics: str | None = None,
     device: str | torch.device = "cpu",
     library: PrimitiveLibrary | None = None,
     reward: str | None = None,
@@ -105,8 +122,13 @@ def make_env(
         horizon: outer steps per episode; default 5 primitive calls (15 for Kitchen multitask) for
             RAPS, the suite's raw path length (e.g. 500) for raw actions.
         layout: ``"flat"`` or ``"composite"`` hybrid action (RAPS only).
+        semantics: the primitives' definitions (RAPS only): ``"paper"`` (the authors', the default
+            on Metaworld, Robosuite and Kitchen; their primitives run at the simulator step there,
+            so the robot env is built with ``control="sim_step"``) or ``"tuned"`` (this project's
+            first definitions on the suite's raw action; the toy robot's default).
         device: device of the output tensors.
-        library: override the suite's primitive library.
+        library: override the suite's primitive library (its own semantics then apply; the robot
+            env's control follows ``semantics``).
         reward: override how a primitive aggregates its low-level rewards (``sum``/``any``/``last``).
         tolerance, stall: opt-in early exits of :class:`PrimitiveTransform`.
         **suite_kwargs: passed to the suite's robot env (e.g. ``robot="Sawyer"`` for Robosuite).
@@ -126,6 +148,14 @@ def make_env(
         raise ValueError(f"action_space must be 'raps' or 'raw', got {action_space!r}")
     if horizon is not None and horizon < 1:
         raise ValueError(f"horizon must be a positive number of outer steps, got {horizon}")
+    if semantics is None:
+        semantics = spec.default_semantics
+    if semantics not in SEMANTICS:
+        raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
+    if action_space == "raps" and semantics == "paper" and spec.paper_control is not None:
+        suite_kwargs.setdefault("control", spec.paper_control)
+    if action_space == "raps" and library is None:
+        library = spec.make_library(semantics, task)
     robot = spec.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
     multitask = task.startswith("multitask")
     transforms = []
@@ -134,7 +164,7 @@ def make_env(
             reward = "sum" if multitask else spec.reward
         transforms.append(
             PrimitiveTransform(
-                library if library is not None else spec.library(),
+                library,
                 layout=layout,
                 reward=reward,
                 tolerance=tolerance,

@@ -16,7 +16,7 @@ from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
 
-__all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS"]
+__all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
 
 #: The 50 MT50 tasks of Metaworld 3.x, without the ``-v3`` suffix (either spelling is accepted).
 METAWORLD_TASKS = (
@@ -37,6 +37,13 @@ _METRES_PER_UNIT = 0.01
 # by ~3.4 cm at full speed (weld solref 0.02), so gains >= 0.15 overshoot a 10 cm move by > 1 cm
 # (0.3: 14-24 mm, 1.0: oscillates); 0.1 reaches 1 cm in 16-19 steps, overshoot <= 3.5 mm.
 _POSITION_GAIN = 0.1
+# control="sim_step": the authors' primitives set the mocap to hand + 0.05 * error at every 2.5 ms
+# simulator step (primitives_wrappers.py, SawyerXYZEnvMetaworldPrimitives.goto_pose); a unit of raw
+# action is 10 cm from the hand, so the 0.05 * error of any target in the mocap box fits in [-1, 1]
+_SIM_STEP_METRES_PER_UNIT = 0.1
+_SIM_STEP_GAIN = 0.05
+#: The control modes a Metaworld robot env offers.
+CONTROL_MODES = ("native", "sim_step")
 # Distance between the two claw bodies (rightclaw, leftclaw): fully open, and closed on nothing.
 _CLAW_OPEN = 0.1003
 _CLAW_CLOSED = 0.0297
@@ -101,8 +108,12 @@ def _first_mt1_task(env: Any, env_name: str, seed: int) -> Any:
 class MetaworldRobotEnv(RobotEnv):
     """One Metaworld v3 task with one fixed configuration per seed, as a robot env.
 
-    Raw action ``[dx, dy, dz, grip]`` in [-1, 1]: Metaworld's own action (the mocap moves
-    ``0.01 m`` per unit, clipped to the task's mocap box; ``grip = +1`` closes). The end effector
+    Raw action ``[dx, dy, dz, grip]`` in [-1, 1]. With ``control="native"`` (the raw baseline) it
+    is Metaworld's own action: the mocap moves ``0.01 m`` per unit, clipped to the task's mocap box,
+    for 5 simulator steps (12.5 ms). With ``control="sim_step"`` (how the authors' primitives drive
+    the arm) one low-level step is one 2.5 ms simulator step and the mocap is set to
+    ``hand + 0.1 m * a`` (clipped to the mocap box), success evaluated at every simulator step.
+    ``grip = +1`` closes in both. The end effector
     is the ``hand`` body, the point the mocap weld drives and Metaworld's own ``get_endeff_pos()``
     (``observation[:3]``); the fingertip centre ``tcp_center`` is 4.5 cm below it. The gripper
     opening is the claw distance normalised between closed-on-nothing (0) and fully open (1).
@@ -120,6 +131,7 @@ class MetaworldRobotEnv(RobotEnv):
         camera: a camera of the Metaworld scene (``"corner"``, ``"corner2"``, ``"topview"``, ...).
         max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
         terminate_on_success: end the episode (terminated) at the first successful step.
+        control: ``"native"`` or ``"sim_step"`` (see above).
         device: torch device of the output.
 
     Examples:
@@ -138,9 +150,13 @@ class MetaworldRobotEnv(RobotEnv):
         camera: str = "corner",
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
+        control: str = "native",
         device: str | torch.device = "cpu",
     ) -> None:
         short = _canonical_task(task)
+        if control not in CONTROL_MODES:
+            raise ValueError(f"unknown control {control!r}; valid: {list(CONTROL_MODES)}")
+        self.control = control
         import mujoco
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
@@ -173,9 +189,24 @@ class MetaworldRobotEnv(RobotEnv):
         )
         self._last = _StepCache()
         self.task_seed: int | None = None
-        spec = RobotSpec(
-            metres_per_unit=_METRES_PER_UNIT, has_rotation=False, position_gain=_POSITION_GAIN
-        )
+        timestep = float(self.model.opt.timestep)
+        self._native_frame_skip = self.sim.frame_skip
+        if control == "sim_step":
+            self.sim.frame_skip = 1
+            self.sim.action_scale = _SIM_STEP_METRES_PER_UNIT
+            spec = RobotSpec(
+                metres_per_unit=_SIM_STEP_METRES_PER_UNIT,
+                has_rotation=False,
+                position_gain=_SIM_STEP_GAIN,
+                control_period=timestep,
+            )
+        else:
+            spec = RobotSpec(
+                metres_per_unit=_METRES_PER_UNIT,
+                has_rotation=False,
+                position_gain=_POSITION_GAIN,
+                control_period=timestep * self.sim.frame_skip,
+            )
         super().__init__(
             robot_spec=spec,
             observation_size=39,
@@ -192,13 +223,22 @@ class MetaworldRobotEnv(RobotEnv):
         self.task_seed = seed
 
     def _sim_reset(self) -> None:
-        obs, _ = self.sim.reset()
+        # Metaworld's reset settles the hand for 50 env steps of frame_skip simulator steps; with
+        # frame_skip 1 the arm would start unsettled and tilted (and drift ~8 cm in the first call)
+        self.sim.frame_skip = self._native_frame_skip
+        try:
+            obs, _ = self.sim.reset()
+        finally:
+            if self.control == "sim_step":
+                self.sim.frame_skip = 1
         self._last.obs = obs
         self._last.success = False
 
     def _sim_apply(self, action: np.ndarray) -> None:
         # one bare Metaworld step: physics, obs (computed once), evaluate_state
         last = self._last
+        if self.control == "sim_step":  # reset_mocap2body_xpos: the command is relative to the hand
+            self.data.mocap_pos[0] = self._xpos[self._hand]
         last.obs, _, _, _, info = self.sim.step(action)
         last.success = info["success"] > 0.0
 

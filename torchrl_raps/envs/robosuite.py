@@ -172,7 +172,10 @@ class RobosuiteRobotEnv(RobotEnv):
         self._gripper_open, self._gripper_closed = self._gripper_range()
         observation_size = self._sim_observation().shape[0]
         spec = RobotSpec(
-            metres_per_unit=config.max_action, has_rotation=False, position_gain=_POSITION_GAIN
+            metres_per_unit=config.max_action,
+            has_rotation=False,
+            position_gain=_POSITION_GAIN,
+            control_period=self._substeps * float(env.model_timestep),
         )
         super().__init__(
             robot_spec=spec,

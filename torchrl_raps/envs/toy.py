@@ -128,6 +128,7 @@ class ToyRobotEnv(RobotEnv):
             has_rotation=has_rotation,
             position_gain=0.6,
             rotation_gain=0.6,
+            control_period=substeps * float(self.model.opt.timestep),
         )
         super().__init__(robot_spec=spec, observation_size=3 + 4 + 1 + 7 + 3, **kwargs)
         if seed is not None:

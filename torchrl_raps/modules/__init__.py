@@ -35,3 +35,13 @@ __all__ = [
     "make_tanh_normal_actor",
     "tanh_normal_entropy",
 ]
+
+# HybridSACLoss's actor and critic (composite layout)
+from torchrl_raps.modules.hybrid_sac_heads import (  # noqa: E402
+    HybridQValueNetwork,
+    arg_mask,
+    make_hybrid_qvalue,
+    make_hybrid_sac_actor,
+)
+
+__all__ += ["HybridQValueNetwork", "arg_mask", "make_hybrid_qvalue", "make_hybrid_sac_actor"]

@@ -1,4 +1,5 @@
-"""Dreamer-RAPS losses: world model (RSSM + decoder + reward + continuation), REINFORCE actor, value.
+"""Dreamer-RAPS losses: world model (RSSM + decoder + reward + continuation), REINFORCE actor, value;
+and :class:`HybridSACLoss`, SAC on the composite hybrid action (:mod:`~torchrl_raps.objectives.hybrid_sac`).
 
 Pure loss math lives in :mod:`torchrl_raps.objectives.functional`; TorchRL ``LossModule`` s in
 :mod:`~torchrl_raps.objectives.world_model` and :mod:`~torchrl_raps.objectives.behaviour`.
@@ -21,6 +22,7 @@ from torchrl_raps.objectives.functional import (
     reinforce_actor_loss,
     weighted_value_loss,
 )
+from torchrl_raps.objectives.hybrid_sac import HybridSACLoss, hybrid_soft_value, temperature_loss
 from torchrl_raps.objectives.world_model import (
     DreamerRAPSModelLoss,
     DreamerRAPSWorldModel,
@@ -34,11 +36,13 @@ __all__ = [
     "DreamerRAPSModelLoss",
     "DreamerRAPSValueLoss",
     "DreamerRAPSWorldModel",
+    "HybridSACLoss",
     "LayerNormGRUCell",
     "PixelDecoder",
     "RSSM",
     "continuation_weights",
     "explore_hybrid",
+    "hybrid_soft_value",
     "imagine",
     "kl_balance_loss",
     "lambda_return",
@@ -46,5 +50,6 @@ __all__ = [
     "make_latent_value",
     "raps_discount",
     "reinforce_actor_loss",
+    "temperature_loss",
     "weighted_value_loss",
 ]

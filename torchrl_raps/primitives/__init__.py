@@ -7,19 +7,22 @@ from __future__ import annotations
 from torchrl_raps.primitives.controller import controller_action, phase_error
 from torchrl_raps.primitives.library import (
     PRIMITIVE_NAMES,
+    SEMANTICS,
     full_library,
     kitchen_library,
     make_primitive,
     metaworld_library,
     robosuite_library,
 )
-from torchrl_raps.primitives.primitive import Phase, Primitive
+from torchrl_raps.primitives.primitive import GRIP_HOLD, Phase, Primitive
 from torchrl_raps.primitives.primitive_library import Decision, PrimitiveLibrary
 from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
 
 __all__ = [
     "Decision",
+    "GRIP_HOLD",
     "PRIMITIVE_NAMES",
+    "SEMANTICS",
     "Phase",
     "Primitive",
     "PrimitiveLibrary",

@@ -17,20 +17,30 @@ __all__ = ["controller_action", "phase_error"]
 
 
 def controller_action(
-    spec: RobotSpec, state: RobotState, phase: Phase, grip_command: float
+    spec: RobotSpec,
+    state: RobotState,
+    phase: Phase,
+    grip_command: float,
+    position_gain: float | None = None,
+    rotation_gain: float | None = None,
 ) -> np.ndarray:
     """Raw action ``a_i = C(s*, s_i)`` that moves the robot toward the phase's target.
 
-    Position: ``gain * (p* - p) / metres_per_unit``. Orientation (when the robot has rotation): the
-    rotation vector of ``q* ⊗ q⁻¹`` (world frame), scaled the same way. Each part is scaled down
-    as a whole to fit [-1, 1], so the end effector moves straight at the target (clipping axis by
-    axis would bend the path). The gripper component is ``grip_command``.
+    Position: ``gain * (p* - p) / metres_per_unit``, i.e. a commanded displacement of ``gain``
+    times the error. Orientation (when the robot has rotation): the rotation vector of
+    ``q* ⊗ q⁻¹`` (world frame), scaled the same way. Each part is scaled down as a whole to fit
+    [-1, 1], so the end effector moves straight at the target (clipping axis by axis would bend the
+    path). A component whose target is ``None`` is commanded zero. The gripper component is
+    ``grip_command``. Gains default to the robot's own (``spec``).
     """
-    action = np.empty(spec.action_dim)
-    action[:3] = _fit_unit_box(spec.position_gain * (phase.position - state.ee_pos) / spec.metres_per_unit)
-    if spec.has_rotation:
+    action = np.zeros(spec.action_dim)
+    if phase.position is not None:
+        gain = spec.position_gain if position_gain is None else position_gain
+        action[:3] = _fit_unit_box(gain * (phase.position - state.ee_pos) / spec.metres_per_unit)
+    if spec.has_rotation and phase.orientation is not None:
+        gain = spec.rotation_gain if rotation_gain is None else rotation_gain
         error = quat_to_rotation_vector(quat_multiply(phase.orientation, quat_conjugate(state.ee_quat)))
-        action[3:6] = _fit_unit_box(spec.rotation_gain * error / spec.radians_per_unit)
+        action[3:6] = _fit_unit_box(gain * error / spec.radians_per_unit)
     action[-1] = grip_command
     return action
 
@@ -46,11 +56,13 @@ def phase_error(state: RobotState, phase: Phase) -> float | None:
     ``None`` for a gripper-only phase: a closing gripper stops on the object, short of any target,
     so such a phase ends by its budget or by stalling, never by tolerance.
     """
-    if "position" not in phase.drives and "orientation" not in phase.drives:
+    position = "position" in phase.drives and phase.position is not None
+    orientation = "orientation" in phase.drives and phase.orientation is not None
+    if not (position or orientation):
         return None
     error = 0.0
-    if "position" in phase.drives:
+    if position:
         error = max(error, float(np.linalg.norm(phase.position - state.ee_pos)))
-    if "orientation" in phase.drives:
+    if orientation:
         error = max(error, quat_angle_between(phase.orientation, state.ee_quat))
     return error

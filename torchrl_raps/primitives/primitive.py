@@ -1,43 +1,77 @@
 """``Primitive`` and ``Phase``: what one parameterized action primitive is."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
 from torchrl_raps.primitives.robot_state import RobotState
 
-__all__ = ["Phase", "Primitive", "DRIVEN_COMPONENTS"]
+__all__ = ["Phase", "Primitive", "DRIVEN_COMPONENTS", "GRIP_HOLD", "phase_steps"]
 
 #: The robot-state components a primitive may drive.
 DRIVEN_COMPONENTS = ("position", "orientation", "gripper")
 
 
+class _GripHold:
+    """Sentinel grip command: hold the fingers at the opening they have when the phase starts."""
+
+    def __repr__(self) -> str:
+        return "GRIP_HOLD"
+
+
+#: ``Phase.grip`` value that holds the fingers where they are when the phase starts (the authors'
+#: Kitchen moves and Metaworld ``move_delta_ee_pose`` command the finger servos to their current
+#: position). Resolved to the raw command ``1 - 2 * opening`` (the contract's linear grip map).
+GRIP_HOLD = _GripHold()
+
+
+def phase_steps(duration: float, control_period: float) -> int:
+    """Low-level steps of a phase: its simulated duration over the robot's control period (>= 1)."""
+    return max(1, int(round(duration / control_period)))
+
+
 @dataclass(frozen=True)
 class Phase:
-    """One closed-loop segment of a primitive: drive the robot to a target for up to ``steps`` steps.
+    """One closed-loop segment of a primitive: drive the robot to a target for ``duration`` seconds.
 
     Attributes:
-        steps: low-level step budget of the phase.
-        position: (3,) target end-effector position, world metres.
-        orientation: (4,) target orientation ``wxyz``.
-        grip: raw gripper command in [-1, 1] held during the phase (+1 closes), or ``None`` to keep
-            the command in force before the primitive (a lift keeps holding what was grasped).
+        duration: simulated seconds the phase runs (its low-level steps are ``duration`` over the
+            robot's ``control_period``, at least one).
+        position: (3,) target end-effector position (world metres), or ``None``: position is not
+            commanded (zero translation command; the authors' twists).
+        orientation: (4,) target orientation ``wxyz``, or ``None``: orientation is not commanded
+            (zero rotation command, the hand keeps whatever orientation it has; the authors' moves).
+        grip: raw gripper command in [-1, 1] held during the phase (+1 closes); ``None`` keeps the
+            command in force before the phase; :data:`GRIP_HOLD` holds the current opening.
         drives: components whose error counts for the ``tolerance`` exit and whose motion counts for
             the ``stall`` exit.
+        relative: ``position`` is an offset from the end effector at the *start of this phase*
+            (the authors re-read the pose before each sub-move), not an absolute target.
     """
 
-    steps: int
-    position: np.ndarray
-    orientation: np.ndarray
-    grip: float | None
+    duration: float
+    position: np.ndarray | None
+    orientation: np.ndarray | None
+    grip: float | _GripHold | None
     drives: tuple[str, ...]
+    relative: bool = False
+
+    def resolve(self, state: RobotState) -> Phase:
+        """The phase with its targets made absolute from the robot state at the phase's start."""
+        phase = self
+        if self.relative:
+            phase = replace(phase, position=state.ee_pos + self.position, relative=False)
+        if self.grip is GRIP_HOLD:
+            phase = replace(phase, grip=float(np.clip(1.0 - 2.0 * state.gripper, -1.0, 1.0)))
+        return phase
 
 
-#: ``plan(state, physical_args, horizon) -> phases``: the targets s* computed from the robot state at
-#: the start of the primitive; the phases' steps sum to ``horizon``.
-PlanFn = Callable[[RobotState, np.ndarray, int], tuple[Phase, ...]]
+#: ``plan(state, physical_args, durations) -> phases``: the phases (targets s*, from the robot state
+#: at the start of the primitive), one per entry of the primitive's ``phase_durations``.
+PlanFn = Callable[[RobotState, np.ndarray, tuple[float, ...]], tuple[Phase, ...]]
 
 
 @dataclass(frozen=True)
@@ -49,28 +83,36 @@ class Primitive:
 
     Attributes:
         name: the primitive's name (the paper's, snake_case).
-        arg_names: one name per argument.
+        arg_names: one name per argument (a primitive may take none).
         low, high: the physical range of each argument.
-        horizon: H_k, the low-level step budget.
+        phase_durations: simulated seconds of each of its phases; their sum is H_k in seconds.
         plan: computes the phases (targets) from robot state and physical args.
         drives: the robot-state components the primitive changes.
+        rotates: whether it turns the end effector (needs a robot with rotation in its action).
     """
 
     name: str
     arg_names: tuple[str, ...]
     low: tuple[float, ...]
     high: tuple[float, ...]
-    horizon: int
+    phase_durations: tuple[float, ...]
     plan: PlanFn
     drives: tuple[str, ...]
+    rotates: bool = False
 
     def __post_init__(self) -> None:
         if not (len(self.arg_names) == len(self.low) == len(self.high)):
             raise ValueError(f"{self.name}: arg_names, low and high must have the same length")
         if any(lo >= hi for lo, hi in zip(self.low, self.high)):
             raise ValueError(f"{self.name}: each low must be below its high, got {self.low}, {self.high}")
-        if self.horizon < 1:
-            raise ValueError(f"{self.name}: horizon must be >= 1, got {self.horizon}")
+        durations = self.phase_durations
+        if not durations or not all(
+            isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d) and d > 0
+            for d in durations
+        ):
+            raise ValueError(
+                f"{self.name}: phase durations must be positive finite seconds, got {durations}"
+            )
         unknown = set(self.drives) - set(DRIVEN_COMPONENTS)
         if unknown:
             raise ValueError(f"{self.name}: unknown driven components {unknown}")
@@ -79,6 +121,15 @@ class Primitive:
     def num_args(self) -> int:
         return len(self.arg_names)
 
+    @property
+    def horizon(self) -> float:
+        """H_k in simulated seconds."""
+        return float(sum(self.phase_durations))
+
+    def steps(self, control_period: float) -> int:
+        """H_k in low-level steps on a robot with this control period (fixed-horizon budget)."""
+        return sum(phase_steps(d, control_period) for d in self.phase_durations)
+
     def to_physical(self, normalised: np.ndarray) -> np.ndarray:
         """Map args in [-1, 1] (clipped) to physical units."""
         low, high = np.asarray(self.low), np.asarray(self.high)
@@ -86,10 +137,10 @@ class Primitive:
         return low + 0.5 * (clipped + 1.0) * (high - low)
 
     def to_normalised(self, physical: np.ndarray) -> np.ndarray:
-        """Map physical args to [-1, 1]; raise if one lies outside its range."""
+        """Map physical args to [-1, 1]; raise if one lies outside its range or is not finite."""
         physical = np.asarray(physical, dtype=np.float64)
         low, high = np.asarray(self.low), np.asarray(self.high)
-        outside = (physical < low - 1e-9) | (physical > high + 1e-9)
+        outside = ~np.isfinite(physical) | (physical < low - 1e-9) | (physical > high + 1e-9)
         if outside.any():
             ranges = ", ".join(
                 f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in zip(self.arg_names, self.low, self.high)
@@ -99,10 +150,16 @@ class Primitive:
 
     def phases(self, state: RobotState, physical_args: np.ndarray) -> tuple[Phase, ...]:
         """The closed-loop phases this call runs, from the robot state at its start."""
-        return self.plan(state, np.asarray(physical_args, dtype=np.float64), self.horizon)
+        phases = self.plan(state, np.asarray(physical_args, dtype=np.float64), self.phase_durations)
+        if len(phases) != len(self.phase_durations):
+            raise RuntimeError(
+                f"{self.name}: plan returned {len(phases)} phases for "
+                f"{len(self.phase_durations)} durations"
+            )
+        return phases
 
     def signature(self) -> str:
         ranges = ", ".join(
             f"{n}∈[{lo:g}, {hi:g}]" for n, lo, hi in zip(self.arg_names, self.low, self.high)
         )
-        return f"{self.name}({ranges}) H={self.horizon}"
+        return f"{self.name}({ranges}) H={self.horizon:g}s"

@@ -37,6 +37,10 @@ class PrimitiveLibrary:
 
     Args:
         primitives: the primitives, in the order of their scores / one-hot positions.
+        semantics: which definitions they follow (``"paper"``, ``"tuned"``, or a user's name).
+        position_gain: the controller's P-gain on position error, as the fraction of the error
+            commanded per low-level step; ``None``: the robot's own ``RobotSpec.position_gain``.
+        rotation_gain: the same for orientation error.
 
     Examples:
         >>> from torchrl_raps.primitives import metaworld_library
@@ -49,8 +53,21 @@ class PrimitiveLibrary:
         ('lift', 0.1)
     """
 
-    def __init__(self, primitives: Sequence[Primitive]) -> None:
+    def __init__(
+        self,
+        primitives: Sequence[Primitive],
+        *,
+        semantics: str = "custom",
+        position_gain: float | None = None,
+        rotation_gain: float | None = None,
+    ) -> None:
         primitives = tuple(primitives)
+        for name, gain in (("position_gain", position_gain), ("rotation_gain", rotation_gain)):
+            if gain is not None and not (isinstance(gain, (int, float)) and 0 < gain <= 10):
+                raise ValueError(f"{name} must be in (0, 10] or None, got {gain!r}")
+        self.semantics = semantics
+        self.position_gain = position_gain
+        self.rotation_gain = rotation_gain
         if not primitives:
             raise ValueError("a PrimitiveLibrary needs at least one primitive")
         names = [p.name for p in primitives]
@@ -79,8 +96,18 @@ class PrimitiveLibrary:
         return self.num_primitives + self.num_args
 
     @property
-    def max_horizon(self) -> int:
+    def max_horizon(self) -> float:
+        """The longest H_k, in simulated seconds."""
         return max(p.horizon for p in self.primitives)
+
+    def max_steps(self, control_period: float) -> int:
+        """The longest fixed-horizon call, in low-level steps of a robot with this period."""
+        return max(p.steps(control_period) for p in self.primitives)
+
+    @property
+    def requires_rotation(self) -> bool:
+        """Whether some primitive turns the end effector (the robot's action must carry rotation)."""
+        return any(p.rotates for p in self.primitives)
 
     def index(self, name: str) -> int:
         """Position of a primitive by name."""
@@ -163,7 +190,10 @@ class PrimitiveLibrary:
         return "\n".join(p.signature() for p in self.primitives)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(K={self.num_primitives}, A={self.num_args}, names={self.names})"
+        return (
+            f"{type(self).__name__}(K={self.num_primitives}, A={self.num_args}, "
+            f"semantics={self.semantics!r}, names={self.names})"
+        )
 
 
 def _as_float_array(value: np.ndarray | torch.Tensor, shape: tuple[int, ...], what: str) -> np.ndarray:

@@ -37,6 +37,8 @@ class RobotSpec:
         position_gain: P-gain a controller should use on position error (in units of
             ``metres_per_unit``); below 1 where the sim lags the command (mocap welds, OSC).
         rotation_gain: the same for orientation error.
+        control_period: simulated seconds one low-level step (one raw action) lasts; primitive
+            horizons, given in seconds, become ``round(H / control_period)`` steps.
     """
 
     metres_per_unit: float
@@ -44,6 +46,7 @@ class RobotSpec:
     has_rotation: bool = False
     position_gain: float = 0.5
     rotation_gain: float = 0.5
+    control_period: float | None = None
 
     @property
     def action_dim(self) -> int:

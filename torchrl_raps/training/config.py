@@ -44,6 +44,11 @@ def check_common(cfg: Any) -> None:
         raise ValueError(f"unknown {cfg.suite} task {cfg.task!r}; valid tasks: {list(tasks)}")
     if cfg.action_space not in ("raps", "raw"):
         raise ValueError(f"action_space must be 'raps' or 'raw', got {cfg.action_space!r}")
+    from torchrl_raps.primitives import SEMANTICS
+
+    semantics = getattr(cfg, "semantics", None)
+    if semantics is not None and semantics not in SEMANTICS:
+        raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
     for name in ("total_frames", "eval_episodes"):
         if getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")

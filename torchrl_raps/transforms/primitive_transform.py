@@ -6,6 +6,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Composite, OneHot, TensorSpec
+from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.transforms import Compose, Transform
 
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
@@ -97,11 +98,20 @@ class PrimitiveTransform(Transform):
         self._rollouts: list[PrimitiveRollout] = []
         self._grip: np.ndarray | None = None
         self._fast: bool | None = None
+        self._robot_checked = False
 
     # ------------------------------------------------------------------ wiring
     def set_container(self, container) -> None:
         self._fast = None
         super().set_container(container)
+        self._robot_checked = False
+        # check the robot as the transform is appended, before any simulator step; a batched env's
+        # sub-envs may not be started yet: it is checked before its first primitive instead
+        if self.parent is not None and not self._batched_base():
+            self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
+
+    def _batched_base(self) -> bool:
+        return isinstance(self.parent.base_env, BatchedEnvBase)
 
     def _fast_robot(self) -> FastRobot | None:
         """The robot to drive on numpy, when nothing sits between it and this transform."""
@@ -133,6 +143,30 @@ class PrimitiveTransform(Transform):
             self._robot_spec = spec
         return self._robot_spec
 
+    def _check_robot(self, raw_action_dim: int) -> None:
+        """The library, the robot spec and the env's raw action must agree (before any step)."""
+        spec, lib = self.robot_spec, self.library
+        self._robot_checked = True
+        layout = "[dx, dy, dz, drx, dry, drz, grip]" if spec.has_rotation else "[dx, dy, dz, grip]"
+        if raw_action_dim != spec.action_dim:
+            raise ValueError(
+                f"the env's raw action has {raw_action_dim} entries but its RobotSpec "
+                f"(has_rotation={spec.has_rotation}) describes {spec.action_dim}: {layout}; "
+                "pass the robot_spec that matches the env's action"
+            )
+        if lib.requires_rotation and not spec.has_rotation:
+            turning = [p.name for p in lib.primitives if p.rotates]
+            raise ValueError(
+                f"this library's primitives {turning} turn the end effector and need a 7-D raw "
+                f"action [dx, dy, dz, drx, dry, drz, grip]; the env's raw action has "
+                f"{raw_action_dim} entries {layout} (a library of another suite?)"
+            )
+        if spec.control_period is None or not spec.control_period > 0:
+            raise ValueError(
+                "the robot's RobotSpec needs control_period (simulated seconds per low-level step) "
+                f"to turn the library's horizons (seconds) into steps, got {spec.control_period!r}"
+            )
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError(
             "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
@@ -144,6 +178,8 @@ class PrimitiveTransform(Transform):
         input_spec = input_spec.clone()
         action_spec = input_spec["full_action_spec"]
         raw = action_spec[self.action_key]
+        if not self._batched_base():
+            self._check_robot(raw.shape[-1])
         batch = raw.shape[:-1]
         lib, device = self.library, raw.device
         if self.layout == "flat":
@@ -160,8 +196,14 @@ class PrimitiveTransform(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         batch, device = observation_spec.shape, observation_spec.device
+        if self._robot_spec is None and self._batched_base():
+            # a batched env answers attribute reads through its workers, not while its specs are
+            # being built: bound the count loosely rather than start (or recurse into) them
+            max_steps = torch.iinfo(torch.int32).max
+        else:
+            max_steps = self.library.max_steps(self.robot_spec.control_period)
         observation_spec["low_level_steps"] = Bounded(
-            0, self.library.max_horizon, batch + (1,), dtype=torch.int64, device=device
+            0, max_steps, batch + (1,), dtype=torch.int64, device=device
         )
         observation_spec["primitive"] = Bounded(
             -1, self.library.num_primitives - 1, batch + (1,), dtype=torch.int64, device=device
@@ -197,6 +239,8 @@ class PrimitiveTransform(Transform):
 
     # ------------------------------------------------------------------ inverse: first action
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self._robot_checked:
+            self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
         decisions = self._decode(tensordict)
         batch = tensordict.batch_size
         robot = self._fast_robot()
@@ -204,8 +248,11 @@ class PrimitiveTransform(Transform):
         if self._grip is None or self._grip.shape != (len(decisions),):
             self._grip = np.full(len(decisions), _GRIP_AT_RESET)
         spec = self.robot_spec
+        lib = self.library
         self._rollouts = [
-            PrimitiveRollout(d, s, spec, float(g), self.tolerance, self.stall)
+            PrimitiveRollout(
+                d, s, spec, float(g), self.tolerance, self.stall, lib.position_gain, lib.rotation_gain
+            )
             for d, s, g in zip(decisions, states, self._grip)
         ]
         first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from torchrl_raps.primitives import Decision, controller_action, phase_error
+from torchrl_raps.primitives.primitive import phase_steps
 from torchrl_raps.primitives.quaternion import quat_angle_between
 from torchrl_raps.transforms.robot import RobotSpec, RobotState
 
@@ -50,6 +51,7 @@ class PrimitiveRollout:
         grip_command: the gripper command in force before the call.
         tolerance: end a pose phase when its error is below this (metres / radians), or ``None``.
         stall: end a phase when the robot stops moving, or ``None``.
+        position_gain, rotation_gain: the library's controller gains (``None``: the robot's).
     """
 
     def __init__(
@@ -60,9 +62,20 @@ class PrimitiveRollout:
         grip_command: float,
         tolerance: float | None = None,
         stall: Stall | None = None,
+        position_gain: float | None = None,
+        rotation_gain: float | None = None,
     ) -> None:
+        if spec.control_period is None or not spec.control_period > 0:
+            raise ValueError(
+                "the robot's RobotSpec needs control_period (simulated seconds per low-level step) "
+                f"to turn primitive horizons (seconds) into steps, got {spec.control_period!r}"
+            )
         self.decision = decision
-        self.phases = decision.primitive.phases(state, decision.physical_args)
+        self.phases = list(decision.primitive.phases(state, decision.physical_args))
+        self.phases[0] = self.phases[0].resolve(state)
+        self._budgets = [phase_steps(p.duration, spec.control_period) for p in self.phases]
+        self.position_gain = position_gain
+        self.rotation_gain = rotation_gain
         self.spec = spec
         self.grip_command = grip_command
         self.tolerance = tolerance
@@ -80,7 +93,9 @@ class PrimitiveRollout:
         phase = self.phases[self.phase_index]
         if phase.grip is not None:
             self.grip_command = phase.grip
-        return controller_action(self.spec, state, phase, self.grip_command)
+        return controller_action(
+            self.spec, state, phase, self.grip_command, self.position_gain, self.rotation_gain
+        )
 
     def record(self, state: RobotState, reward: float, success: bool, done: bool) -> None:
         """Account for the step just taken; decide whether the phase / call is over."""
@@ -97,9 +112,11 @@ class PrimitiveRollout:
             self.phase_steps = 0
             self._window = [state]
             self.finished = self.phase_index >= len(self.phases)
+            if not self.finished:  # relative targets and held grips read the state here
+                self.phases[self.phase_index] = self.phases[self.phase_index].resolve(state)
 
     def _phase_over(self, phase, state: RobotState) -> bool:
-        if self.phase_steps >= phase.steps:
+        if self.phase_steps >= self._budgets[self.phase_index]:
             return True
         if self.tolerance is not None:
             error = phase_error(state, phase)

@@ -1,0 +1,393 @@
+"""HybridSACLoss (composite layout): a hybrid bandit, both temperatures, K = 1 against stock SACLoss,
+gradient routing, the critic's masking, and a stock Collector + ReplayBuffer + SoftUpdate run."""
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.modules import (
+    HybridHead,
+    HybridQValueNetwork,
+    arg_mask,
+    make_composite_actor,
+    make_hybrid_qvalue,
+    make_hybrid_sac_actor,
+    make_tanh_normal_actor,
+)
+from torchrl_raps.objectives import HybridSACLoss, hybrid_soft_value, temperature_loss
+from torchrl_raps.primitives import PrimitiveLibrary, full_library
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+OBS = 4
+ACTION_KEYS = [("action", "primitive"), ("action", "args")]
+
+
+def _library(*names: str) -> PrimitiveLibrary:
+    return PrimitiveLibrary([full_library().primitive(n) for n in names])
+
+
+BANDIT = _library("lift", "push", "go_to_pose")  # K = 3, args 1 + 1 + 3 = 5
+
+
+def _networks(library: PrimitiveLibrary, hidden: int = 32):
+    """(head, actor, qvalue) on an ``OBS``-dim observation."""
+    head = HybridHead(hidden, library.num_primitives, library.num_args, min_std=1e-4)
+    net = nn.Sequential(nn.Linear(OBS, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(), head)
+    actor = make_composite_actor(net, ["observation"], return_log_prob=False)
+    critic = HybridQValueNetwork(nn.Identity(), OBS, arg_mask(library), hidden=hidden, depth=2)
+    qvalue = ValueOperator(critic, in_keys=["observation", *ACTION_KEYS], out_keys=["state_action_value"])
+    return head, actor, qvalue
+
+
+def _loss(library: PrimitiveLibrary = BANDIT, *, gamma: float = 0.9, **kwargs):
+    head, actor, qvalue = _networks(library)
+    loss = HybridSACLoss(actor, qvalue, library=library, **kwargs)
+    loss.make_value_estimator(gamma=gamma)
+    return head, actor, loss
+
+
+def _bandit_reward(td: TensorDict) -> torch.Tensor:
+    """lift pays 1 only with its arg in (0.45, 0.75); push always pays 0.1 (a trap); go_to_pose 0."""
+    k = td["action", "primitive"].argmax(-1)
+    in_band = ((td["action", "args"][..., 0] - 0.6).abs() < 0.15).float()
+    return torch.where(k == 0, in_band, torch.where(k == 1, 0.1, 0.0)).unsqueeze(-1)
+
+
+def _transitions(td: TensorDict, generator: torch.Generator | None = None) -> TensorDict:
+    """One-step episodes: the reward of the action, then a terminal next state."""
+    n = td.shape[0]
+    done = torch.ones(n, 1, dtype=torch.bool)
+    td["next"] = TensorDict(
+        observation=torch.randn(n, OBS, generator=generator), reward=_bandit_reward(td), done=done,
+        terminated=done.clone(), batch_size=[n],
+    )
+    return td.exclude("params")
+
+
+def _random_batch(n: int, library: PrimitiveLibrary = BANDIT, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    k = torch.randint(library.num_primitives, (n,), generator=g)
+    action = TensorDict(
+        primitive=F.one_hot(k, library.num_primitives), args=torch.rand(n, library.num_args, generator=g) * 2 - 1,
+        batch_size=[n],
+    )
+    return _transitions(TensorDict(observation=torch.randn(n, OBS, generator=g), action=action, batch_size=[n]), g)
+
+
+def _total(out: TensorDict) -> torch.Tensor:
+    return out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha_discrete"] + out["loss_alpha_continuous"]
+
+
+# ---------------------------------------------------------------------- pure math
+def test_soft_value_and_temperature_loss_match_hand_computed_values():
+    log_probs = torch.tensor([[0.2, 0.8]]).log()
+    args_log_prob, q = torch.tensor([[0.5, -1.0]]), torch.tensor([[1.0, 3.0]])
+    v = hybrid_soft_value(log_probs, args_log_prob, q, alpha_discrete=0.1, alpha_continuous=0.2)
+    expected = 0.2 * (1.0 - 0.2 * 0.5 - 0.1 * math.log(0.2)) + 0.8 * (3.0 + 0.2 * 1.0 - 0.1 * math.log(0.8))
+    torch.testing.assert_close(v, torch.tensor([expected]))
+    # a primitive of probability 0 contributes nothing (no 0 * -inf NaN)
+    v0 = hybrid_soft_value(torch.tensor([0.0, -math.inf]), torch.zeros(2), torch.tensor([2.0, 9.0]),
+                           alpha_discrete=1.0, alpha_continuous=1.0)
+    assert float(v0) == 2.0
+    log_alpha = torch.tensor(0.3, requires_grad=True)
+    out = temperature_loss(log_alpha, torch.tensor([1.0, 2.0]), torch.tensor([0.5, -1.0]))
+    out.backward()
+    assert out.item() == pytest.approx(0.3 * ((0.5 + 3.0) / 2))
+    assert float(log_alpha.grad) == pytest.approx(1.75)
+
+
+def test_default_target_entropies_and_bad_arguments():
+    _, _, loss = _loss()
+    assert float(loss.target_entropy_discrete) == pytest.approx(0.5 * math.log(3))
+    torch.testing.assert_close(loss.target_entropy_continuous, torch.tensor([-1.0, -1.0, -3.0]))
+    _, actor, qvalue = _networks(BANDIT)
+    with pytest.raises(ValueError, match="log K"):
+        HybridSACLoss(actor, qvalue, library=BANDIT, target_entropy_discrete=2.0)  # log 3 = 1.1
+    with pytest.raises(ValueError, match="alpha_init_continuous must be > 0"):
+        HybridSACLoss(actor, qvalue, library=BANDIT, alpha_init_continuous=0.0)
+    with pytest.raises(TypeError, match="PrimitiveLibrary"):
+        HybridSACLoss(actor, qvalue, library=[0, 1])
+
+
+# ---------------------------------------------------------------------- learning
+def test_hybrid_bandit_learns_the_right_primitive_and_an_argument_in_the_band():
+    torch.manual_seed(0)
+    _, actor, loss = _loss(alpha_init_discrete=0.05, alpha_init_continuous=0.05)
+    optim = torch.optim.Adam(loss.parameters(), lr=3e-3)
+    replay = ReplayBuffer(storage=LazyTensorStorage(20_000), batch_size=256)
+    replay.extend(_random_batch(1000))  # uniform primitives and args: the band is 15% of lift's arg
+    for _ in range(400):
+        with torch.no_grad():
+            replay.extend(_transitions(actor(TensorDict(observation=torch.randn(32, OBS), batch_size=[32]))))
+        out = loss(replay.sample())
+        optim.zero_grad()
+        _total(out).backward()
+        optim.step()
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        mode = actor(TensorDict(observation=torch.randn(200, OBS), batch_size=[200]))
+    chosen = mode["action", "primitive"].argmax(-1)
+    assert (chosen == BANDIT.index("lift")).all(), f"mode picked {chosen.bincount(minlength=3).tolist()}"
+    arg = mode["action", "args"][:, 0]
+    assert ((arg - 0.6).abs() < 0.15).all(), f"lift's arg in [{arg.min():.3f}, {arg.max():.3f}]"
+    assert out["entropy_discrete"] < 0.5 * math.log(3)  # it committed
+
+
+def _set_head(head: HybridHead, *, logits: list[float], scale_bias: float) -> None:
+    k, a = head.num_primitives, head.num_args
+    with torch.no_grad():
+        head.linear.weight.zero_()
+        head.linear.bias.zero_()
+        head.linear.bias[:k] = torch.tensor(logits)
+        head.linear.bias[k + a :] = scale_bias
+
+
+@pytest.mark.parametrize("regime", ["spread", "committed"])
+def test_both_temperatures_move_toward_their_targets(regime):
+    head, _, loss = _loss(alpha_init_discrete=0.5, alpha_init_continuous=0.5)
+    if regime == "spread":  # uniform over K, pre-tanh std 0.69: both entropies above target
+        _set_head(head, logits=[0.0, 0.0, 0.0], scale_bias=0.0)
+    else:  # all mass on lift, std ~1e-4: both entropies below target
+        _set_head(head, logits=[30.0, 0.0, 0.0], scale_bias=-30.0)
+    batch = _random_batch(64)
+    out = loss(batch)
+    high = regime == "spread"
+    assert (out["entropy_discrete"] > loss.target_entropy_discrete) == high
+    # the continuous target is the chosen primitive's: -1 for lift, -(1 + 1 + 3) / 3 on average if uniform
+    target_c = -5.0 / 3 if high else -1.0
+    assert (out["entropy_continuous"] > target_c) == high
+    alphas = [loss.log_alpha_discrete, loss.log_alpha_continuous]
+    grads = torch.autograd.grad(out["loss_alpha_discrete"] + out["loss_alpha_continuous"], alphas)
+    # d loss / d log_alpha = entropy - target: positive above target (alpha goes down), negative below
+    assert float(grads[0]) == pytest.approx(float(out["entropy_discrete"] - loss.target_entropy_discrete), abs=1e-5)
+    assert float(grads[1]) == pytest.approx(float(out["entropy_continuous"]) - target_c, abs=1e-3)
+    optim = torch.optim.SGD(alphas, lr=0.05)
+    before = (float(out["alpha_discrete"]), float(out["alpha_continuous"]))
+    for _ in range(5):  # the policy is fixed: only the temperatures move
+        out = loss(batch)
+        optim.zero_grad()
+        (out["loss_alpha_discrete"] + out["loss_alpha_continuous"]).backward()
+        optim.step()
+    after = (float(loss.alpha_discrete), float(loss.alpha_continuous))
+    assert all((a < b) == high and a != b for a, b in zip(after, before)), (before, after)
+
+
+# ---------------------------------------------------------------------- K = 1 is stock SAC
+class _ArgsOnly(nn.Module):
+    """The hybrid network without its (single) logit: ``(loc, scale)`` for a plain tanh-normal actor."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, observation: torch.Tensor):
+        _, loc, scale = self.net(observation)
+        return loc, scale
+
+
+class _FlatCritic(HybridQValueNetwork):
+    """The same critic on a flat action: the one-hot of the only primitive is a constant 1."""
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        return super().forward(observation, torch.ones_like(action[..., :1], dtype=torch.int64), action)
+
+
+def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
+    library = _library("go_to_pose")  # K = 1, A = 3
+    torch.manual_seed(0)
+    head, hybrid_actor, hybrid_q = _networks(library)
+    stock_net = _ArgsOnly(copy.deepcopy(hybrid_actor.module[0].module))
+    stock_head = stock_net.net[-1]
+    stock_actor = make_tanh_normal_actor(stock_net, ["observation"], return_log_prob=False)
+    stock_critic = _FlatCritic(nn.Identity(), OBS, arg_mask(library), hidden=32, depth=2)
+    stock_critic.load_state_dict(hybrid_q.module.state_dict())
+    stock_q = ValueOperator(stock_critic, in_keys=["observation", "action"])
+
+    alpha = 0.3
+    hybrid = HybridSACLoss(hybrid_actor, hybrid_q, library=library, alpha_init_continuous=alpha)
+    stock = SACLoss(stock_actor, stock_q, num_qvalue_nets=2, alpha_init=alpha, target_entropy=-3.0)
+    for loss in (hybrid, stock):
+        loss.make_value_estimator(gamma=0.9)
+    # the twin critics are re-sampled at construction: give stock's the hybrid's (and targets)
+    for name in ("qvalue_network_params", "target_qvalue_network_params"):
+        src, dst = getattr(hybrid, name), getattr(stock, name)
+        for key, value in src.items(True, True):
+            dst.get(key).data.copy_(value.data)
+
+    g = torch.Generator().manual_seed(1)
+    n = 32
+    args = torch.rand(n, 3, generator=g) * 2 - 1
+    done = torch.rand(n, 1, generator=g) < 0.3
+    next_td = dict(observation=torch.randn(n, OBS, generator=g), reward=torch.randn(n, 1, generator=g),
+                   done=done, terminated=done.clone())
+    obs = torch.randn(n, OBS, generator=g)
+    batch_hybrid = TensorDict(
+        observation=obs, action=TensorDict(primitive=torch.ones(n, 1, dtype=torch.int64), args=args, batch_size=[n]),
+        next=TensorDict(next_td, [n]), batch_size=[n],
+    )
+    batch_stock = TensorDict(observation=obs, action=args, next=TensorDict(next_td, [n]).clone(), batch_size=[n])
+
+    torch.manual_seed(7)  # the same draws: the target's args at s', then the actor's at s
+    out_h = hybrid(batch_hybrid)
+    torch.manual_seed(7)
+    out_s = stock(batch_stock)
+    close = dict(rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out_h["loss_actor"], out_s["loss_actor"], **close)
+    torch.testing.assert_close(out_h["loss_qvalue"], out_s["loss_qvalue"], **close)
+    torch.testing.assert_close(out_h["loss_alpha_continuous"], out_s["loss_alpha"], **close)
+    torch.testing.assert_close(out_h["entropy_continuous"], out_s["entropy"], **close)
+    torch.testing.assert_close(out_h["alpha_continuous"], out_s["alpha"])
+    assert float(out_h["loss_alpha_discrete"]) == 0.0 and float(out_h["entropy_discrete"]) == 0.0
+    torch.testing.assert_close(batch_hybrid["td_error"], batch_stock["td_error"], **close)
+
+    (out_h["loss_actor"] + out_h["loss_qvalue"]).backward()
+    (out_s["loss_actor"] + out_s["loss_qvalue"]).backward()
+    # the args rows of the head (loc, scale): row 0 is the single logit, which stock SAC never reads
+    torch.testing.assert_close(head.linear.weight.grad[1:], stock_head.linear.weight.grad[1:], **close)
+    for key, value in hybrid.qvalue_network_params.items(True, True):
+        if value.requires_grad:
+            torch.testing.assert_close(value.grad, stock.qvalue_network_params.get(key).grad, **close)
+
+
+# ---------------------------------------------------------------------- gradient routing, masking
+def test_gradients_reach_the_logits_and_the_argument_heads_and_nothing_else():
+    torch.manual_seed(0)
+    head, _, loss = _loss()
+    out = loss(_random_batch(64))
+    k, a = BANDIT.num_primitives, BANDIT.num_args
+    out["loss_actor"].backward(retain_graph=True)
+    grad = head.linear.weight.grad
+    assert grad[:k].abs().sum(-1).gt(0).all(), "no gradient to some primitive's logit"
+    assert grad[k : k + a].abs().sum(-1).gt(0).all(), "no gradient to some arg's loc"
+    assert grad[k + a :].abs().sum(-1).gt(0).all(), "no gradient to some arg's scale"
+    critic = [p for p in loss.qvalue_network_params.values(True, True) if p.requires_grad]
+    assert all(p.grad is None or not p.grad.any() for p in critic), "the actor loss moved the critics"
+    head.linear.weight.grad = None
+    out["loss_qvalue"].backward()
+    assert head.linear.weight.grad is None or not head.linear.weight.grad.any(), "the critic loss moved the actor"
+    assert all(p.grad is not None and p.grad.any() for p in critic)
+
+
+def test_the_critic_sees_only_the_chosen_primitives_args():
+    torch.manual_seed(0)
+    _, _, loss = _loss()
+    batch = _random_batch(64)
+    noisy = batch.clone()
+    chosen = noisy["action", "primitive"].float() @ arg_mask(BANDIT)
+    noisy["action", "args"] = torch.where(chosen.bool(), noisy["action", "args"], torch.randn_like(chosen) * 5)
+    torch.manual_seed(3)
+    out = loss(batch)
+    torch.manual_seed(3)
+    out_noisy = loss(noisy)
+    assert float(out["loss_qvalue"]) == float(out_noisy["loss_qvalue"])
+    # the chosen primitive's args do matter
+    moved = batch.clone()
+    moved["action", "args"] = moved["action", "args"] + 0.5
+    torch.manual_seed(3)
+    assert float(loss(moved)["loss_qvalue"]) != float(out["loss_qvalue"])
+
+
+def test_set_keys_reaches_the_value_target():
+    torch.manual_seed(0)
+    _, _, loss = _loss()
+    batch = _random_batch(32)
+    torch.manual_seed(3)
+    expected = loss(batch.clone())
+    renamed = batch.clone()
+    renamed["next", "bonus"] = renamed["next"].pop("reward")
+    loss.set_keys(reward="bonus")
+    torch.manual_seed(3)
+    out = loss(renamed)
+    torch.testing.assert_close(out["loss_qvalue"], expected["loss_qvalue"])
+    renamed["next", "bonus"] = renamed["next", "bonus"] + 1.0  # the renamed key is the one read
+    torch.manual_seed(3)
+    assert loss(renamed)["loss_qvalue"].item() != expected["loss_qvalue"].item()
+
+
+# ---------------------------------------------------------------------- stock TorchRL pieces
+def test_runs_with_a_stock_collector_replay_buffer_and_soft_update_on_the_toy_robot():
+    torch.manual_seed(0)
+    env = make_env("toy", "reach", layout="composite", seed=0)
+    library = primitive_transform_of(env).library
+    actor = make_hybrid_sac_actor(env, hidden=32)
+    loss = HybridSACLoss(actor, make_hybrid_qvalue(env, hidden=32), library=library)
+    loss.make_value_estimator(gamma=0.8)
+    target_update = SoftUpdate(loss, tau=0.5)
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    replay = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
+    collector = Collector(env, actor, frames_per_batch=4, total_frames=8, auto_register_policy_transforms=False)
+    target_before = loss.target_qvalue_network_params.clone()
+    batches = 0
+    for batch in collector:
+        batches += 1
+        assert batch["action", "primitive"].dtype == torch.int64
+        assert (batch["action", "primitive"].sum(-1) == 1).all()
+        assert env.action_spec.is_in(batch[0].select("action"))
+        replay.extend(batch.reshape(-1))
+        out = loss(replay.sample())
+        assert all(torch.isfinite(v).all() for v in out.values())
+        optim.zero_grad()
+        _total(out).backward()
+        optim.step()
+        target_update.step()
+        collector.update_policy_weights_()
+    collector.shutdown()
+    env.close()
+    assert batches == 2
+    moved = [(a - b).abs().max() > 0 for a, b in zip(loss.target_qvalue_network_params.values(True, True),
+                                                     target_before.values(True, True)) if a.is_floating_point()]
+    assert any(moved), "SoftUpdate did not move the target critics"
+
+
+def test_make_hybrid_sac_actor_rejects_the_flat_layout():
+    env = make_env("toy", "reach", seed=0)
+    with pytest.raises(ValueError, match="composite layout"):
+        make_hybrid_sac_actor(env, hidden=32)
+    with pytest.raises(ValueError, match="composite layout"):
+        make_hybrid_qvalue(env, hidden=32)
+    env.close()
+
+
+@pytest.fixture
+def sac_recipe():
+    sys.path.insert(0, str(ROOT / "examples" / "sac"))
+    import sac
+
+    yield sac
+    sys.path.remove(str(ROOT / "examples" / "sac"))
+
+
+def test_sac_recipe_debug_run_with_the_hybrid_loss(tmp_path, sac_recipe):
+    run_dir = tmp_path / "hybrid"
+    summary = sac_recipe.main(["--preset", "debug", "--loss", "hybrid", "--run_dir", str(run_dir)])
+    assert summary["frames"] == 40 and summary["updates"] > 0
+    assert summary["low_level_steps"] > 40
+    logs = run_dir / "logs"
+    for name in ("loss_alpha_discrete", "loss_alpha_continuous", "entropy_discrete"):
+        assert list(logs.rglob(f"{name}*")), f"{name} was not logged"
+    assert (run_dir / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [(["--loss", "exact"], r"loss must be one of \['relaxed', 'hybrid'\]"),
+     (["--loss", "hybrid", "--action_space", "raw"], "action_space='raps'")],
+)
+def test_sac_recipe_rejects_a_bad_loss_at_start(tmp_path, sac_recipe, flags, message):
+    with pytest.raises(ValueError, match=message):
+        sac_recipe.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
+    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
