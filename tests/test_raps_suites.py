@@ -217,7 +217,7 @@ def test_multitask_raps_reward_counts_each_subtask_once():
 
 # ---------------------------------------------------------------------------- pixels (RAPS path)
 MOVES = {
-    "metaworld": ("lift", 0.15),
+    "metaworld": ("push", 0.3),  # the authors' controller covers about half of it
     "robosuite": ("drop", 0.15),
     "kitchen": ("go_to_pose", 0.15, 0.0, 0.15),
 }

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from torchrl_raps.collectors import EnvSpec, make_collector
-from torchrl_raps.envs import RobotEnv, ToyRobotEnv, make_env, primitive_transform_of
+from torchrl_raps.envs import RobotEnv, ToyRobotEnv, check_robot_env, make_env, primitive_transform_of
 from torchrl_raps.primitives import (
     Primitive,
     PrimitiveLibrary,
@@ -26,6 +26,7 @@ __all__ = [
     "RobotState",
     "Stall",
     "ToyRobotEnv",
+    "check_robot_env",
     "full_library",
     "kitchen_library",
     "make_env",

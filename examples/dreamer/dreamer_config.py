@@ -25,7 +25,10 @@ class DreamerConfig:
     buffer_size: int = 20_000  # transitions (two 64x64 frames each, ~25 kB); paper: 1M
     prefill_frames: int = 2_500  # random-action outer steps before learning
     pretrain_updates: int = 100
-    collect_episodes: int = 1  # per iteration
+    # replay ratio: 5 updates per 5-call episode is 1 update per primitive call; the authors' code
+    # ran 20 updates per 60 calls (10 per 30 on Kitchen), 1/3 per call (--preset paper: 12 episodes
+    # and 20 updates per iteration)
+    collect_episodes: int = 1  # per iteration; the authors: 10 exploration envs (Kitchen 5)
     updates_per_iteration: int = 5
     # -- learning (paper)
     lr_model: float = 3e-4
@@ -74,5 +77,5 @@ PRESETS = {
         stoch=4, deter=16, rssm_hidden=16, hidden=16, conv_depth=4, actor_layers=2, value_layers=2,
         imagination_horizon=None, eval_every=10, eval_episodes=1, progress=False,
     ),
-    "paper": dict(batch_episodes=None, buffer_size=1_000_000),
+    "paper": dict(batch_episodes=None, buffer_size=1_000_000, collect_episodes=12, updates_per_iteration=20),
 }

@@ -25,6 +25,7 @@ import tqdm
 from tensordict import is_tensor_collection
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import CatFrames
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -41,7 +42,7 @@ def check_ppo(cfg: PPOConfig) -> None:
     """Fail at start, with a clear message, on PPO's own values."""
     if cfg.layout not in ("flat", "composite"):
         raise ValueError(f"layout must be 'flat' or 'composite', got {cfg.layout!r}")
-    for name in ("frames_per_batch", "epochs", "minibatches", "workers", "eval_every"):
+    for name in ("frames_per_batch", "epochs", "minibatches", "workers", "eval_every", "frame_stack", "image_size"):
         if getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
     if cfg.frames_per_batch % cfg.workers or cfg.frames_per_batch < cfg.minibatches:
@@ -74,12 +75,15 @@ def main(argv: list[str] | None = None) -> dict:
             if worker is not None:
                 torch.manual_seed(cfg.seed * 1_000 + worker + 1)
                 torch.set_num_threads(1)
-            return make_env(
+            env = make_env(
                 cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels,
-                seed=cfg.seed, layout=cfg.layout, tolerance=cfg.tolerance,
+                image_size=cfg.image_size, seed=cfg.seed, layout=cfg.layout, tolerance=cfg.tolerance,
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )
+            if from_pixels and cfg.frame_stack > 1:  # the paper's 4 stacked frames, as channels
+                env.append_transform(CatFrames(N=cfg.frame_stack, dim=-3, in_keys=["pixels"]))
+            return env
         return build
 
     train_env = env_maker(cfg.from_pixels)()

@@ -4,6 +4,7 @@ Suite adapters are imported lazily by :func:`make_env` (each pulls in a heavy si
 """
 from __future__ import annotations
 
+from torchrl_raps.envs.check import check_robot_env
 from torchrl_raps.envs.make import SUITES, episode_horizon, make_env, primitive_transform_of, suite_tasks
 from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.envs.toy import TOY_TASKS, ToyRobotEnv
@@ -13,6 +14,7 @@ __all__ = [
     "SUITES",
     "TOY_TASKS",
     "ToyRobotEnv",
+    "check_robot_env",
     "make_env",
     "episode_horizon",
     "primitive_transform_of",

@@ -16,7 +16,7 @@ import numpy as np
 
 from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.envs.robot_env import RobotEnv
-from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["KitchenRobotEnv", "KITCHEN_TASKS", "CONTROL_MODES"]
 

@@ -14,7 +14,7 @@ import torch
 
 from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.envs.robot_env import RobotEnv
-from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
 

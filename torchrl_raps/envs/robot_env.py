@@ -10,9 +10,20 @@ from torchrl._utils import logger as torchrl_logger
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from torchrl_raps.transforms.robot import LowLevelResult, RobotSpec, RobotState
+from torchrl_raps.contract import (
+    ROBOT_KEYS,
+    LowLevelResult,
+    RobotSpec,
+    RobotState,
+    robot_observation_spec,
+)
 
 __all__ = ["RobotEnv"]
+
+# the robot keys as a nested dict: (group, name) of each of ROBOT_KEYS
+(_ROBOT_GROUP, _EE_POS), (_, _EE_QUAT), (_, _GRIPPER) = (
+    ROBOT_KEYS["ee_pos"], ROBOT_KEYS["ee_quat"], ROBOT_KEYS["gripper"]
+)
 
 
 class _StepState:
@@ -157,10 +168,10 @@ class RobotEnv(EnvBase):
         state = self.robot_state()
         return {
             "observation": torch.as_tensor(self._sim_observation(), dtype=torch.float32),
-            "robot": {
-                "ee_pos": torch.as_tensor(state.ee_pos, dtype=torch.float32),
-                "ee_quat": torch.as_tensor(state.ee_quat, dtype=torch.float32),
-                "gripper": torch.tensor([state.gripper], dtype=torch.float32),
+            _ROBOT_GROUP: {
+                _EE_POS: torch.as_tensor(state.ee_pos, dtype=torch.float32),
+                _EE_QUAT: torch.as_tensor(state.ee_quat, dtype=torch.float32),
+                _GRIPPER: torch.tensor([state.gripper], dtype=torch.float32),
             },
             "success": torch.tensor([self._step_state.success]),
         }
@@ -171,16 +182,14 @@ class RobotEnv(EnvBase):
 
     # ------------------------------------------------------------------ TorchRL API
     def _make_specs(self, observation_size: int) -> None:
-        robot = Composite(
-            ee_pos=Unbounded((3,), dtype=torch.float32, device=self.device),
-            ee_quat=Bounded(-1.0, 1.0, (4,), dtype=torch.float32, device=self.device),
-            gripper=Bounded(0.0, 1.0, (1,), dtype=torch.float32, device=self.device),
-            device=self.device,
-        )
         self.observation_spec = Composite(
-            observation=Unbounded((observation_size,), dtype=torch.float32, device=self.device),
-            robot=robot,
-            success=Binary(n=1, dtype=torch.bool, device=self.device),
+            {
+                "observation": Unbounded(
+                    (observation_size,), dtype=torch.float32, device=self.device
+                ),
+                _ROBOT_GROUP: robot_observation_spec(self.device),
+                "success": Binary(n=1, dtype=torch.bool, device=self.device),
+            },
             device=self.device,
         )
         self.action_spec = Bounded(

@@ -9,7 +9,7 @@ import numpy as np
 
 from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.envs.robot_env import RobotEnv
-from torchrl_raps.transforms.robot import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["ToyRobotEnv", "TOY_TASKS"]
 

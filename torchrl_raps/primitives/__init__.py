@@ -16,7 +16,7 @@ from torchrl_raps.primitives.library import (
 )
 from torchrl_raps.primitives.primitive import GRIP_HOLD, Phase, Primitive
 from torchrl_raps.primitives.primitive_library import Decision, PrimitiveLibrary
-from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = [
     "Decision",

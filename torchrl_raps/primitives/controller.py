@@ -11,7 +11,7 @@ from torchrl_raps.primitives.quaternion import (
     quat_multiply,
     quat_to_rotation_vector,
 )
-from torchrl_raps.primitives.robot_state import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["controller_action", "phase_error"]
 

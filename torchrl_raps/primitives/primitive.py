@@ -7,7 +7,7 @@ from typing import Callable
 
 import numpy as np
 
-from torchrl_raps.primitives.robot_state import RobotState
+from torchrl_raps.contract import RobotState, opening_to_grip
 
 __all__ = ["Phase", "Primitive", "DRIVEN_COMPONENTS", "GRIP_HOLD", "phase_steps"]
 
@@ -65,7 +65,7 @@ class Phase:
         if self.relative:
             phase = replace(phase, position=state.ee_pos + self.position, relative=False)
         if self.grip is GRIP_HOLD:
-            phase = replace(phase, grip=float(np.clip(1.0 - 2.0 * state.gripper, -1.0, 1.0)))
+            phase = replace(phase, grip=opening_to_grip(state.gripper))
         return phase
 
 

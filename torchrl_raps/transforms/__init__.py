@@ -1,16 +1,19 @@
-"""The primitive transform and the robot contract it drives."""
+"""The primitive transform, the robot-state adapter, and the robot contract they drive."""
 from __future__ import annotations
 
-from torchrl_raps.transforms.primitive_transform import PrimitiveTransform
-from torchrl_raps.transforms.robot import FastRobot, LowLevelResult, RobotSpec, RobotState
+from torchrl_raps.contract import FastRobot, LowLevelResult, RobotSpec, RobotState
+from torchrl_raps.transforms.primitive_transform import GRIP_COMMAND_KEY, PrimitiveTransform
+from torchrl_raps.transforms.robot_state_transform import RobotStateTransform
 from torchrl_raps.transforms.rollout import PrimitiveRollout, Stall
 
 __all__ = [
     "FastRobot",
+    "GRIP_COMMAND_KEY",
     "LowLevelResult",
     "PrimitiveRollout",
     "PrimitiveTransform",
     "RobotSpec",
     "RobotState",
+    "RobotStateTransform",
     "Stall",
 ]

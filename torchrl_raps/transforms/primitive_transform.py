@@ -9,12 +9,21 @@ from torchrl.data import Bounded, Composite, OneHot, TensorSpec
 from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.transforms import Compose, Transform
 
+from torchrl_raps.contract import (
+    ROBOT_KEY_SHAPES,
+    ROBOT_KEYS,
+    FastRobot,
+    RobotSpec,
+    RobotState,
+    robot_key_problems,
+)
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
-from torchrl_raps.transforms.robot import ROBOT_KEYS, FastRobot, RobotSpec, RobotState
 from torchrl_raps.transforms.rollout import REWARD_MODES, PrimitiveRollout, Stall
 
-__all__ = ["PrimitiveTransform"]
+__all__ = ["PrimitiveTransform", "GRIP_COMMAND_KEY"]
 
+#: The entry that carries the held grip command from one primitive call to the next.
+GRIP_COMMAND_KEY = "grip_command"
 _GRIP_AT_RESET = -1.0  # envs start with the gripper open
 
 
@@ -28,12 +37,34 @@ class PrimitiveTransform(Transform):
     the reward over the rollout, ``"success"`` if any low-level step succeeded, ``"low_level_steps"``
     and the chosen ``"primitive"`` index.
 
-    The first low-level action is written by the inverse pass and executed by the
-    ``TransformedEnv``; the remaining ones run on the robot's numpy fast path
-    (:class:`~torchrl_raps.transforms.robot.FastRobot`), with one TensorDict per primitive, when the
-    transform sits directly on an unbatched robot env. Otherwise (a batched env, or transforms
-    before this one) every low-level step goes through ``parent._step`` with per-env ``"_step"``
-    masks, so each env runs its own primitive and stops at its own done.
+    Execution paths. The first low-level action is written by the inverse pass and executed by the
+    ``TransformedEnv``; the remaining ones run on one of two paths, chosen when the transform is
+    first stepped:
+
+    - **numpy fast path**: when the base env is unbatched, implements
+      :class:`~torchrl_raps.contract.FastRobot` (every :class:`~torchrl_raps.envs.RobotEnv` does)
+      and no transform sits before this one. Low-level steps are numpy in, numpy out; one
+      TensorDict is built per primitive call, from ``robot_output()`` at its end.
+    - **generic path**: otherwise (a batched env such as ``SerialEnv``/``ParallelEnv``, an env that
+      only writes the robot keys, or any transform before this one). Every low-level step goes
+      through ``parent._step`` (one TensorDict each), with per-env ``"_step"`` masks so each env
+      runs its own primitive and stops at its own done. Transforms placed *before* this one
+      therefore see every low-level step (a ``StepCounter`` there counts low-level steps, an
+      observation transform runs on each); transforms *after* it see one step per primitive.
+
+    Both paths give the same trajectory (up to the float32 round trip of the robot state).
+
+    State. The grip command in force (``+1`` after a grasp, ``-1`` after a release; held by the
+    moves in between) is carried in the TensorDict as ``"grip_command"`` (float (1,) in [-1, 1]),
+    declared in the observation and state specs like ``StepCounter``'s ``step_count``: it is read
+    from the input of each step, written to its output, and set to ``-1`` (open) for each env
+    that resets, so ``step_mdp``, partial resets and replay buffers carry it. A step input
+    without it counts as ``-1``.
+
+    Contract. The env below must meet :mod:`torchrl_raps.contract`: a raw action of
+    ``robot_spec.action_dim`` entries and the robot keys in its observation spec. Both are
+    checked when the transform is appended (a ``ValueError`` says what is missing and how to
+    provide it; ``torchrl_raps.envs.check_robot_env`` checks an env in depth).
 
     Action layouts:
         - ``"flat"``: ``Bounded(-1, 1, (K + A,))``: K scores (argmax picks), then all args.
@@ -87,7 +118,7 @@ class PrimitiveTransform(Transform):
             raise ValueError(f"tolerance must be > 0 or None, got {tolerance}")
         if stall is not None and not isinstance(stall, Stall):
             stall = Stall(*stall)
-        super().__init__(in_keys=[], out_keys=["low_level_steps", "primitive"])
+        super().__init__(in_keys=[], out_keys=["low_level_steps", "primitive", GRIP_COMMAND_KEY])
         self.library = library
         self.layout = layout
         self.reward_mode = reward
@@ -95,8 +126,8 @@ class PrimitiveTransform(Transform):
         self.stall = stall
         self.action_key = action_key
         self._robot_spec = robot_spec
+        self.grip_key = GRIP_COMMAND_KEY
         self._rollouts: list[PrimitiveRollout] = []
-        self._grip: np.ndarray | None = None
         self._fast: bool | None = None
         self._robot_checked = False
 
@@ -109,6 +140,7 @@ class PrimitiveTransform(Transform):
         # sub-envs may not be started yet: it is checked before its first primitive instead
         if self.parent is not None and not self._batched_base():
             self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
+            self._check_robot_keys(self.parent.observation_spec)
 
     def _batched_base(self) -> bool:
         return isinstance(self.parent.base_env, BatchedEnvBase)
@@ -167,6 +199,20 @@ class PrimitiveTransform(Transform):
                 f"to turn the library's horizons (seconds) into steps, got {spec.control_period!r}"
             )
 
+    def _check_robot_keys(self, observation_spec: Composite) -> None:
+        """The observation spec below must carry the robot keys with their shapes."""
+        problems = robot_key_problems(observation_spec)
+        if problems:
+            expected = ", ".join(f"{ROBOT_KEYS[n]} {ROBOT_KEY_SHAPES[n]}" for n in ROBOT_KEYS)
+            raise ValueError(
+                f"PrimitiveTransform reads the robot state from the observation entries {expected} "
+                f"(float32; ee_quat wxyz, gripper opening in [0, 1]); the env below it: "
+                f"{'; '.join(problems)}. Write them in the env (torchrl_raps.contract."
+                "robot_observation_spec builds their specs), or add "
+                "torchrl_raps.transforms.RobotStateTransform before it to write them from the "
+                "env's own observation."
+            )
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError(
             "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
@@ -192,9 +238,19 @@ class PrimitiveTransform(Transform):
                 device=device,
             )
         action_spec[self.action_key] = hybrid
+        if input_spec["full_state_spec"] is None:
+            input_spec["full_state_spec"] = Composite(
+                shape=input_spec.shape, device=input_spec.device
+            )
+        input_spec["full_state_spec"][self.grip_key] = self._grip_spec(batch, device)
         return input_spec
 
+    @staticmethod
+    def _grip_spec(batch: torch.Size, device) -> Bounded:
+        return Bounded(-1.0, 1.0, batch + (1,), dtype=torch.float32, device=device)
+
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        self._check_robot_keys(observation_spec)
         batch, device = observation_spec.shape, observation_spec.device
         if self._robot_spec is None and self._batched_base():
             # a batched env answers attribute reads through its workers, not while its specs are
@@ -208,6 +264,7 @@ class PrimitiveTransform(Transform):
         observation_spec["primitive"] = Bounded(
             -1, self.library.num_primitives - 1, batch + (1,), dtype=torch.int64, device=device
         )
+        observation_spec[self.grip_key] = self._grip_spec(batch, device)
         return observation_spec
 
     # ------------------------------------------------------------------ decode
@@ -245,15 +302,15 @@ class PrimitiveTransform(Transform):
         batch = tensordict.batch_size
         robot = self._fast_robot()
         states = [robot.robot_state()] if robot is not None else _states_from(tensordict)
-        if self._grip is None or self._grip.shape != (len(decisions),):
-            self._grip = np.full(len(decisions), _GRIP_AT_RESET)
+        grip = tensordict.get(self.grip_key, None)
+        grips = [_GRIP_AT_RESET] * len(decisions) if grip is None else grip.reshape(-1).tolist()
         spec = self.robot_spec
         lib = self.library
         self._rollouts = [
             PrimitiveRollout(
                 d, s, spec, float(g), self.tolerance, self.stall, lib.position_gain, lib.rotation_gain
             )
-            for d, s, g in zip(decisions, states, self._grip)
+            for d, s, g in zip(decisions, states, grips)
         ]
         first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
         raw = torch.as_tensor(first, dtype=torch.float32, device=tensordict.device)
@@ -284,7 +341,8 @@ class PrimitiveTransform(Transform):
         index = torch.tensor([r.decision.index for r in rollouts], dtype=torch.int64).reshape(shape)
         next_tensordict.set("low_level_steps", steps.to(device))
         next_tensordict.set("primitive", index.to(device))
-        self._grip = np.array([r.grip_command for r in rollouts])
+        grip = torch.tensor([r.grip_command for r in rollouts], dtype=torch.float32).reshape(shape)
+        next_tensordict.set(self.grip_key, grip.to(device))
         self._rollouts = []
         return next_tensordict
 
@@ -354,12 +412,15 @@ class PrimitiveTransform(Transform):
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch = tensordict_reset.batch_size
-        n = max(1, batch.numel())
-        reset_mask = _reset_mask(tensordict, batch, n)
-        if self._grip is None or self._grip.shape != (n,):
-            self._grip = np.full(n, _GRIP_AT_RESET)
-        self._grip[reset_mask] = _GRIP_AT_RESET
         device = tensordict_reset.device
+        grip = torch.full(batch + (1,), _GRIP_AT_RESET, dtype=torch.float32, device=device)
+        held = None if tensordict is None else tensordict.get(self.grip_key, None)
+        if held is not None and batch.numel() > 1:  # a partial reset keeps the others' grip
+            n = batch.numel()
+            keep = torch.as_tensor(~_reset_mask(tensordict, batch, n), device=device)
+            held = held.reshape(batch + (1,)).to(grip)
+            grip = torch.where(keep.reshape(batch + (1,)), held, grip)
+        tensordict_reset.set(self.grip_key, grip)
         tensordict_reset.set("low_level_steps", torch.zeros(batch + (1,), dtype=torch.int64, device=device))
         tensordict_reset.set("primitive", torch.full(batch + (1,), -1, dtype=torch.int64, device=device))
         self._rollouts = []
@@ -380,15 +441,19 @@ def _describe(value) -> str:
 
 def _states_from(tensordict: TensorDictBase) -> list[RobotState]:
     """Robot states of every env in the batch from the robot keys (the generic path)."""
-    try:
-        pos = tensordict.get(ROBOT_KEYS["ee_pos"]).reshape(-1, 3).cpu().numpy().astype(np.float64)
-        quat = tensordict.get(ROBOT_KEYS["ee_quat"]).reshape(-1, 4).cpu().numpy().astype(np.float64)
-        grip = tensordict.get(ROBOT_KEYS["gripper"]).reshape(-1).cpu().numpy().astype(np.float64)
-    except KeyError as err:
+    values = {name: tensordict.get(key, None) for name, key in ROBOT_KEYS.items()}
+    missing = [ROBOT_KEYS[name] for name, value in values.items() if value is None]
+    if missing:
         raise KeyError(
-            f"PrimitiveTransform reads the robot state from {list(ROBOT_KEYS.values())}; missing: {err}"
-        ) from None
-    return [RobotState(p, q, float(g)) for p, q, g in zip(pos, quat, grip)]
+            f"PrimitiveTransform reads the robot state from {list(ROBOT_KEYS.values())}; the "
+            f"tensordict has no {missing}. The env below must write them on every reset and step "
+            "(or add torchrl_raps.transforms.RobotStateTransform before the PrimitiveTransform)."
+        )
+    pos, quat, grip = (
+        values[name].reshape(-1, ROBOT_KEY_SHAPES[name][0]).cpu().numpy().astype(np.float64)
+        for name in ("ee_pos", "ee_quat", "gripper")
+    )
+    return [RobotState(p, q, float(g[0])) for p, q, g in zip(pos, quat, grip)]
 
 
 def _reset_mask(tensordict: TensorDictBase | None, batch: torch.Size, n: int) -> np.ndarray:

@@ -8,7 +8,7 @@ import numpy as np
 from torchrl_raps.primitives import Decision, controller_action, phase_error
 from torchrl_raps.primitives.primitive import phase_steps
 from torchrl_raps.primitives.quaternion import quat_angle_between
-from torchrl_raps.transforms.robot import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["Stall", "PrimitiveRollout", "REWARD_MODES"]
 

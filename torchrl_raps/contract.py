@@ -1,0 +1,191 @@
+"""The robot contract: what an env must offer for primitives to drive it, in one place.
+
+Any TorchRL env can carry :class:`~torchrl_raps.transforms.PrimitiveTransform` if it meets this
+contract (``torchrl_raps.envs.check_robot_env`` tests one):
+
+- **Action**: the raw end-effector delta ``[dx, dy, dz, (drx, dry, drz), grip]`` in [-1, 1]
+  (:attr:`RobotSpec.action_dim` entries). One unit of ``dx`` moves the end effector
+  :attr:`RobotSpec.metres_per_unit` along world +x per low-level step (likewise ``dy``, ``dz``; the
+  rotation components turn it :attr:`RobotSpec.radians_per_unit` about the world axes). A grip
+  command ``c`` in [-1, 1] targets the opening ``(1 - c) / 2`` on a position-servo gripper:
+  ``+1`` closes, ``-1`` opens (:func:`grip_to_opening`, :func:`opening_to_grip`).
+- **Observation**: on every reset and step, the :data:`ROBOT_KEYS` entries
+  ``("robot", "ee_pos")`` float32 (3,) in world metres, ``("robot", "ee_quat")`` float32 (4,), a
+  unit quaternion in ``wxyz`` order, and ``("robot", "gripper")`` float32 (1,), the opening in
+  [0, 1] (0 closed, 1 open: the finger gap over its full range); a ``"done"`` entry, and
+  optionally ``"success"`` (bool (1,)). :func:`robot_observation_spec` builds their specs.
+- **Spec**: a :class:`RobotSpec` as the env's ``robot_spec`` attribute (or passed to the
+  transform), with :attr:`RobotSpec.control_period` set: primitive horizons are seconds.
+- **Fast path** (optional): an unbatched env that also implements :class:`FastRobot` (numpy in,
+  numpy out, no TensorDict per low-level step) is driven on it when nothing sits between it and the
+  transform.
+
+This module is the lowest floor of the package: primitives, transforms and envs import it; it
+imports none of them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
+
+__all__ = [
+    "FastRobot",
+    "LowLevelResult",
+    "ROBOT_KEYS",
+    "ROBOT_KEY_SHAPES",
+    "RobotSpec",
+    "RobotState",
+    "grip_to_opening",
+    "opening_to_grip",
+    "robot_key_problems",
+    "robot_observation_spec",
+]
+
+#: TensorDict keys every robot env writes on reset and step.
+ROBOT_KEYS = {
+    "ee_pos": ("robot", "ee_pos"),
+    "ee_quat": ("robot", "ee_quat"),
+    "gripper": ("robot", "gripper"),
+}
+
+#: The trailing shape of each robot key.
+ROBOT_KEY_SHAPES = {"ee_pos": (3,), "ee_quat": (4,), "gripper": (1,)}
+
+
+def grip_to_opening(command: float) -> float:
+    """The opening a grip command targets on a position-servo gripper: ``(1 - c) / 2``."""
+    return 0.5 * (1.0 - float(command))
+
+
+def opening_to_grip(opening: float) -> float:
+    """The grip command that targets an opening (``1 - 2 * opening``), clipped to [-1, 1]."""
+    return float(np.clip(1.0 - 2.0 * float(opening), -1.0, 1.0))
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """What a primitive may read: the end effector and the gripper, never an object.
+
+    Attributes:
+        ee_pos: (3,) end-effector position, world metres.
+        ee_quat: (4,) end-effector orientation, unit quaternion ``wxyz``.
+        gripper: opening in [0, 1] (0 closed, 1 open).
+    """
+
+    ee_pos: np.ndarray
+    ee_quat: np.ndarray
+    gripper: float
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """How a robot env's raw ee-delta action maps to physical motion.
+
+    The raw action is ``[dx, dy, dz, (drx, dry, drz), grip]`` in [-1, 1]; ``grip = +1`` closes
+    the gripper and ``-1`` opens it (a command ``c`` targets the opening ``(1 - c) / 2``).
+
+    Attributes:
+        metres_per_unit: end-effector translation commanded by one unit of ``dx``/``dy``/``dz``.
+        radians_per_unit: rotation commanded by one unit of ``drx``/``dry``/``drz`` (world axes).
+        has_rotation: whether the action carries the three rotation components.
+        position_gain: P-gain a controller should use on position error (in units of
+            ``metres_per_unit``); below 1 where the sim lags the command (mocap welds, OSC).
+        rotation_gain: the same for orientation error.
+        control_period: simulated seconds one low-level step (one raw action) lasts; primitive
+            horizons, given in seconds, become ``round(H / control_period)`` steps.
+    """
+
+    metres_per_unit: float
+    radians_per_unit: float = 0.0
+    has_rotation: bool = False
+    position_gain: float = 0.5
+    rotation_gain: float = 0.5
+    control_period: float | None = None
+
+    @property
+    def action_dim(self) -> int:
+        return 7 if self.has_rotation else 4
+
+    @property
+    def action_layout(self) -> str:
+        """The raw action's entries, for messages."""
+        return "[dx, dy, dz, drx, dry, drz, grip]" if self.has_rotation else "[dx, dy, dz, grip]"
+
+
+@dataclass(frozen=True)
+class LowLevelResult:
+    """Outcome of one low-level step on the fast path."""
+
+    reward: float
+    success: bool
+    terminated: bool
+    truncated: bool
+
+    @property
+    def done(self) -> bool:
+        return self.terminated or self.truncated
+
+
+@runtime_checkable
+class FastRobot(Protocol):
+    """The numpy fast path of a robot env: no TensorDict, no render, one call per low-level step."""
+
+    robot_spec: RobotSpec
+
+    def robot_state(self) -> RobotState:
+        ...
+
+    def step_low_level(self, action: np.ndarray) -> LowLevelResult:
+        ...
+
+    def robot_output(self) -> dict:
+        """The step output of the current simulator state (observation, robot keys), as tensors."""
+        ...
+
+
+def robot_observation_spec(
+    device: str | torch.device | None = None, shape: tuple[int, ...] | torch.Size = ()
+) -> Composite:
+    """The ``"robot"`` entry of an observation spec: the specs of the :data:`ROBOT_KEYS`.
+
+    Args:
+        device: device of the specs.
+        shape: batch shape the entries sit under (``()`` for a single env).
+
+    Examples:
+        >>> spec = robot_observation_spec()
+        >>> spec["ee_quat"].shape, spec["gripper"].space.low.item()
+        (torch.Size([4]), 0.0)
+    """
+    shape = torch.Size(shape)
+    return Composite(
+        ee_pos=Unbounded(shape + (3,), dtype=torch.float32, device=device),
+        ee_quat=Bounded(-1.0, 1.0, shape + (4,), dtype=torch.float32, device=device),
+        gripper=Bounded(0.0, 1.0, shape + (1,), dtype=torch.float32, device=device),
+        shape=shape,
+        device=device,
+    )
+
+
+def robot_key_problems(observation_spec: Composite) -> list[str]:
+    """What is missing or misshapen among the robot keys of an observation spec (empty: none).
+
+    Only the trailing dims are compared, so a batched env's specs pass as well.
+    """
+    problems = []
+    keys = set(observation_spec.keys(include_nested=True, leaves_only=True))
+    for name, key in ROBOT_KEYS.items():
+        shape = ROBOT_KEY_SHAPES[name]
+        if key not in keys:
+            problems.append(f"{key} {shape} is missing")
+            continue
+        spec: TensorSpec = observation_spec[key]
+        if tuple(spec.shape[-len(shape):]) != shape:
+            problems.append(f"{key} has shape {tuple(spec.shape)}, expected trailing {shape}")
+        elif not spec.dtype.is_floating_point:
+            problems.append(f"{key} has dtype {spec.dtype}, expected a float dtype")
+    return problems
