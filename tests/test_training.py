@@ -104,3 +104,22 @@ def test_plot_names_a_missing_run(tmp_path):
         sys.path.pop(0)
     with pytest.raises(FileNotFoundError, match="evaluations.csv not found"):
         load_run(tmp_path)
+
+
+def test_progress_runs_over_the_budget_that_ends_the_run():
+    from torchrl_raps.training import Counters, Progress
+
+    timed = Progress(1_000_000, budget_minutes=2.0, frames=0)  # drawn on the captured stderr
+    assert timed.bar.total == 120 and timed.bar.unit == "s"  # not the 1M frames it will never reach
+    counters = Counters(frames=50, updates=7)
+    timed.update(counters, success=0.4)
+    postfix = timed.bar.postfix
+    assert "success=0.40" in postfix and "updates=7" in postfix and "calls/s=" in postfix
+    timed.update(Counters(frames=60, updates=8))
+    assert "success=0.40" in timed.bar.postfix  # kept until the next evaluation
+    timed.close()
+    framed = Progress(300, budget_minutes=None, frames=100)
+    assert framed.bar.total == 300 and framed.bar.n == 100
+    framed.update(Counters(frames=150))
+    assert framed.bar.n == 150
+    framed.close()

@@ -24,7 +24,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-import tqdm
 from tensordict import TensorDict, TensorDictBase
 from torchrl._utils import logger as torchrl_logger
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SliceSampler
@@ -41,7 +40,7 @@ from torchrl_raps.objectives import (
     make_latent_actor,
     make_latent_value,
 )
-from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
+from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
@@ -179,7 +178,7 @@ def main(argv: list[str] | None = None) -> dict:
         replay.extend(episode.select(*KEYS))
         run.counters.frames += episode.numel()
         run.counters.low_level_steps += int(episode["next", "low_level_steps"].sum()) if raps else episode.numel()
-        progress.update(episode.numel())
+        progress.update(run.counters)
         return episode
 
     def update() -> dict[str, float]:
@@ -214,8 +213,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- loop: prefill with random actions, pretrain, then collect / update / evaluate / checkpoint
     schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
-    progress = tqdm.tqdm(total=cfg.total_frames, initial=run.counters.frames, desc=f"dreamer-{cfg.action_space}",
-                         disable=not cfg.progress)
+    progress = Progress(  # over the budget when one is set (what ends the run), else the frames
+        cfg.total_frames, cfg.budget_minutes, run.counters.frames, desc=f"dreamer-{cfg.action_space}",
+        disable=not cfg.progress,
+    )
     if not resumed or len(replay) < seq_len:  # (a resumed run without its buffer refills it)
         prefill_until = run.counters.frames + min(cfg.prefill_frames, cfg.total_frames)
         while run.counters.frames < prefill_until or len(replay) < seq_len:
@@ -247,7 +248,7 @@ def main(argv: list[str] | None = None) -> dict:
                 eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
                 modules=state, replay_buffer=replay if cfg.save_buffer else None,
             )
-            progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
+        progress.update(run.counters, result.success_rate if evaluate_now else None)
         if finished:
             break
     progress.close()

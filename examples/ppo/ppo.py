@@ -21,7 +21,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-import tqdm
 from tensordict import is_tensor_collection
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector, MultiSyncCollector
@@ -31,7 +30,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
-from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
+from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
@@ -123,8 +122,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
     schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
-    progress = tqdm.tqdm(
-        total=cfg.total_frames, initial=run.counters.frames, desc=f"ppo-{cfg.action_space}",
+    progress = Progress(  # over the budget when one is set (what ends the run), else the frames
+        cfg.total_frames, cfg.budget_minutes, run.counters.frames, desc=f"ppo-{cfg.action_space}",
         disable=not cfg.progress,
     )
     result = None
@@ -132,7 +131,6 @@ def main(argv: list[str] | None = None) -> dict:
         run.counters.frames += batch.numel()
         steps = batch["next", "low_level_steps"].sum() if raps else batch.numel()
         run.counters.low_level_steps += int(steps)
-        progress.update(batch.numel())
         with torch.no_grad():
             advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
         data = batch.reshape(-1)
@@ -170,7 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
                 eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
                 modules={"loss": loss, "optim": optim},
             )
-            progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
+        progress.update(run.counters, result.success_rate if evaluate_now else None)
         if finished:
             break
     collector.shutdown()

@@ -20,7 +20,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-import tqdm
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -30,7 +29,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_hybrid_qvalue, make_hybrid_sac_actor, make_qvalue, make_sac_actor
 from torchrl_raps.objectives import HybridSACLoss
-from torchrl_raps.training import RunLog, Schedule, count_primitives, primitive_usage
+from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import check_common, parse_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
@@ -113,8 +112,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- loop: collect, store, update, evaluate, checkpoint
     schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
-    progress = tqdm.tqdm(
-        total=cfg.total_frames, initial=run.counters.frames, desc=f"sac-{cfg.action_space}-{cfg.loss}",
+    progress = Progress(  # over the budget when one is set (what ends the run), else the frames
+        cfg.total_frames, cfg.budget_minutes, run.counters.frames, desc=f"sac-{cfg.action_space}-{cfg.loss}",
         disable=not cfg.progress, position=cfg.progress_position,
     )
     horizon = episode_horizon(eval_env)
@@ -124,7 +123,6 @@ def main(argv: list[str] | None = None) -> dict:
         replay.extend(batch)
         run.counters.frames += batch.numel()
         run.counters.low_level_steps += int(batch["next", "low_level_steps"].sum()) if raps else batch.numel()
-        progress.update(batch.numel())
         if run.counters.frames >= cfg.init_random_frames:
             for _ in range(cfg.updates_per_batch):
                 losses = loss(replay.sample().clone())
@@ -152,7 +150,7 @@ def main(argv: list[str] | None = None) -> dict:
                 eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
                 modules={"loss": loss, "optim": optim}, replay_buffer=replay if cfg.save_buffer else None,
             )
-            progress.set_postfix(success=f"{result.success_rate:.2f}", updates=run.counters.updates)
+        progress.update(run.counters, result.success_rate if evaluate_now else None)
         if finished:
             break
     collector.shutdown()

@@ -10,10 +10,11 @@ from torchrl_raps.training.evaluation import (
     primitive_usage,
     save_video,
 )
-from torchrl_raps.training.run import EVAL_COLUMNS, Counters, RunLog, Schedule
+from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
 
 __all__ = [
     "Counters",
+    "Progress",
     "EVAL_COLUMNS",
     "EvalResult",
     "RunLog",

@@ -12,7 +12,7 @@ import torch
 from torchrl._utils import logger as torchrl_logger
 from torchrl.record.loggers import get_logger
 
-__all__ = ["Counters", "RunLog", "Schedule", "EVAL_COLUMNS"]
+__all__ = ["Counters", "Progress", "RunLog", "Schedule", "EVAL_COLUMNS"]
 
 #: Columns of ``evaluations.csv``, one row per evaluation; ``examples/plot.py`` reads them.
 EVAL_COLUMNS = ("updates", "low_level_steps", "frames", "wall_clock", "success_rate", "return")
@@ -61,6 +61,50 @@ class Schedule:
         if evaluate_now:
             self._last_eval = index
         return evaluate_now, finished
+
+
+class Progress:
+    """A progress bar over what ends the run: wall-clock seconds when a budget is set, else frames.
+
+    Its postfix shows the last evaluation's success, the updates so far and primitive calls (outer
+    steps) per second of this segment, so the bar and its ETA tell when the run will really end.
+
+    Args:
+        total_frames: the frame target of the run.
+        budget_minutes: the wall-clock cap of this segment, or ``None``.
+        frames: the frame counter at start (a resumed run).
+        desc, disable, position: as ``tqdm``'s.
+    """
+
+    def __init__(
+        self, total_frames: int, budget_minutes: float | None, frames: int = 0, *, desc: str = "",
+        disable: bool = False, position: int = 0,
+    ) -> None:
+        import tqdm
+
+        self.budget = 60.0 * budget_minutes if budget_minutes else None
+        total, initial, unit = (round(self.budget), 0, "s") if self.budget else (total_frames, frames, "frame")
+        self.bar = tqdm.tqdm(
+            total=total, initial=initial, unit=unit, desc=desc, disable=disable, position=position
+        )
+        self._start = time.perf_counter()
+        self._frames_at_start = frames
+        self._success: float | None = None
+
+    def update(self, counters: Counters, success: float | None = None) -> None:
+        """Advance to the counters' frames (or the segment's elapsed seconds) and refresh the postfix."""
+        elapsed = time.perf_counter() - self._start
+        if success is not None:
+            self._success = success
+        self.bar.n = min(round(elapsed), self.bar.total) if self.budget else counters.frames
+        postfix = {"updates": counters.updates}
+        if self._success is not None:
+            postfix["success"] = f"{self._success:.2f}"
+        postfix["calls/s"] = f"{(counters.frames - self._frames_at_start) / max(elapsed, 1e-9):.1f}"
+        self.bar.set_postfix(postfix, refresh=True)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 class RunLog:
