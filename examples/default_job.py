@@ -26,14 +26,22 @@ import sac  # noqa: E402
 from plot import plot_groups  # noqa: E402
 
 
+# what the default job's RAPS run uses (benchmarks/semantics_sac.py measured the semantics)
+DEFAULT_LOSS = "relaxed"
+DEFAULT_SEMANTICS = "paper"
+
+
 def train(argv: list[str]) -> dict:
     return sac.main(argv)
 
 
-def best_and_final(run_dir: Path) -> tuple[float, float]:
+def evaluation_summary(run_dir: Path) -> tuple[float, float, float]:
+    """Best, final, and mean-of-the-last-3 evaluation success of a run."""
     with (run_dir / "evaluations.csv").open() as f:
         rates = [float(row["success_rate"]) for row in csv.DictReader(f)]
-    return (max(rates), rates[-1]) if rates else (0.0, 0.0)
+    if not rates:
+        return 0.0, 0.0, 0.0
+    return max(rates), rates[-1], sum(rates[-3:]) / len(rates[-3:])
 
 
 def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
@@ -44,6 +52,8 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--run_dir", default="runs/default")
     parser.add_argument("--workers", type=int, default=2, help="runs trained at the same time")
+    parser.add_argument("--loss", default=DEFAULT_LOSS, help="SAC loss of the RAPS run: relaxed or hybrid")
+    parser.add_argument("--semantics", default=DEFAULT_SEMANTICS, help="primitive definitions: paper or tuned")
     args, recipe_flags = parser.parse_known_args(argv)
     if args.budget_minutes <= 0:
         parser.error(f"--budget_minutes must be positive, got {args.budget_minutes}")
@@ -54,25 +64,30 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         for position, action_space in enumerate(("raps", "raw")):
             run_dir = root / f"sac-{action_space}-s{seed}"
             groups[action_space].append(str(run_dir))
+            raps_only = ["--loss", args.loss, "--semantics", args.semantics] if action_space == "raps" else []
             jobs.append([
                 "--preset", f"{action_space}", "--suite", args.suite, "--task", args.task,
                 "--action_space", action_space, "--seed", str(seed), "--budget_minutes", str(args.budget_minutes),
                 "--total_frames", "100000000", "--run_dir", str(run_dir), "--progress_position", str(position),
-                *recipe_flags,
+                *raps_only, *recipe_flags,
             ])
     # spawn: each run gets a fresh interpreter (MuJoCo/EGL state and torch threads are per process)
     with mp.get_context("spawn").Pool(args.workers) as pool:
         summaries = pool.map(train, jobs)
 
-    print(f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run")
-    print(f"{'action space':<13}{'seed':>5}{'final eval':>11}{'best eval':>10}{'updates':>9}{'frames':>9}{'low-level':>11}")
+    print(f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run, one core each; "
+          f"RAPS: --loss {args.loss}, --semantics {args.semantics} primitives")
+    print(f"{'action space':<13}{'seed':>5}{'last-3 mean':>12}{'final eval':>11}{'best eval':>10}{'updates':>9}"
+          f"{'frames':>9}{'low-level':>11}")
     results: dict[str, list[dict]] = {"raps": [], "raw": []}
     for job, summary in zip(jobs, summaries):
         action_space, seed = job[job.index("--action_space") + 1], job[job.index("--seed") + 1]
-        best, final = best_and_final(Path(job[job.index("--run_dir") + 1]))
+        run_dir = Path(job[job.index("--run_dir") + 1])
+        best, final, last3 = evaluation_summary(run_dir)
         results[action_space].append(summary)
-        print(f"{action_space:<13}{seed:>5}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
+        print(f"{action_space:<13}{seed:>5}{last3:>12.2f}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
               f"{summary['frames']:>9}{summary['low_level_steps']:>11}")
+        print(f"{'':<18}checkpoints: last {run_dir / 'checkpoint.pt'}, best {run_dir / 'best_checkpoint.pt'}")
     print("plot:", plot_groups(groups, root / "success.png"))
     return results
 

@@ -127,6 +127,7 @@ class RunLog:
             (self.run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str))
         self.counters = Counters()
         self._segment_start = time.perf_counter()
+        self._best_success: float | None = None
         self._wall_clock_at_start = 0.0
 
     @property
@@ -174,14 +175,42 @@ class RunLog:
         modules: dict[str, Any],
         replay_buffer=None,
     ):
-        """Evaluate the deterministic policy, log it (table, scalars, video), then checkpoint."""
+        """Evaluate the deterministic policy, log it (table, scalars, video), then checkpoint.
+
+        The checkpoint is the last snapshot; the models of the best evaluation so far (ties: the
+        later one) are also kept, in :attr:`best_checkpoint_path`, without the replay buffer.
+        """
         from torchrl_raps.training.evaluation import evaluate
 
         result = evaluate(env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames)
         self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
         self.log_video(result.frames)
         self.save(modules, replay_buffer)
+        if self.best_success is None or result.success_rate >= self.best_success:
+            self.best_success = result.success_rate
+            best = self.best_checkpoint_path.with_suffix(".tmp")
+            best.write_bytes(self.checkpoint_path.read_bytes())
+            best.replace(self.best_checkpoint_path)
         return result
+
+    @property
+    def best_checkpoint_path(self) -> Path:
+        return self.run_dir / "best_checkpoint.pt"
+
+    @property
+    def best_success(self) -> float | None:
+        """The best evaluation's success rate so far (read from ``evaluations.csv`` on resume)."""
+        if self._best_success is None:
+            path = self.run_dir / "evaluations.csv"
+            if path.exists() and self.best_checkpoint_path.exists():
+                with path.open() as f:
+                    rates = [float(row["success_rate"]) for row in csv.DictReader(f)]
+                self._best_success = max(rates) if rates else None
+        return self._best_success
+
+    @best_success.setter
+    def best_success(self, value: float) -> None:
+        self._best_success = value
 
     # ------------------------------------------------------------------ checkpoints
     @property
