@@ -13,6 +13,8 @@ import os
 from types import MappingProxyType
 
 import numpy as np
+import torch
+from torchrl.data import Binary
 
 from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.envs.robot_env import RobotEnv
@@ -223,8 +225,17 @@ class KitchenRobotEnv(RobotEnv):
             terminate_on_success=terminate_on_success,
             device=device,
         )
+        # per-subtask flags of the current state, for SubtaskReward (the authors' multitask reward)
+        self.observation_spec["subtasks_achieved"] = Binary(
+            n=len(self.task_elements), dtype=torch.bool, device=self.device
+        )
         if seed is not None:
             self.set_seed(seed)
+
+    def robot_output(self) -> dict:
+        out = super().robot_output()
+        out["subtasks_achieved"] = torch.tensor([self._achieved(e) for e in self.task_elements])
+        return out
 
     # ------------------------------------------------------------------ simulator hooks
     def _sim_seed(self, seed: int) -> None:

@@ -19,7 +19,7 @@ from torchrl_raps.primitives import (
     metaworld_library,
     robosuite_library,
 )
-from torchrl_raps.transforms import PrimitiveTransform, Stall
+from torchrl_raps.transforms import PrimitiveTransform, Stall, SubtaskReward
 
 __all__ = ["make_env", "SUITES", "suite_tasks", "primitive_transform_of"]
 
@@ -130,6 +130,8 @@ def make_env(
         library: override the suite's primitive library (its own semantics then apply; the robot
             env's control follows ``semantics``).
         reward: override how a primitive aggregates its low-level rewards (``sum``/``any``/``last``).
+            Kitchen multitasks under ``"paper"`` are paid by :class:`SubtaskReward` instead: each
+            subtask once, read at the state a primitive ends in (the authors' reward).
         tolerance, stall: opt-in early exits of :class:`PrimitiveTransform`.
         **suite_kwargs: passed to the suite's robot env (e.g. ``robot="Sawyer"`` for Robosuite).
 
@@ -171,6 +173,10 @@ def make_env(
                 stall=stall,
             )
         )
+        if multitask and semantics == "paper":
+            # the authors' multitask reward: read at the state each primitive ends in, a subtask
+            # paid once (one achieved only mid-primitive earns nothing)
+            transforms.append(SubtaskReward(robot.observation_spec["subtasks_achieved"].shape[-1]))
         default_horizon = RAPS_MULTITASK_HORIZON if multitask else RAPS_HORIZON
     else:
         default_horizon = spec.raw_horizon

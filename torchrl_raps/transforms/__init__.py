@@ -5,6 +5,7 @@ from torchrl_raps.contract import FastRobot, LowLevelResult, RobotSpec, RobotSta
 from torchrl_raps.transforms.primitive_transform import GRIP_COMMAND_KEY, PrimitiveTransform
 from torchrl_raps.transforms.robot_state_transform import RobotStateTransform
 from torchrl_raps.transforms.rollout import PrimitiveRollout, Stall
+from torchrl_raps.transforms.subtask_reward import SubtaskReward
 
 __all__ = [
     "FastRobot",
@@ -16,4 +17,5 @@ __all__ = [
     "RobotState",
     "RobotStateTransform",
     "Stall",
+    "SubtaskReward",
 ]
