@@ -293,3 +293,19 @@ def test_unset_mujoco_gl_gets_a_working_headless_default():
     line = [ln for ln in result.stdout.splitlines() if ln.startswith("MUJOCO_GL")][-1]
     _, backend, _, mean = line.split()
     assert backend == "egl" and float(mean) > 20, line
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"horizon": 2.5}, "horizon must be a positive int"),
+        ({"horizon": True}, "horizon must be a positive int"),
+        ({"horizon": "5"}, "horizon must be a positive int"),
+        ({"image_size": 0}, "image_size must be an int >= 8"),
+        ({"seed": "3"}, "seed must be an int or None"),
+        ({"tolerance": float("inf")}, "tolerance must be finite"),
+    ],
+)
+def test_make_env_rejects_bad_values_before_building_a_simulator(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_env("toy", "lift", **kwargs)

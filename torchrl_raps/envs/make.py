@@ -84,6 +84,10 @@ def _suite(suite: str) -> _Suite:
     return SUITES[suite]
 
 
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
 def _hwc_to_chw(frame: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1).contiguous()
 
@@ -148,31 +152,32 @@ def make_env(
         raise ValueError(f"unknown {suite} task {task!r}; valid tasks: {list(tasks)}")
     if action_space not in ("raps", "raw"):
         raise ValueError(f"action_space must be 'raps' or 'raw', got {action_space!r}")
-    if horizon is not None and horizon < 1:
-        raise ValueError(f"horizon must be a positive number of outer steps, got {horizon}")
+    if horizon is not None and not (_is_int(horizon) and horizon >= 1):
+        raise ValueError(f"horizon must be a positive int (outer steps) or None, got {horizon!r}")
+    if not (_is_int(image_size) and image_size >= 8):
+        raise ValueError(f"image_size must be an int >= 8 (pixels a side), got {image_size!r}")
+    if seed is not None and not _is_int(seed):
+        raise ValueError(f"seed must be an int or None, got {seed!r}")
     if semantics is None:
         semantics = spec.default_semantics
     if semantics not in SEMANTICS:
         raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
     if action_space == "raps" and semantics == "paper" and spec.paper_control is not None:
         suite_kwargs.setdefault("control", spec.paper_control)
-    if action_space == "raps" and library is None:
-        library = spec.make_library(semantics, task)
-    robot = spec.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
     multitask = task.startswith("multitask")
-    transforms = []
-    if action_space == "raps":
-        if reward is None:
-            reward = "sum" if multitask else spec.reward
-        transforms.append(
-            PrimitiveTransform(
-                library,
-                layout=layout,
-                reward=reward,
-                tolerance=tolerance,
-                stall=stall,
-            )
+    primitives = None
+    if action_space == "raps":  # built (and its arguments checked) before any simulator is
+        primitives = PrimitiveTransform(
+            library if library is not None else spec.make_library(semantics, task),
+            layout=layout,
+            reward=reward if reward is not None else ("sum" if multitask else spec.reward),
+            tolerance=tolerance,
+            stall=stall,
         )
+    robot = spec.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
+    transforms = []
+    if primitives is not None:
+        transforms.append(primitives)
         if multitask and semantics == "paper":
             # the authors' multitask reward: read at the state each primitive ends in, a subtask
             # paid once (one achieved only mid-primitive earns nothing)

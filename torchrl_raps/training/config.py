@@ -49,8 +49,10 @@ def check_common(cfg: Any) -> None:
     semantics = getattr(cfg, "semantics", None)
     if semantics is not None and semantics not in SEMANTICS:
         raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
-    for name in ("total_frames", "eval_episodes"):
-        if getattr(cfg, name) <= 0:
+    # sizes and periods every recipe shares: a zero would only fail later (a ZeroDivisionError after
+    # the first batch, a reduction error inside a network)
+    for name in ("total_frames", "eval_episodes", "eval_every", "hidden"):
+        if hasattr(cfg, name) and getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
     if cfg.budget_minutes is not None and cfg.budget_minutes <= 0:
         raise ValueError(f"budget_minutes must be positive or None, got {cfg.budget_minutes}")

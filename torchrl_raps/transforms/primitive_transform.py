@@ -114,8 +114,8 @@ class PrimitiveTransform(Transform):
             raise ValueError(f"layout must be 'flat' or 'composite', got {layout!r}")
         if reward not in REWARD_MODES:
             raise ValueError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
-        if tolerance is not None and not tolerance > 0:
-            raise ValueError(f"tolerance must be > 0 or None, got {tolerance}")
+        if tolerance is not None and not (isinstance(tolerance, (int, float)) and 0 < tolerance < float("inf")):
+            raise ValueError(f"tolerance must be finite and > 0 (metres / radians) or None, got {tolerance!r}")
         if stall is not None and not isinstance(stall, Stall):
             stall = Stall(*stall)
         super().__init__(in_keys=[], out_keys=["low_level_steps", "primitive", GRIP_COMMAND_KEY])
