@@ -309,3 +309,17 @@ def test_unset_mujoco_gl_gets_a_working_headless_default():
 def test_make_env_rejects_bad_values_before_building_a_simulator(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_env("toy", "lift", **kwargs)
+
+
+def test_video_frames_are_rendered_at_their_own_size_apart_from_the_policys_pixels():
+    env = make_env("toy", "lift", from_pixels=True, video_size=128, seed=0)
+    td = env.reset()
+    assert td["pixels"].shape == (3, 64, 64) and td["video_frame"].shape == (3, 128, 128)
+    before = env.base_env.frames_rendered
+    td["action"] = primitive_transform_of(env).library.encode("lift", 0.1)
+    out = env.step(td)["next"]
+    assert out["video_frame"].shape == (3, 128, 128) and out["video_frame"].float().std() > 5
+    assert env.base_env.frames_rendered == before + 1  # one policy-size frame per outer step
+    small = torch.nn.functional.interpolate(out["video_frame"][None].float(), size=64, mode="area")[0]
+    assert (small - out["pixels"].float()).abs().mean() < 25  # the same view, at another size
+    env.close()

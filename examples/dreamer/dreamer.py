@@ -113,11 +113,12 @@ def main(argv: list[str] | None = None) -> dict:
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + 64x64 render + step limit)
-    def build_env():
+    def build_env(video_size: int | None = None):
         return make_env(cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=True, image_size=64,
-                        seed=cfg.seed, horizon=cfg.horizon)
+                        seed=cfg.seed, horizon=cfg.horizon, video_size=video_size,
+                        semantics=cfg.semantics if cfg.action_space == "raps" else None)
 
-    train_env, eval_env = build_env(), build_env()
+    train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)
     raps = cfg.action_space == "raps"
     library = primitive_transform_of(train_env).library if raps else None
     num_primitives = library.num_primitives if raps else None

@@ -16,6 +16,8 @@ class DreamerConfig:
     device: str | None = None  # learner device; None: cuda when available, else cpu (envs stay on cpu)
     total_frames: int = 25_000  # outer steps (primitive calls for RAPS)
     budget_minutes: float | None = None  # wall-clock cap, checked after each iteration
+    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    semantics: str | None = None
     horizon: int | None = None  # outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)
     # -- batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5); that is a GPU-sized
     # batch, so the default here is a CPU-sized 50. ``--batch_episodes none`` (or --preset paper)
@@ -63,6 +65,7 @@ class DreamerConfig:
     eval_every: int = 1_000  # outer steps between evaluations
     eval_episodes: int = 5
     video: bool = False
+    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
     logger: str = "csv"
     run_dir: str = "runs/dreamer"
     resume: bool = False

@@ -69,14 +69,15 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit).
     # Every worker process gets the same env seed (for Metaworld it picks the fixed task
     # configuration) and its own torch seed, so that the workers' policies sample different actions.
-    def env_maker(from_pixels: bool, worker: int | None = None):
+    def env_maker(from_pixels: bool, worker: int | None = None, video_size: int | None = None):
         def build():
             if worker is not None:
                 torch.manual_seed(cfg.seed * 1_000 + worker + 1)
                 torch.set_num_threads(1)
             env = make_env(
                 cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels,
-                image_size=cfg.image_size, seed=cfg.seed, layout=cfg.layout, tolerance=cfg.tolerance,
+                image_size=cfg.image_size, video_size=video_size, seed=cfg.seed, layout=cfg.layout,
+                tolerance=cfg.tolerance,
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> dict:
         return build
 
     train_env = env_maker(cfg.from_pixels)()
-    eval_env = env_maker(cfg.from_pixels or cfg.video)()
+    eval_env = env_maker(cfg.from_pixels, video_size=cfg.video_size if cfg.video else None)()
     raps = cfg.action_space == "raps"
     library = primitive_transform_of(train_env).library if raps else None
     horizon = episode_horizon(train_env)

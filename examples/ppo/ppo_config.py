@@ -44,6 +44,7 @@ class PPOConfig:
     eval_every: int = 2_000  # outer steps between evaluations
     eval_episodes: int = 10
     video: bool = False
+    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
     logger: str = "csv"
     run_dir: str = "runs/ppo"
     resume: bool = False

@@ -57,10 +57,11 @@ def main(argv: list[str] | None = None) -> dict:
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit)
-    def env_maker(from_pixels: bool):
+    def env_maker(from_pixels: bool, video_size: int | None = None):
         def build():
             env = make_env(
                 cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels, seed=cfg.seed,
+                video_size=video_size,
                 layout="composite" if hybrid else "flat",  # hybrid: {"primitive": one-hot, "args"}
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 tolerance=cfg.tolerance, stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> dict:
         return build
 
     train_env = env_maker(cfg.from_pixels)()
-    eval_env = env_maker(cfg.from_pixels or cfg.video)()
+    eval_env = env_maker(cfg.from_pixels, cfg.video_size if cfg.video else None)()
     raps = cfg.action_space == "raps"
     # the paper: 1 - 1/H for RAPS, H the primitive calls per episode (5 -> 0.8); 0.99 for raw actions
     gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / episode_horizon(train_env) if raps else 0.99)

@@ -47,6 +47,7 @@ class SACConfig:
     eval_every: int = 500
     eval_episodes: int = 10
     video: bool = False
+    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
     logger: str = "csv"
     run_dir: str = "runs/sac"
     resume: bool = False

@@ -195,7 +195,6 @@ class KitchenRobotEnv(RobotEnv):
         bad = (warning.mjWARN_BADQACC, warning.mjWARN_BADQPOS, warning.mjWARN_BADQVEL)
         self._bad_warnings = np.array([int(w) for w in bad])
         self._image_size = image_size
-        self._renderer: MujocoFrameRenderer | None = None
         self._quat = np.empty(4)
         self._rng = np.random.default_rng(seed)
         timestep = float(self.model.opt.timestep)
@@ -371,24 +370,16 @@ class KitchenRobotEnv(RobotEnv):
             return f"non-finite end-effector position {data.site_xpos[self._ee_site]}"
         return None
 
-    def _render_frame(self) -> np.ndarray:
-        if self._renderer is None:
-            camera = self._mj.MjvCamera()
-            camera.type = self._mj.mjtCamera.mjCAMERA_FREE
-            camera.distance = _CAMERA["distance"]
-            camera.lookat[:] = _CAMERA["lookat"]
-            camera.azimuth = _CAMERA["azimuth"]
-            camera.elevation = _CAMERA["elevation"]
-            self._renderer = MujocoFrameRenderer(
-                self.model, self._image_size, self._image_size, camera=camera
-            )
-        return self._renderer.render(self.data)
+    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
+        camera = self._mj.MjvCamera()
+        camera.type = self._mj.mjtCamera.mjCAMERA_FREE
+        camera.distance = _CAMERA["distance"]
+        camera.lookat[:] = _CAMERA["lookat"]
+        camera.azimuth = _CAMERA["azimuth"]
+        camera.elevation = _CAMERA["elevation"]
+        return MujocoFrameRenderer(self.model, size, size, camera=camera)
 
     # ------------------------------------------------------------------ extras for tests and demos
-    @property
-    def frames_rendered(self) -> int:
-        """How many frames this env rendered."""
-        return 0 if self._renderer is None else self._renderer.frames_rendered
 
     @property
     def completed_subtasks(self) -> frozenset[str]:
@@ -408,8 +399,3 @@ class KitchenRobotEnv(RobotEnv):
         qpos = self.data.qpos[self._element_index[element]]
         return float(np.linalg.norm(qpos - self._element_goal[element]))
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        super().close(raise_if_closed=raise_if_closed)

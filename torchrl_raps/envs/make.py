@@ -68,6 +68,9 @@ SUITES: dict[str, _Suite] = {
     ),
 }
 
+#: The evaluation-video frame ``make_env(video_size=...)`` adds beside the policy's ``"pixels"``.
+VIDEO_KEY = "video_frame"
+
 #: RAPS episode length in primitive calls: the paper's 5 single-task, 15 multitask.
 RAPS_HORIZON = 5
 RAPS_MULTITASK_HORIZON = 15
@@ -99,6 +102,7 @@ def make_env(
     action_space: str = "raps",
     from_pixels: bool = False,
     image_size: int = 64,
+    video_size: int | None = None,
     seed: int | None = None,
     horizon: int | None = None,
     layout: str = "flat",
@@ -122,6 +126,8 @@ def make_env(
         action_space: ``"raps"`` (hybrid primitive action) or ``"raw"`` (the ee-delta baseline).
         from_pixels: add ``"pixels"`` uint8 ``(3, image_size, image_size)``.
         image_size: side of the square image.
+        video_size: add ``"video_frame"`` uint8 ``(3, video_size, video_size)``, rendered once per
+            outer step apart from the policy's ``"pixels"``, for evaluation videos at a viewing size.
         seed: seeds the simulator (and, for Metaworld, picks the fixed task configuration).
         horizon: outer steps per episode; default 5 primitive calls (15 for Kitchen multitask) for
             RAPS, the suite's raw path length (e.g. 500) for raw actions.
@@ -156,6 +162,8 @@ def make_env(
         raise ValueError(f"horizon must be a positive int (outer steps) or None, got {horizon!r}")
     if not (_is_int(image_size) and image_size >= 8):
         raise ValueError(f"image_size must be an int >= 8 (pixels a side), got {image_size!r}")
+    if video_size is not None and not (_is_int(video_size) and video_size >= 8):
+        raise ValueError(f"video_size must be an int >= 8 or None, got {video_size!r}")
     if seed is not None and not _is_int(seed):
         raise ValueError(f"seed must be an int or None, got {seed!r}")
     if semantics is None:
@@ -187,6 +195,11 @@ def make_env(
         default_horizon = spec.raw_horizon
     if from_pixels:
         transforms.append(PixelRenderTransform(preproc=_hwc_to_chw))
+    if video_size is not None:
+        robot.video_size = video_size
+        transforms.append(
+            PixelRenderTransform(out_keys=[VIDEO_KEY], render_method="render_video", preproc=_hwc_to_chw)
+        )
     transforms.append(StepCounter(max_steps=horizon or default_horizon))
     return TransformedEnv(robot, Compose(*transforms))
 

@@ -172,7 +172,6 @@ class MetaworldRobotEnv(RobotEnv):
             raise ValueError(f"unknown Metaworld camera {camera!r}; cameras: {cameras}")
         self._camera = camera
         self._image_size = image_size
-        self._renderer: MujocoFrameRenderer | None = None
         self._hand = self.model.body("hand").id
         self._claws = (self.model.body("rightclaw").id, self.model.body("leftclaw").id)
         # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate)
@@ -271,31 +270,16 @@ class MetaworldRobotEnv(RobotEnv):
             return "MuJoCo warnings " + ", ".join(bad)
         return None
 
-    def _render_frame(self) -> np.ndarray:
-        if self._renderer is None:
-            self._renderer = MujocoFrameRenderer(
-                self.model,
-                self._image_size,
-                self._image_size,
-                camera=self._camera,
-                flip=_CAMERA_FLIP.get(self._camera, "none"),
-            )
-        return self._renderer.render(self.data)
+    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
+        flip = _CAMERA_FLIP.get(self._camera, "none")
+        return MujocoFrameRenderer(self.model, size, size, camera=self._camera, flip=flip)
 
     # ------------------------------------------------------------------ extras
-    @property
-    def frames_rendered(self) -> int:
-        """How many frames this env rendered."""
-        return 0 if self._renderer is None else self._renderer.frames_rendered
-
     @property
     def tcp_center(self) -> np.ndarray:
         """Metaworld's fingertip centre (4.5 cm below the hand); for tests, primitives never read it."""
         return np.array(self.sim.tcp_center, copy=True)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.sim.close()
         super().close(raise_if_closed=raise_if_closed)
+        self.sim.close()

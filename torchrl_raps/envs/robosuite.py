@@ -159,7 +159,6 @@ class RobosuiteRobotEnv(RobotEnv):
         self._substeps = int(env.control_timestep / env.model_timestep)
         self._camera = camera
         self._image_size = image_size
-        self._renderer: MujocoFrameRenderer | None = None
         self._bad_warnings = (
             mujoco.mjtWarning.mjWARN_BADQACC,
             mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -287,22 +286,14 @@ class RobosuiteRobotEnv(RobotEnv):
             return "MuJoCo warnings " + ", ".join(bad)
         return super()._sim_instability()
 
-    def _render_frame(self) -> np.ndarray:
-        if self._renderer is None:
-            # robosuite puts collision geoms in group 0 (its own renderer hides that group) and visual
-            # meshes in group 1; MuJoCo's default scene shows groups 0-2, so move the collision geoms
-            # to the hidden group 3 (rendering only: contacts use contype / conaffinity)
-            self.model.geom_group[self.model.geom_group == 0] = _HIDDEN_GEOM_GROUP
-            self._renderer = MujocoFrameRenderer(
-                self.model, self._image_size, self._image_size, camera=self._camera
-            )
-        return self._renderer.render(self.data)
+    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
+        # robosuite puts collision geoms in group 0 (its own renderer hides that group) and visual
+        # meshes in group 1; MuJoCo's default scene shows groups 0-2, so move the collision geoms
+        # to the hidden group 3 (rendering only: contacts use contype / conaffinity)
+        self.model.geom_group[self.model.geom_group == 0] = _HIDDEN_GEOM_GROUP
+        return MujocoFrameRenderer(self.model, size, size, camera=self._camera)
 
     # ------------------------------------------------------------------ helpers
-    @property
-    def frames_rendered(self) -> int:
-        """How many frames this env rendered."""
-        return 0 if self._renderer is None else self._renderer.frames_rendered
 
     @property
     def object_pos(self) -> np.ndarray:
@@ -311,11 +302,6 @@ class RobosuiteRobotEnv(RobotEnv):
             return self.data.xpos[self.robosuite_env.cube_body_id].copy()
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        super().close(raise_if_closed=raise_if_closed)
 
 
 def _osc_position_config(max_action: float) -> dict:

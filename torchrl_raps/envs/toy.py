@@ -120,7 +120,6 @@ class ToyRobotEnv(RobotEnv):
             int(mujoco.mjtWarning.mjWARN_BADQPOS),
             int(mujoco.mjtWarning.mjWARN_BADQVEL),
         )
-        self._renderer: MujocoFrameRenderer | None = None
         self._block_start_z = _BLOCK_HALF
         spec = RobotSpec(
             metres_per_unit=0.01,
@@ -205,17 +204,8 @@ class ToyRobotEnv(RobotEnv):
             return "MuJoCo warnings " + ", ".join(self._mj.mjtWarning(w).name for w in bad)
         return None
 
-    def _render_frame(self) -> np.ndarray:
-        if self._renderer is None:
-            self._renderer = MujocoFrameRenderer(
-                self.model, self._image_size, self._image_size, camera="front"
-            )
-        return self._renderer.render(self.data)
-
-    @property
-    def frames_rendered(self) -> int:
-        """How many frames this env rendered (tests count renders per primitive with it)."""
-        return 0 if self._renderer is None else self._renderer.frames_rendered
+    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
+        return MujocoFrameRenderer(self.model, size, size, camera="front")
 
     @property
     def block_pos(self) -> np.ndarray:
@@ -226,8 +216,3 @@ class ToyRobotEnv(RobotEnv):
     def goal_pos(self) -> np.ndarray:
         return self.model.site_pos[self._goal_site].copy()
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        super().close(raise_if_closed=raise_if_closed)

@@ -105,8 +105,9 @@ def evaluate(
     """Roll the deterministic policy out for ``episodes`` episodes.
 
     Success is the episode's ``"success"`` at any step (a task achieved mid-primitive counts).
-    With ``record_frames`` the env must write ``"pixels"``; each frame gets the action taken from
-    it written on it.
+    With ``record_frames`` the env must write ``"video_frame"`` (``make_env(video_size=...)``: a
+    viewing size apart from the policy's input) or ``"pixels"``; each frame gets the action taken
+    from it written on it.
     """
     library = _library_of(env)
     successes, returns, counts, frames = [], [], Counter(), []
@@ -119,10 +120,11 @@ def evaluate(
             if library is not None:
                 counts.update(count_primitives(library, rollout["next", "primitive"]))
             if record_frames and episode == 0:
+                key = "video_frame" if "video_frame" in rollout.keys() else "pixels"
                 for t in range(rollout.shape[0]):
                     text = f"t={t} {describe_action(library, rollout['action'][t])}"
-                    frames.append(annotate_frame(rollout["pixels"][t].cpu().numpy(), text))
-                final = rollout["next", "pixels"][-1].cpu().numpy()
+                    frames.append(annotate_frame(rollout[key][t].cpu().numpy(), text))
+                final = rollout["next", key][-1].cpu().numpy()
                 frames.append(annotate_frame(final, f"end: success={successes[-1]}"))
     return EvalResult(
         success_rate=float(np.mean(successes)),
