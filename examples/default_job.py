@@ -1,5 +1,8 @@
 """The default job: SAC with RAPS against SAC with raw actions on Metaworld drawer-open-v3, from state.
 
+The RAPS run trains HybridSACLoss (exact over the primitives, two temperatures) on the authors'
+primitives; the raw run trains stock SACLoss on the raw end-effector action.
+
 Both runs get the same wall-clock budget and run side by side, one process (one torch thread) each,
 so on a 2-core machine each has a core. At the end it prints both evaluation success rates (the
 deterministic policy) and writes the success-vs-wall-clock / vs-updates plot.
@@ -26,8 +29,10 @@ import sac  # noqa: E402
 from plot import plot_groups  # noqa: E402
 
 
-# what the default job's RAPS run uses (benchmarks/semantics_sac.py measured the semantics)
-DEFAULT_LOSS = "relaxed"
+# what the default job's RAPS run uses: HybridSACLoss held drawer-open where the paper's relaxed SAC
+# flickered (README, "Default job"); "paper" primitives scored above "tuned" in
+# benchmarks/semantics_sac.py (mean of the last 3 evaluations, 0.22 vs 0.11, within seed noise)
+DEFAULT_LOSS = "hybrid"
 DEFAULT_SEMANTICS = "paper"
 
 
