@@ -7,7 +7,7 @@ Both runs get the same wall-clock budget and run side by side, one process (one 
 so on a 2-core machine each has a core. At the end it prints both evaluation success rates (the
 deterministic policy) and writes the success-vs-wall-clock / vs-updates plot.
 
-    python examples/default_job.py                       # 15 minutes
+    python examples/default_job.py                       # 14-minute runs, ~15 minutes in all
     python examples/default_job.py --budget_minutes 5 --seeds 0 1
 """
 from __future__ import annotations
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--suite", default="metaworld")
     parser.add_argument("--task", default="drawer-open")
-    parser.add_argument("--budget_minutes", type=float, default=15.0, help="wall-clock per run")
+    parser.add_argument("--budget_minutes", type=float, default=14.0, help="wall-clock training budget per run (the whole job: ~15 min)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--run_dir", default="runs/default")
     parser.add_argument("--workers", type=int, default=2, help="runs trained at the same time")
