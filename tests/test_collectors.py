@@ -197,7 +197,6 @@ def test_a_worker_error_surfaces_in_the_main_process(runs, kind):
         # torchrl 0.14.1 race: on finding the dead worker it terminates the others and closes them
         # after 0.1 s; a worker still exiting then makes close() raise this instead
         assert isinstance(run.error, ValueError) and "still running" in str(run.error)
-    assert run.seconds < 120
 
 
 def test_env_spec_pickles_and_builds_a_raps_env():

@@ -215,14 +215,17 @@ def test_rejected_action_leaves_the_simulator_untouched(layout, action, match):
 
 
 def test_out_of_range_args_are_clipped():
+    # a sideways move, far from the toy's walls (a lift of 0.3 m from 0.13 m reached its 0.43 m
+    # ceiling whether or not the arg was clipped): 5 is clipped to 1, i.e. 0.3 m, not 1.5 m
     run = Script(toy_raps())
     lib = run.library
-    action = lib.encode("lift", 0.1)
-    action[lib.num_primitives + lib.arg_slice("lift").start] = 5.0  # beyond 1: clipped to 0.3 m
+    action = lib.encode("push", 0.1)
+    action[lib.num_primitives + lib.arg_slice("push").start] = 5.0
+    assert lib.decode(action).physical_args[0] == pytest.approx(0.3)
     before = ee(run.td)
     run.td["action"] = action
     out = run.env.step(run.td)["next"]
-    assert ee(out)[2] - before[2] == pytest.approx(0.3, abs=0.015) or ee(out)[2] == pytest.approx(0.5 - 0.07, abs=0.01)
+    assert ee(out)[1] - before[1] == pytest.approx(0.3, abs=0.015)
 
 
 def test_bad_configuration_fails_early():

@@ -2,20 +2,39 @@
 from __future__ import annotations
 
 from torchrl_raps.collectors import EnvSpec, make_collector
-from torchrl_raps.envs import RobotEnv, ToyRobotEnv, check_robot_env, make_env, primitive_transform_of
+from torchrl_raps.envs import (
+    RobotEnv,
+    ToyRobotEnv,
+    check_robot_env,
+    episode_horizon,
+    make_env,
+    primitive_transform_of,
+)
 from torchrl_raps.primitives import (
+    PRIMITIVE_NAMES,
+    SEMANTICS,
     Primitive,
     PrimitiveLibrary,
     full_library,
     kitchen_library,
+    make_primitive,
     metaworld_library,
     robosuite_library,
 )
-from torchrl_raps.transforms import PrimitiveTransform, RobotSpec, RobotState, Stall
+from torchrl_raps.transforms import (
+    PrimitiveTransform,
+    RobotSpec,
+    RobotState,
+    RobotStateTransform,
+    Stall,
+    SubtaskReward,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "PRIMITIVE_NAMES",
+    "SEMANTICS",
     "EnvSpec",
     "make_collector",
     "Primitive",
@@ -24,12 +43,16 @@ __all__ = [
     "RobotEnv",
     "RobotSpec",
     "RobotState",
+    "RobotStateTransform",
     "Stall",
+    "SubtaskReward",
     "ToyRobotEnv",
     "check_robot_env",
+    "episode_horizon",
     "full_library",
     "kitchen_library",
     "make_env",
+    "make_primitive",
     "metaworld_library",
     "primitive_transform_of",
     "robosuite_library",
