@@ -42,6 +42,7 @@ __all__ = [
     "grip_to_opening",
     "opening_to_grip",
     "robot_key_problems",
+    "require_control_period",
     "robot_observation_spec",
 ]
 
@@ -189,3 +190,14 @@ def robot_key_problems(observation_spec: Composite) -> list[str]:
         elif not spec.dtype.is_floating_point:
             problems.append(f"{key} has dtype {spec.dtype}, expected a float dtype")
     return problems
+
+
+def require_control_period(spec: RobotSpec) -> float:
+    """The spec's control period, or a ``ValueError`` saying why primitives need it."""
+    period = spec.control_period
+    if period is None or not period > 0:
+        raise ValueError(
+            "the robot's RobotSpec needs control_period (simulated seconds per low-level step) "
+            f"to turn primitive horizons (seconds) into steps, got {period!r}"
+        )
+    return period

@@ -15,6 +15,7 @@ from torchrl_raps.contract import (
     FastRobot,
     RobotSpec,
     RobotState,
+    require_control_period,
     robot_key_problems,
 )
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
@@ -193,11 +194,7 @@ class PrimitiveTransform(Transform):
                 f"action [dx, dy, dz, drx, dry, drz, grip]; the env's raw action has "
                 f"{raw_action_dim} entries {layout} (a library of another suite?)"
             )
-        if spec.control_period is None or not spec.control_period > 0:
-            raise ValueError(
-                "the robot's RobotSpec needs control_period (simulated seconds per low-level step) "
-                f"to turn the library's horizons (seconds) into steps, got {spec.control_period!r}"
-            )
+        require_control_period(spec)
 
     def _check_robot_keys(self, observation_spec: Composite) -> None:
         """The observation spec below must carry the robot keys with their shapes."""

@@ -8,7 +8,7 @@ import numpy as np
 from torchrl_raps.primitives import Decision, controller_action, phase_error
 from torchrl_raps.primitives.primitive import phase_steps
 from torchrl_raps.primitives.quaternion import quat_angle_between
-from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState, require_control_period
 
 __all__ = ["Stall", "PrimitiveRollout", "REWARD_MODES"]
 
@@ -65,15 +65,11 @@ class PrimitiveRollout:
         position_gain: float | None = None,
         rotation_gain: float | None = None,
     ) -> None:
-        if spec.control_period is None or not spec.control_period > 0:
-            raise ValueError(
-                "the robot's RobotSpec needs control_period (simulated seconds per low-level step) "
-                f"to turn primitive horizons (seconds) into steps, got {spec.control_period!r}"
-            )
+        period = require_control_period(spec)
         self.decision = decision
         self.phases = list(decision.primitive.phases(state, decision.physical_args))
         self.phases[0] = self.phases[0].resolve(state)
-        self._budgets = [phase_steps(p.duration, spec.control_period) for p in self.phases]
+        self._budgets = [phase_steps(p.duration, period) for p in self.phases]
         self.position_gain = position_gain
         self.rotation_gain = rotation_gain
         self.spec = spec
