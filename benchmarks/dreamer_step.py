@@ -6,7 +6,7 @@ action, imagination = primitive horizon), ``DreamerRAPSValueLoss`` (target netwo
 ``torchrl``: TorchRL 0.14.1's own Dreamer — ``ObsEncoder``/``ObsDecoder``/``RSSMPrior``/
 ``RSSMPosterior``/``RSSMRollout`` + ``DreamerModelLoss``/``DreamerActorLoss`` (imagination in a
 ``DreamerEnv``)/``DreamerValueLoss``, wired as its Dreamer recipe does — at the same sizes (stoch 50,
-deter 200, RSSM hidden 200, heads 400, conv depth 32), same batch of ``B`` episodes x ``H`` steps of
+deter 200, RSSM hidden 200, heads 400, conv channels 32), same batch of ``B`` episodes x ``H`` steps of
 64x64 pixels, same imagination horizon and the same flat action (K + A of the Metaworld library).
 TorchRL's update has no continuation head, encodes and decodes only the H "next" frames of each
 episode (ours: H + 1, the reset frame too) and uses dynamics backprop (its only actor gradient).
@@ -76,9 +76,9 @@ def build_ours(batch: int, horizon: int, num_primitives: int, action_dim: int):
     )
 
     gamma = raps_discount(horizon)
-    wm = DreamerRAPSWorldModel(action_dim, stoch=STOCH, deter=DETER, rssm_hidden=RSSM_HIDDEN, hidden=HIDDEN, depth=DEPTH)
-    actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=HIDDEN, depth=4)
-    value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=HIDDEN, depth=3))
+    wm = DreamerRAPSWorldModel(action_dim, stoch=STOCH, deter=DETER, rssm_hidden=RSSM_HIDDEN, hidden=HIDDEN, channels=DEPTH)
+    actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=HIDDEN, num_layers=4)
+    value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=HIDDEN, num_layers=3))
     model_loss = DreamerRAPSModelLoss(wm, gamma=gamma)
     model_loss.set_keys(terminated="done")
     actor_loss = DreamerRAPSActorLoss(actor, wm, value_loss.target_value_network, horizon=horizon, gamma=gamma)

@@ -18,22 +18,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
 import csv
-import multiprocessing as mp
 import statistics
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "examples" / "sac"))
+from torchrl_raps.training import launch
+
+SAC_RECIPE = Path(__file__).resolve().parents[1] / "examples" / "sac" / "sac.py"
 
 SEMANTICS = ("paper", "tuned")
 LAST_EVALS = 3
-
-
-def train(argv: list[str]) -> dict:
-    import sac  # the recipe itself, imported in the worker (spawned: a fresh interpreter)
-
-    return sac.main(argv)
 
 
 def summarise(run_dir: Path, summary: dict, horizon: int = 5) -> dict:
@@ -70,8 +63,7 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
                 "--run_dir", str(root / f"{semantics}-s{seed}"), "--progress_position", str(position),
                 *recipe_flags,
             ])
-    with mp.get_context("spawn").Pool(len(SEMANTICS)) as pool:
-        summaries = pool.map(train, jobs, chunksize=1)
+    summaries = launch(SAC_RECIPE, jobs, workers=len(SEMANTICS))  # one process per run
 
     results: dict[str, list[dict]] = {s: [] for s in SEMANTICS}
     for job, summary in zip(jobs, summaries):

@@ -18,15 +18,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
 import csv
-import multiprocessing as mp
-import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path[:0] = [str(HERE / "sac"), str(HERE)]  # the SAC recipe module, then plot.py
+from torchrl_raps.training import launch, plot_groups
 
-import sac  # noqa: E402
-from plot import plot_groups  # noqa: E402
+SAC_RECIPE = Path(__file__).resolve().parent / "sac" / "sac.py"
 
 
 # what the default job's RAPS run uses: HybridSACLoss held drawer-open where the paper's relaxed SAC
@@ -34,10 +30,6 @@ from plot import plot_groups  # noqa: E402
 # benchmarks/semantics_sac.py (mean of the last 3 evaluations, 0.22 vs 0.11, within seed noise)
 DEFAULT_LOSS = "hybrid"
 DEFAULT_SEMANTICS = "paper"
-
-
-def train(argv: list[str]) -> dict:
-    return sac.main(argv)
 
 
 def evaluation_summary(run_dir: Path) -> tuple[float, float, float]:
@@ -76,9 +68,7 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
                 "--total_frames", "100000000", "--run_dir", str(run_dir), "--progress_position", str(position),
                 *raps_only, *recipe_flags,
             ])
-    # spawn: each run gets a fresh interpreter (MuJoCo/EGL state and torch threads are per process)
-    with mp.get_context("spawn").Pool(args.workers) as pool:
-        summaries = pool.map(train, jobs)
+    summaries = launch(SAC_RECIPE, jobs, workers=args.workers)  # one process per run
 
     print(f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run, one core each; "
           f"RAPS: --loss {args.loss}, --semantics {args.semantics} primitives")

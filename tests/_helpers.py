@@ -38,3 +38,23 @@ class Script:
 
 def ee(td) -> np.ndarray:
     return td["robot", "ee_pos"].numpy().astype(np.float64)
+
+
+def load_recipe(relative_path: str):
+    """Import a recipe script (``"examples/sac/sac.py"``) as a module, by path, once per session.
+
+    The recipes are scripts, not a package; registering the module before running it lets its
+    dataclasses resolve their annotations.
+    """
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / relative_path
+    name = "recipe_" + "_".join(path.with_suffix("").parts[-2:])
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]

@@ -20,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Transform
 
 from torchrl_raps.collectors import EnvSpec, local_ray_init_config, make_collector
-from torchrl_raps.modules import TanhNormalHead, make_sac_actor
+from torchrl_raps.modules import TanhNormalHead, make_actor
 
 try:
     import ray  # noqa: F401  (optional: pip install -e ".[distributed]")
@@ -92,7 +92,7 @@ class Run:
 def _collect(kind: str) -> Run:
     torch.manual_seed(0)
     proof_env = SPEC()
-    actor = make_sac_actor(proof_env, hidden=16)
+    actor = make_actor(proof_env, hidden=16, relaxed=True)
     proof_env.close()
     run = Run()
     num_workers = 1 if kind == "single" else WORKERS

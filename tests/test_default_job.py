@@ -1,13 +1,9 @@
 """The default job (examples/default_job.py): both runs, the printout names the recipe, checkpoints."""
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+from _helpers import load_recipe
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "examples"))
-
-import default_job  # noqa: E402
+default_job = load_recipe("examples/default_job.py")
 
 
 def test_a_short_default_job_prints_both_runs_and_keeps_best_and_last(tmp_path, capsys):

@@ -15,10 +15,10 @@ import torch
 from torchrl_raps.envs import make_env, primitive_transform_of
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # examples.plot
-sys.path.insert(0, str(ROOT / "examples" / "dreamer"))
 
-import dreamer  # noqa: E402
+from _helpers import load_recipe  # noqa: E402
+
+dreamer = load_recipe("examples/dreamer/dreamer.py")
 
 torch.set_num_threads(1)
 
@@ -49,7 +49,7 @@ def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
     usage = [_scalar(run_dir, f"train/primitive_usage/{name}")[-1] for name in names]
     assert sum(usage) == pytest.approx(1.0)
     assert list((run_dir / "videos").glob("*.gif")) and (run_dir / "checkpoint.pt").exists()
-    from examples import plot
+    from torchrl_raps.training import plots as plot
 
     assert list(plot.load_run(run_dir)["updates"]) == [int(r["updates"]) for r in rows]  # plot reads the run
 
@@ -93,7 +93,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     "flags, message",
     [
         (["--suite", "atari"], "unknown suite"),
-        (["--batch_episodes", "0"], "batch_episodes must be positive"),
+        (["--batch_episodes", "0"], "batch_episodes must be > 0"),
         (["--raw_gradient", "pathwise"], "raw_gradient"),
         (["--explore_prob", "2"], "explore_prob"),
     ],

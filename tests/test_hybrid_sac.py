@@ -49,7 +49,7 @@ def _networks(library: PrimitiveLibrary, hidden: int = 32):
     head = HybridHead(hidden, library.num_primitives, library.num_args, min_std=1e-4)
     net = nn.Sequential(nn.Linear(OBS, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(), head)
     actor = make_composite_actor(net, ["observation"], return_log_prob=False)
-    critic = HybridQValueNetwork(nn.Identity(), OBS, arg_mask(library), hidden=hidden, depth=2)
+    critic = HybridQValueNetwork(nn.Identity(), OBS, arg_mask(library), hidden=hidden, num_layers=2)
     qvalue = ValueOperator(critic, in_keys=["observation", *ACTION_KEYS], out_keys=["state_action_value"])
     return head, actor, qvalue
 
@@ -213,7 +213,7 @@ def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
     stock_net = _ArgsOnly(copy.deepcopy(hybrid_actor.module[0].module))
     stock_head = stock_net.net[-1]
     stock_actor = make_tanh_normal_actor(stock_net, ["observation"], return_log_prob=False)
-    stock_critic = _FlatCritic(nn.Identity(), OBS, arg_mask(library), hidden=32, depth=2)
+    stock_critic = _FlatCritic(nn.Identity(), OBS, arg_mask(library), hidden=32, num_layers=2)
     stock_critic.load_state_dict(hybrid_q.module.state_dict())
     stock_q = ValueOperator(stock_critic, in_keys=["observation", "action"])
 
@@ -364,11 +364,9 @@ def test_make_hybrid_sac_actor_rejects_the_flat_layout():
 
 @pytest.fixture
 def sac_recipe():
-    sys.path.insert(0, str(ROOT / "examples" / "sac"))
-    import sac
+    from _helpers import load_recipe
 
-    yield sac
-    sys.path.remove(str(ROOT / "examples" / "sac"))
+    return load_recipe("examples/sac/sac.py")
 
 
 def test_sac_recipe_debug_run_with_the_hybrid_loss(tmp_path, sac_recipe):

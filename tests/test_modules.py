@@ -25,7 +25,6 @@ from torchrl_raps.modules import (
     make_critic,
     make_hybrid_actor,
     make_qvalue,
-    make_sac_actor,
     tanh_normal_entropy,
 )
 
@@ -220,8 +219,8 @@ def test_encoders_output_shapes_on_64x64_pixels():
     assert out.shape == (2, 5, 1024) == (2, 5, encoder.out_features)
     # uint8 is scaled to [0, 1]: the same image as floats gives the same embedding
     torch.testing.assert_close(encoder(pixels.float() / 255), out)
-    assert ConvEncoder(depth=8)(pixels[0]).shape == (5, 256)
-    assert StateEncoder(39, 64, hidden=32, depth=2)(torch.zeros(4, 3, 39)).shape == (4, 3, 64)
+    assert ConvEncoder(channels=8)(pixels[0]).shape == (5, 256)
+    assert StateEncoder(39, 64, hidden=32, num_layers=2)(torch.zeros(4, 3, 39)).shape == (4, 3, 64)
     with pytest.raises(ValueError, match="too small"):
         ConvEncoder(image_size=16)
 
@@ -237,9 +236,9 @@ TOY_CASES = [
 
 
 def _check_factories(env, from_pixels):
-    actor = make_actor(env, hidden=32, conv_depth=8)
-    critic = make_critic(env, hidden=32, conv_depth=8)
-    qvalue = make_qvalue(env, hidden=32, conv_depth=8)
+    actor = make_actor(env, hidden=32, conv_channels=8)
+    critic = make_critic(env, hidden=32, conv_channels=8)
+    qvalue = make_qvalue(env, hidden=32, conv_channels=8)
     obs_key = "pixels" if from_pixels else "observation"
     assert actor.module[0].in_keys == [obs_key]
     td = actor(env.reset())
@@ -270,7 +269,7 @@ def test_factories_on_toy(kwargs):
             chosen = rollout["action"][:, : library.num_primitives].argmax(-1)
         assert (rollout["next", "primitive"].squeeze(-1) == chosen).all()
     if kwargs.get("layout") != "composite":
-        sac = make_sac_actor(env, hidden=32, conv_depth=8)
+        sac = make_actor(env, hidden=32, conv_channels=8, relaxed=True)
         assert env.action_spec.is_in(sac(env.reset())["action"])
 
 
@@ -282,7 +281,7 @@ def test_factories_on_toy(kwargs):
 def test_factories_on_metaworld(kwargs):
     env = make_env("metaworld", "drawer-close", seed=0, **kwargs)
     _check_factories(env, kwargs.get("from_pixels", False))
-    sac = make_sac_actor(env, hidden=32, conv_depth=8)
+    sac = make_actor(env, hidden=32, conv_channels=8, relaxed=True)
     assert env.action_spec.is_in(sac(env.reset())["action"])
     env.close()
 
@@ -290,12 +289,12 @@ def test_factories_on_metaworld(kwargs):
 def test_factories_reject_what_they_cannot_build():
     composite = make_env("toy", "reach", layout="composite")
     with pytest.raises(ValueError, match="needs a flat action vector"):
-        make_sac_actor(composite)
+        make_actor(composite, relaxed=True)
     state = make_env("toy", "reach")
     with pytest.raises(ValueError, match="no 'pixels' observation"):
         make_actor(state, from_pixels=True)
-    with pytest.raises(ValueError, match="depth must be >= 1"):
-        make_critic(state, depth=0)
+    with pytest.raises(ValueError, match="num_layers must be >= 1"):
+        make_critic(state, num_layers=0)
 
 
 def test_batched_raps_env_needs_the_library_and_is_never_mistaken_for_raw():

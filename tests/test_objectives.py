@@ -7,13 +7,13 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_raps.modules import HybridActionDistribution
+from torchrl_raps.modules import explore_hybrid
 from torchrl_raps.objectives import (
     DreamerRAPSActorLoss,
     DreamerRAPSModelLoss,
     DreamerRAPSValueLoss,
     DreamerRAPSWorldModel,
     continuation_weights,
-    explore_hybrid,
     kl_balance_loss,
     lambda_return,
     make_latent_actor,
@@ -23,7 +23,7 @@ from torchrl_raps.objectives import (
 )
 
 torch.set_num_threads(1)
-TINY = dict(stoch=4, deter=8, rssm_hidden=8, hidden=16, depth=2)
+TINY = dict(stoch=4, deter=8, rssm_hidden=8, hidden=16, channels=2)
 K, A = 3, 4
 STEPS = 150  # of the end-to-end test
 
@@ -32,8 +32,8 @@ def _agent(
     num_primitives: int | None = K, action_dim: int = K + A, horizon: int = 5, gradient: str = "reinforce", **sizes
 ):
     wm = DreamerRAPSWorldModel(action_dim=action_dim, **{**TINY, **sizes})
-    actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=16, depth=2)
-    value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=16, depth=2))
+    actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=16, num_layers=2)
+    value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=16, num_layers=2))
     actor_loss = DreamerRAPSActorLoss(
         actor, wm, value_loss.target_value_network, horizon=horizon, gamma=raps_discount(horizon), gradient=gradient
     )

@@ -8,15 +8,11 @@ from pathlib import Path
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-for recipe in ("sac", "ppo", "dreamer"):
-    sys.path.insert(0, str(ROOT / "examples" / recipe))
+from _helpers import load_recipe
 
-import dreamer_config  # noqa: E402
-import ppo  # noqa: E402
-import ppo_config  # noqa: E402
-import sac  # noqa: E402
-import sac_config  # noqa: E402
+sac = sac_config = load_recipe("examples/sac/sac.py")
+ppo = ppo_config = load_recipe("examples/ppo/ppo.py")
+dreamer_config = load_recipe("examples/dreamer/dreamer.py")
 
 torch.set_num_threads(1)
 

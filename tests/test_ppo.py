@@ -15,9 +15,10 @@ import torch
 from torchrl_raps.envs import make_env, primitive_transform_of
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "examples" / "ppo"))
 
-import ppo  # noqa: E402
+from _helpers import load_recipe  # noqa: E402
+
+ppo = load_recipe("examples/ppo/ppo.py")
 
 
 def _evaluations(run_dir: Path) -> list[dict]:
@@ -109,11 +110,11 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     [
         (["--suite", "atari"], "unknown suite"),
         (["--task", "no-such-task"], "unknown toy task"),
-        (["--total_frames", "-5"], "total_frames must be positive"),
-        (["--budget_minutes", "-1"], "budget_minutes must be positive"),
-        (["--frames_per_batch", "0"], "frames_per_batch must be positive"),
+        (["--total_frames", "-5"], "total_frames must be > 0"),
+        (["--budget_minutes", "-1"], "budget_minutes must be > 0"),
+        (["--frames_per_batch", "0"], "frames_per_batch must be > 0"),
         (["--workers", "3"], "multiple of workers"),
-        (["--layout", "nested"], "layout must be 'flat' or 'composite'"),
+        (["--layout", "nested"], "layout must be one of \\['flat', 'composite'\\]"),
         (["--clip_epsilon", "1.5"], "clip_epsilon"),
     ],
 )

@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "examples" / "sac"))
 
-import sac  # noqa: E402
+from _helpers import load_recipe  # noqa: E402
+
+sac = load_recipe("examples/sac/sac.py")
 
 
 def _evaluations(run_dir: Path) -> list[dict]:
@@ -61,7 +62,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     [
         (["--suite", "atari"], "unknown suite"),
         (["--task", "no-such-task"], "unknown toy task"),
-        (["--budget_minutes", "-1"], "budget_minutes must be positive"),
+        (["--budget_minutes", "-1"], "budget_minutes must be > 0"),
         (["--batch_size", "0"], "batch_size"),
         (["--action_space", "joint"], "action_space"),
     ],

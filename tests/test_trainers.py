@@ -20,10 +20,11 @@ from torchrl_raps.collectors import EnvSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAINERS = ROOT / "examples" / "trainers"
-sys.path.insert(0, str(TRAINERS))  # the recipes import their config as a sibling module
 
-import ppo_trainer  # noqa: E402
-import sac_trainer  # noqa: E402
+from _helpers import load_recipe  # noqa: E402
+
+ppo_trainer = load_recipe("examples/trainers/ppo_trainer.py")
+sac_trainer = load_recipe("examples/trainers/sac_trainer.py")
 
 try:
     import ray  # noqa: F401  (optional: pip install -e ".[distributed]")

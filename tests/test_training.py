@@ -97,11 +97,8 @@ def test_evaluation_table_and_plot(tmp_path):
 
 
 def test_plot_names_a_missing_run(tmp_path):
-    sys.path.insert(0, str(ROOT / "examples"))
-    try:
-        from plot import load_run
-    finally:
-        sys.path.pop(0)
+    from torchrl_raps.training import load_run
+
     with pytest.raises(FileNotFoundError, match="evaluations.csv not found"):
         load_run(tmp_path)
 

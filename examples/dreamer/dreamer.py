@@ -19,9 +19,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import sys
-from dataclasses import asdict
-from pathlib import Path
+import json
+from dataclasses import asdict, dataclass
+from typing import ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -31,43 +31,118 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import exploration_type
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
+from torchrl_raps.modules import explore_hybrid
 from torchrl_raps.objectives import (
     DreamerRAPSActorLoss,
     DreamerRAPSModelLoss,
     DreamerRAPSValueLoss,
     DreamerRAPSWorldModel,
-    explore_hybrid,
     make_latent_actor,
     make_latent_value,
 )
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
-from torchrl_raps.training.config import check_common, parse_config
+from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
-from dreamer_config import PRESETS, DreamerConfig  # noqa: E402
+# Dreamer recipe configuration: the paper's Dreamer-RAPS settings (appendix, Dreamer table and
+# "Dreamer" paragraph), except the batch and buffer, which default to CPU-sized values (see below).
+@dataclass
+class DreamerConfig(RecipeConfig):
+    """Dreamer on a RAPS or raw-action robot env, from 64x64 pixels."""
+
+    suite: str = "metaworld"
+    task: str = "drawer-open"
+    action_space: str = "raps"
+    seed: int = 0
+    device: str | None = None  # learner device; None: cuda when available, else cpu (envs stay on cpu)
+    total_frames: int = 25_000  # outer steps (primitive calls for RAPS)
+    budget_minutes: float | None = None  # wall-clock cap, checked after each iteration
+    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    semantics: str | None = None
+    horizon: int | None = None  # outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)
+    # -- batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5); that is a GPU-sized
+    # batch, so the default here is a CPU-sized 50. ``--batch_episodes none`` (or --preset paper)
+    # gives the paper's 2500 // H (raw: 50 sequences of batch_length 50).
+    batch_episodes: int | None = 50
+    batch_length: int = 50  # raw actions only: sequence length (RAPS sequences are whole episodes)
+    buffer_size: int = 20_000  # transitions (two 64x64 frames each, ~25 kB); paper: 1M
+    prefill_frames: int = 2_500  # random-action outer steps before learning
+    pretrain_updates: int = 100
+    # replay ratio: 5 updates per 5-call episode is 1 update per primitive call; the authors' code
+    # ran 20 updates per 60 calls (10 per 30 on Kitchen), 1/3 per call (--preset paper: 12 episodes
+    # and 20 updates per iteration)
+    collect_episodes: int = 1  # per iteration; the authors: 10 exploration envs (Kitchen 5)
+    updates_per_iteration: int = 5
+    # -- learning (paper)
+    lr_model: float = 3e-4
+    lr_actor: float = 8e-5
+    lr_value: float = 8e-5
+    adam_eps: float = 1e-5
+    grad_clip: float = 100.0
+    imagination_horizon: int | None = None  # None: the episode horizon for RAPS (5 / 15), 15 raw
+    gamma: float | None = None  # None: 1 - 1/H for RAPS, 0.99 raw
+    lmbda: float = 0.95
+    entropy_coeff: float = 1e-4
+    target_update_period: int = 100
+    kl_balance: float = 0.8
+    free_nats: float = 1.0
+    reward_scale: float = 2.0
+    continuation_scale: float = 10.0
+    # raw baseline: "dynamics" (DreamerV2's default for continuous actions, what the paper's raw
+    # Dreamer used) or "reinforce"; RAPS always uses REINFORCE over the hybrid action.
+    raw_gradient: str = "dynamics"
+    # -- sizes (paper): stochastic 50, deterministic 200, RSSM hidden 200, heads 400, conv channels 32
+    stoch: int = 50
+    deter: int = 200
+    rssm_hidden: int = 200
+    hidden: int = 400
+    conv_channels: int = 32
+    actor_layers: int = 4
+    value_layers: int = 3
+    # -- exploration (RAPS): a random primitive with this probability, N(0, noise) on the args;
+    # raw actions: N(0, noise) on the action
+    explore_prob: float = 0.3
+    explore_noise: float = 0.3
+    eval_every: int = 1_000  # outer steps between evaluations
+    eval_episodes: int = 5
+    video: bool = False
+    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
+    logger: str = "csv"
+    run_dir: str = "runs/dreamer"
+    resume: bool = False
+    save_buffer: bool = True
+    progress: bool = True
+
+
+    DOMAINS: ClassVar[dict] = dict(
+        suite="any", task="any", action_space=("raps", "raw"), seed="any", device="any", total_frames="positive",
+        budget_minutes="positive", semantics="any", horizon="positive", batch_episodes="positive",
+        batch_length="positive", buffer_size="positive", prefill_frames="non_negative",
+        pretrain_updates="non_negative", collect_episodes="positive", updates_per_iteration="positive",
+        lr_model="positive", lr_actor="positive", lr_value="positive", adam_eps="positive", grad_clip="positive",
+        imagination_horizon="positive", gamma="fraction", lmbda="probability", entropy_coeff="non_negative",
+        target_update_period="positive", kl_balance="probability", free_nats="non_negative",
+        reward_scale="positive", continuation_scale="non_negative", raw_gradient=("dynamics", "reinforce"),
+        stoch="positive", deter="positive", rssm_hidden="positive", hidden="positive", conv_channels="positive",
+        actor_layers="positive", value_layers="positive", explore_prob="probability",
+        explore_noise="non_negative", eval_every="positive", eval_episodes="positive", video="any",
+        video_size="image_size", logger=LOGGERS, run_dir="any", resume="any", save_buffer="any", progress="any",
+    )
+
+
+
+PRESETS = {
+    "debug": dict(
+        suite="toy", task="reach", total_frames=20, horizon=None, batch_episodes=4, batch_length=8,
+        buffer_size=2_000, prefill_frames=10, pretrain_updates=2, collect_episodes=1, updates_per_iteration=2,
+        stoch=4, deter=16, rssm_hidden=16, hidden=16, conv_channels=4, actor_layers=2, value_layers=2,
+        imagination_horizon=None, eval_every=10, eval_episodes=1, progress=False,
+    ),
+    "paper": dict(batch_episodes=None, buffer_size=1_000_000, collect_episodes=12, updates_per_iteration=20),
+}
 
 #: What the replay buffer keeps of a transition (the rest of the env's output is not learned from).
 KEYS = ["pixels", "action", "episode",
         ("next", "pixels"), ("next", "reward"), ("next", "done"), ("next", "terminated")]
-
-
-def check_dreamer(cfg: DreamerConfig) -> None:
-    """Fail at start, with a clear message, on Dreamer's own values."""
-    for name in ("batch_length", "buffer_size", "collect_episodes", "updates_per_iteration", "eval_every",
-                 "target_update_period"):
-        if getattr(cfg, name) <= 0:
-            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
-    for name in ("batch_episodes", "horizon", "imagination_horizon"):
-        if getattr(cfg, name) is not None and getattr(cfg, name) <= 0:
-            raise ValueError(f"{name} must be positive or None, got {getattr(cfg, name)}")
-    if cfg.raw_gradient not in ("dynamics", "reinforce"):
-        raise ValueError(f"raw_gradient must be 'dynamics' or 'reinforce', got {cfg.raw_gradient!r}")
-    if not 0 <= cfg.explore_prob <= 1 or cfg.explore_noise < 0:
-        raise ValueError(
-            f"need 0 <= explore_prob <= 1 and explore_noise >= 0, got {cfg.explore_prob}, {cfg.explore_noise}"
-        )
-    if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
-        raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
 
 
 class LatentPolicy:
@@ -105,8 +180,6 @@ class LatentPolicy:
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse_config(DreamerConfig, argv, PRESETS)
-    check_common(cfg)
-    check_dreamer(cfg)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
     device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -123,7 +196,7 @@ def main(argv: list[str] | None = None) -> dict:
     library = primitive_transform_of(train_env).library if raps else None
     num_primitives = library.num_primitives if raps else None
     horizon = episode_horizon(train_env)
-    gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / horizon if raps else 0.99)
+    gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
     imagination = cfg.imagination_horizon or (horizon if raps else 15)
     # RAPS: one sequence = one whole episode, ~2500 / H of them; raw: sequences of batch_length.
     seq_len = horizon if raps else min(cfg.batch_length, horizon)
@@ -136,10 +209,10 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value + target
     action_dim = train_env.action_spec.shape[-1]
     world_model = DreamerRAPSWorldModel(action_dim, stoch=cfg.stoch, deter=cfg.deter, rssm_hidden=cfg.rssm_hidden,
-                                        hidden=cfg.hidden, depth=cfg.conv_depth).to(device)
+                                        hidden=cfg.hidden, channels=cfg.conv_channels).to(device)
     actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden,
-                              depth=cfg.actor_layers).to(device)
-    value_loss = DreamerRAPSValueLoss(make_latent_value(world_model, hidden=cfg.hidden, depth=cfg.value_layers),
+                              num_layers=cfg.actor_layers).to(device)
+    value_loss = DreamerRAPSValueLoss(make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),
                                       target_update_period=cfg.target_update_period).to(device)
     model_loss = DreamerRAPSModelLoss(world_model, gamma=gamma, kl_balance=cfg.kl_balance, free_nats=cfg.free_nats,
                                       reward_scale=cfg.reward_scale, continuation_scale=cfg.continuation_scale)
@@ -254,6 +327,7 @@ def main(argv: list[str] | None = None) -> dict:
             break
     progress.close()
     summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
+    (run.run_dir / "summary.json").write_text(json.dumps(summary))
     torchrl_logger.info(f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

@@ -16,9 +16,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import sys
-from dataclasses import asdict
-from pathlib import Path
+import json
+from dataclasses import asdict, dataclass
+from typing import ClassVar
 
 import torch
 from tensordict import is_tensor_collection
@@ -31,37 +31,89 @@ from torchrl.objectives.value import GAE
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
-from torchrl_raps.training.config import check_common, parse_config
+from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the config next to this file
-from ppo_config import PRESETS, PPOConfig  # noqa: E402
+# PPO recipe configuration.
+#
+# Each field that differs from the paper's PPO table (appendix) or from the authors' code says so at
+# the field; ``--preset paper`` sets all of them to the paper's values.
+@dataclass
+class PPOConfig(RecipeConfig):
+    """PPO on a RAPS or raw-action robot env."""
+
+    suite: str = "metaworld"
+    task: str = "drawer-open"
+    action_space: str = "raps"
+    layout: str = "flat"  # RAPS hybrid action: "flat" (HybridActionDistribution) or "composite"
+    from_pixels: bool = False  # paper: True; state here, so a 2-core run learns in minutes
+    image_size: int = 64  # paper: 84x84 pixels
+    frame_stack: int = 1  # paper: 4 stacked frames (TorchRL's CatFrames on "pixels"); pixels only
+    seed: int = 0
+    total_frames: int = 100_000  # outer steps (primitive calls for RAPS)
+    budget_minutes: float | None = None  # wall-clock cap, checked after each batch
+    workers: int = 1  # paper: 12 envs (one process each); > 1: MultiSyncCollector
+    frames_per_batch: int = 500  # authors' code: 12 envs x 170 steps = 2040 per iteration
+    epochs: int = 10
+    minibatches: int = 10  # per epoch: the paper's table (the authors' code used 64)
+    lr: float = 3e-4
+    clip_epsilon: float = 0.2
+    entropy_coeff: float = 0.01
+    critic_coeff: float = 0.5
+    max_grad_norm: float = 0.5
+    gae_lambda: float = 0.95
+    gamma: float | None = None  # None: 1 - 1/H for RAPS (H: make_env's primitive horizon), 0.99 raw
+    hidden: int = 256  # authors' code: 512
+    num_layers: int = 2  # hidden layers of the actor and the critic
+    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    semantics: str | None = None
+    # early exits are opt-in (the paper uses fixed horizons): e.g. --tolerance 0.005 --stall_window 10
+    tolerance: float | None = None
+    stall_window: int | None = None
+    stall_distance: float = 1e-3
+    eval_every: int = 2_000  # outer steps between evaluations
+    eval_episodes: int = 10
+    video: bool = False
+    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
+    logger: str = "csv"
+    run_dir: str = "runs/ppo"
+    resume: bool = False
+    progress: bool = True
 
 
-def check_ppo(cfg: PPOConfig) -> None:
-    """Fail at start, with a clear message, on PPO's own values."""
-    if cfg.layout not in ("flat", "composite"):
-        raise ValueError(f"layout must be 'flat' or 'composite', got {cfg.layout!r}")
-    for name in ("frames_per_batch", "epochs", "minibatches", "workers", "eval_every", "frame_stack", "image_size"):
-        if getattr(cfg, name) <= 0:
-            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}")
-    if cfg.frames_per_batch % cfg.workers or cfg.frames_per_batch < cfg.minibatches:
-        raise ValueError(
-            f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of workers "
-            f"({cfg.workers}) and at least minibatches ({cfg.minibatches})"
-        )
-    if not 0 < cfg.clip_epsilon < 1 or not 0 <= cfg.gae_lambda <= 1 or cfg.lr <= 0:
-        raise ValueError(
-            "need 0 < clip_epsilon < 1, 0 <= gae_lambda <= 1, lr > 0; "
-            f"got {cfg.clip_epsilon}, {cfg.gae_lambda}, {cfg.lr}"
-        )
-    if cfg.gamma is not None and not 0 < cfg.gamma <= 1:
-        raise ValueError(f"gamma must be in (0, 1] or None, got {cfg.gamma}")
+    DOMAINS: ClassVar[dict] = dict(
+        suite="any", task="any", action_space=("raps", "raw"), layout=("flat", "composite"), from_pixels="any",
+        image_size="image_size", frame_stack="positive", seed="any", total_frames="positive",
+        budget_minutes="positive", workers="positive", frames_per_batch="positive", epochs="positive",
+        minibatches="positive", lr="positive", clip_epsilon="open_unit", entropy_coeff="non_negative",
+        critic_coeff="positive", max_grad_norm="positive", gae_lambda="probability", gamma="fraction",
+        hidden="positive", num_layers="positive", semantics="any", tolerance="positive", stall_window="positive",
+        stall_distance="positive", eval_every="positive", eval_episodes="positive", video="any",
+        video_size="image_size", logger=LOGGERS, run_dir="any", resume="any", progress="any",
+    )
+
+    def check(self) -> None:
+        if self.frames_per_batch % self.workers or self.frames_per_batch < self.minibatches:
+            raise ValueError(
+                f"frames_per_batch ({self.frames_per_batch}) must be a multiple of workers "
+                f"({self.workers}) and at least minibatches ({self.minibatches})"
+            )
+
+
+PRESETS = {
+    # the paper's PPO table (12 envs, 84 px, 4 frames) and the authors' batch and network width
+    "paper": dict(
+        from_pixels=True, image_size=84, frame_stack=4, workers=12, frames_per_batch=2040, hidden=512,
+        total_frames=500_000,
+    ),
+    "debug": dict(
+        suite="toy", task="reach", total_frames=40, frames_per_batch=20, epochs=2, minibatches=2,
+        eval_every=20, eval_episodes=1, hidden=32, progress=False,
+    ),
+}
 
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse_config(PPOConfig, argv, PRESETS)
-    check_common(cfg)
-    check_ppo(cfg)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
@@ -91,12 +143,12 @@ def main(argv: list[str] | None = None) -> dict:
     raps = cfg.action_space == "raps"
     library = primitive_transform_of(train_env).library if raps else None
     horizon = episode_horizon(train_env)
-    gamma = cfg.gamma if cfg.gamma is not None else (1 - 1 / horizon if raps else 0.99)
+    gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
     torchrl_logger.info(f"ppo {cfg.action_space}: episodes of H={horizon} steps, gamma={gamma:.3f}")
 
     # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
-    actor = make_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, depth=cfg.depth)
-    critic = make_critic(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, depth=cfg.depth)
+    actor = make_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers)
+    critic = make_critic(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers)
     advantage = GAE(gamma=gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
     loss = ClipPPOLoss(
         actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coeff,
@@ -175,6 +227,7 @@ def main(argv: list[str] | None = None) -> dict:
     collector.shutdown()
     progress.close()
     summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
+    (run.run_dir / "summary.json").write_text(json.dumps(summary))
     torchrl_logger.info(f"ppo {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

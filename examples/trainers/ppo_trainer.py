@@ -3,7 +3,19 @@
 The policy is the hybrid distribution of ``make_actor``: a categorical over the K primitives and a
 tanh-Gaussian over all A arguments, with its exact log-prob (flat layout), or the same as a
 tensordict ``CompositeDistribution`` (composite layout). Nothing of the trainer is changed: the
-RAPS-specific bits are configuration (see ``trainer_config.py``).
+RAPS-specific bits are configuration.
+
+RAPS-specific configuration of the stock trainer:
+
+* ``episode_reward_key="episode_reward"``: the trainer logs the episode return from the batch
+  (``r_total``); our :class:`~torchrl_raps.collectors.EnvSpec` appends TorchRL's ``RewardSum``,
+  which writes ``"episode_reward"`` (the trainers' default ``"reward_sum"`` is written by
+  nothing and its logging hook would raise a ``KeyError``).
+* ``log_actions``: the trainer logs ``action.norm()`` assuming the action is one tensor. The flat
+  layout is; the composite layout (``("action", "primitive")`` + ``("action", "args")``) is a
+  TensorDict, so that hook is off for it.
+* ``weight_update_map={"policy": "loss_module.actor_network"}``: multi-process and Ray collectors
+  carry weight-sync schemes, and ``PPOTrainer`` asks which trainer module feeds them.
 
     python examples/trainers/ppo_trainer.py                                   # Metaworld, 2 worker processes
     python examples/trainers/ppo_trainer.py --collector ray --workers 2       # the same on Ray
@@ -15,7 +27,8 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from typing import Callable
+from dataclasses import dataclass
+from typing import Callable, ClassVar
 
 import torch
 from torchrl._utils import logger as torchrl_logger
@@ -27,12 +40,62 @@ from torchrl.trainers.algorithms import PPOTrainer
 
 from torchrl_raps.collectors import EnvSpec, make_collector
 from torchrl_raps.modules import make_actor, make_critic
-from torchrl_raps.training.config import parse_config
+from torchrl_raps.training import LossHistory
+from torchrl_raps.training.config import (
+    LOGGERS,
+    RecipeConfig,
+    check_collector,
+    parse_config,
+    resolve_gamma,
+)
 
-try:  # run as a script, or imported as examples.trainers.ppo_trainer
-    from trainer_config import PPO_PRESETS, LossHistory, PPOTrainerConfig, check_config
-except ImportError:  # pragma: no cover
-    from examples.trainers.trainer_config import PPO_PRESETS, LossHistory, PPOTrainerConfig, check_config
+@dataclass
+class PPOTrainerConfig(RecipeConfig):
+    """PPOTrainer (stock TorchRL) on a RAPS env, hybrid distribution, fed by a TorchRL collector."""
+
+    suite: str = "metaworld"
+    task: str = "drawer-open"
+    seed: int = 0
+    layout: str = "flat"  # flat | composite
+    collector: str = "sync"
+    workers: int = 2
+    total_frames: int = 100_000
+    frames_per_batch: int = 500
+    epochs: int = 10
+    minibatch_size: int = 50
+    lr: float = 3e-4
+    clip_epsilon: float = 0.2
+    entropy_coeff: float = 0.01
+    critic_coeff: float = 0.5
+    gamma: float | None = None  # None: 1 - 1/H (raps_discount), H the primitive calls per episode
+    gae_lambda: float = 0.95
+    clip_norm: float = 0.5
+    hidden: int = 256
+    logger: str = "csv"
+    run_dir: str = "runs/ppo_trainer"
+    log_interval: int = 1_000
+    progress: bool = True
+
+    DOMAINS: ClassVar[dict] = dict(
+        suite="any", task="any", seed="any", layout=("flat", "composite"), collector="any", workers="positive",
+        total_frames="positive", frames_per_batch="positive", epochs="positive", minibatch_size="positive",
+        lr="positive", clip_epsilon="open_unit", entropy_coeff="non_negative", critic_coeff="positive",
+        gamma="fraction", gae_lambda="probability", clip_norm="positive", hidden="positive", logger=LOGGERS,
+        run_dir="any", log_interval="positive", progress="any",
+    )
+
+    def check(self) -> None:
+        check_collector(self)
+        if self.frames_per_batch % self.minibatch_size:
+            raise ValueError(
+                f"frames_per_batch={self.frames_per_batch} must be a multiple of minibatch_size={self.minibatch_size}"
+            )
+
+
+_DEBUG = dict(suite="toy", task="reach", collector="single", workers=1, hidden=32, logger="none", progress=False)
+PRESETS = {
+    "debug": dict(_DEBUG, total_frames=60, frames_per_batch=20, epochs=2, minibatch_size=10),
+}
 
 
 def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = None) -> dict:
@@ -40,8 +103,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     ``env`` replaces the env recipe built from the config (any picklable env factory).
     """
-    cfg = parse_config(PPOTrainerConfig, argv, PPO_PRESETS)
-    check_config(cfg)
+    cfg = parse_config(PPOTrainerConfig, argv, PRESETS)  # every field checked (PPOTrainerConfig.DOMAINS)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
@@ -58,6 +120,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
     )
     one_action_tensor = not isinstance(proof_env.action_spec, Composite)  # flat layout (or raw)
+    gamma = resolve_gamma(cfg.gamma, proof_env, "raps")
     proof_env.close()
 
     # ---- collector: one RAPS env per worker (process or Ray actor), same arguments for all kinds
@@ -66,7 +129,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         total_frames=cfg.total_frames,
     )
 
-    # ---- the stock trainer, configured for RAPS (see trainer_config.py for why each RAPS-specific value)
+    # ---- the stock trainer, configured for RAPS (the module docstring says why each RAPS-specific value)
     trainer = PPOTrainer(
         collector=collector,
         total_frames=cfg.total_frames,
@@ -84,7 +147,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
             storage=LazyTensorStorage(cfg.frames_per_batch), sampler=SamplerWithoutReplacement(),
             batch_size=cfg.minibatch_size,
         ),
-        gamma=cfg.gamma,
+        gamma=gamma,
         lmbda=cfg.gae_lambda,
         episode_reward_key="episode_reward",
         log_actions=one_action_tensor,  # the action-norm hook needs one action tensor

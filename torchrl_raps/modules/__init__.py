@@ -1,47 +1,46 @@
-"""Policy heads for RAPS: the hybrid action distribution, encoders, and actor / critic factories."""
+"""Policy heads for RAPS: the hybrid action distribution, encoders, heads, actor wrappers, factories.
+
+Layers, one way: ``distributions``/``encoders``/``heads`` know only tensors; ``actors`` wraps a
+network into a :class:`~torchrl.modules.ProbabilisticActor`; ``factories`` and ``hybrid_sac_heads``
+build networks from an env's specs and a :class:`~torchrl_raps.primitives.PrimitiveLibrary`.
+"""
 from __future__ import annotations
 
-from torchrl_raps.modules.actors import (
-    HybridHead,
-    TanhNormalHead,
-    make_actor,
-    make_composite_actor,
-    make_critic,
-    make_hybrid_actor,
-    make_qvalue,
-    make_sac_actor,
-    make_tanh_normal_actor,
-)
+from torchrl_raps.modules.actors import make_composite_actor, make_hybrid_actor, make_tanh_normal_actor
 from torchrl_raps.modules.distributions import (
     HybridActionDistribution,
     TanhNormalWithEntropy,
     tanh_normal_entropy,
 )
 from torchrl_raps.modules.encoders import ConvEncoder, StateEncoder
-
-__all__ = [
-    "ConvEncoder",
-    "HybridActionDistribution",
-    "HybridHead",
-    "StateEncoder",
-    "TanhNormalHead",
-    "TanhNormalWithEntropy",
-    "make_actor",
-    "make_composite_actor",
-    "make_critic",
-    "make_hybrid_actor",
-    "make_qvalue",
-    "make_sac_actor",
-    "make_tanh_normal_actor",
-    "tanh_normal_entropy",
-]
-
-# HybridSACLoss's actor and critic (composite layout)
-from torchrl_raps.modules.hybrid_sac_heads import (  # noqa: E402
+from torchrl_raps.modules.exploration import explore_hybrid
+from torchrl_raps.modules.factories import library_of, make_actor, make_critic, make_qvalue
+from torchrl_raps.modules.heads import HybridHead, TanhNormalHead
+from torchrl_raps.modules.hybrid_sac_heads import (
     HybridQValueNetwork,
     arg_mask,
     make_hybrid_qvalue,
     make_hybrid_sac_actor,
 )
 
-__all__ += ["HybridQValueNetwork", "arg_mask", "make_hybrid_qvalue", "make_hybrid_sac_actor"]
+__all__ = [
+    "ConvEncoder",
+    "HybridActionDistribution",
+    "HybridHead",
+    "HybridQValueNetwork",
+    "StateEncoder",
+    "TanhNormalHead",
+    "TanhNormalWithEntropy",
+    "arg_mask",
+    "explore_hybrid",
+    "library_of",
+    "make_actor",
+    "make_composite_actor",
+    "make_critic",
+    "make_hybrid_actor",
+    "make_hybrid_qvalue",
+    "make_hybrid_sac_actor",
+    "make_qvalue",
+    "make_tanh_normal_actor",
+    "tanh_normal_entropy",
+]

@@ -15,16 +15,16 @@ def _conv_out(size: int, kernel: int, stride: int) -> int:
 
 
 class ConvEncoder(nn.Module):
-    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU), channels ``depth * [1, 2, 4, 8]``.
+    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU), channels ``channels * [1, 2, 4, 8]``.
 
-    A 64x64 image becomes ``8 * depth`` channels of 2x2, flattened: a 1024-dim embedding for the
-    default ``depth=32``. ``uint8`` pixels (``0..255``) are scaled to ``[0, 1]``; floating pixels are
+    A 64x64 image becomes ``8 * channels`` channels of 2x2, flattened: a 1024-dim embedding for the
+    default ``channels=32``. ``uint8`` pixels (``0..255``) are scaled to ``[0, 1]``; floating pixels are
     taken as already in ``[0, 1]`` (what TorchRL's ``ToTensorImage`` writes); both are then centred
     by ``-0.5``. Any leading batch dims are accepted: ``(*batch, C, H, W) -> (*batch, out_features)``.
 
     Args:
         in_channels: image channels.
-        depth: channels of the first layer (doubled at each of the next three).
+        channels: channels of the first layer (doubled at each of the next three).
         image_size: side of the square input image.
         activation: activation class after every conv layer.
 
@@ -38,7 +38,7 @@ class ConvEncoder(nn.Module):
     def __init__(
         self,
         in_channels: int = 3,
-        depth: int = 32,
+        channels: int = 32,
         *,
         image_size: int = 64,
         activation: type[nn.Module] = nn.ELU,
@@ -47,16 +47,16 @@ class ConvEncoder(nn.Module):
         kernel, stride = 4, 2
         size = image_size
         layers: list[nn.Module] = []
-        channels = in_channels
+        width = in_channels
         for mult in (1, 2, 4, 8):
             size = _conv_out(size, kernel, stride)
             if size < 1:
                 raise ValueError(f"image_size={image_size} is too small for 4 conv layers (kernel 4, stride 2)")
-            layers += [nn.Conv2d(channels, depth * mult, kernel, stride), activation()]
-            channels = depth * mult
+            layers += [nn.Conv2d(width, channels * mult, kernel, stride), activation()]
+            width = channels * mult
         self.net = nn.Sequential(*layers)
         self.in_shape = (in_channels, image_size, image_size)
-        self.out_features = channels * size * size
+        self.out_features = width * size * size
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         if not isinstance(pixels, torch.Tensor) or pixels.ndim < 3 or tuple(pixels.shape[-3:]) != self.in_shape:
@@ -76,18 +76,18 @@ class ConvEncoder(nn.Module):
 class StateEncoder(nn.Module):
     """An MLP embedding of a state vector, activated at every layer (the output included).
 
-    ``depth`` hidden layers of ``hidden`` units, then a layer to ``out_features``, each followed by
+    ``num_layers`` hidden layers of ``hidden`` units, then a layer to ``out_features``, each followed by
     ``activation``; ``(*batch, in_features) -> (*batch, out_features)``.
 
     Args:
         in_features: size of the state vector.
         out_features: size of the embedding.
         hidden: units of the hidden layers (an int, or one per layer).
-        depth: number of hidden layers (0: a single activated linear layer).
+        num_layers: number of hidden layers (0: a single activated linear layer).
         activation: activation class.
 
     Examples:
-        >>> encoder = StateEncoder(18, 64, hidden=32, depth=1)
+        >>> encoder = StateEncoder(18, 64, hidden=32, num_layers=1)
         >>> encoder(torch.zeros(4, 18)).shape
         torch.Size([4, 64])
     """
@@ -98,13 +98,13 @@ class StateEncoder(nn.Module):
         out_features: int = 256,
         *,
         hidden: int | Sequence[int] = 256,
-        depth: int = 2,
+        num_layers: int = 2,
         activation: type[nn.Module] = nn.ELU,
     ) -> None:
         super().__init__()
-        if depth < 0:
-            raise ValueError(f"depth must be >= 0, got {depth}")
-        num_cells = [hidden] * depth if isinstance(hidden, int) else list(hidden)
+        if num_layers < 0:
+            raise ValueError(f"num_layers must be >= 0, got {num_layers}")
+        num_cells = [hidden] * num_layers if isinstance(hidden, int) else list(hidden)
         self.net = MLP(
             in_features=in_features,
             out_features=out_features,

@@ -12,14 +12,9 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
-from torchrl_raps.modules.actors import (
-    HybridHead,
-    _action_layout,
-    _encoder,
-    _features,
-    _observation_key,
-    make_composite_actor,
-)
+from torchrl_raps.modules.actors import make_composite_actor
+from torchrl_raps.modules.factories import _action_layout, _encoder, _features, _observation_key
+from torchrl_raps.modules.heads import HybridHead
 from torchrl_raps.primitives import PrimitiveLibrary
 
 __all__ = ["HybridQValueNetwork", "arg_mask", "make_hybrid_qvalue", "make_hybrid_sac_actor"]
@@ -55,12 +50,12 @@ class HybridQValueNetwork(nn.Module):
         embed: size of the encoder's output.
         mask: :func:`arg_mask` of the library, ``(K, A)``.
         hidden: units of the hidden layers.
-        depth: number of hidden layers.
+        num_layers: number of hidden layers.
 
     Examples:
         >>> from torchrl_raps.primitives import full_library
         >>> lib = PrimitiveLibrary([full_library().primitive(n) for n in ("lift", "go_to_pose")])
-        >>> net = HybridQValueNetwork(nn.Identity(), 5, arg_mask(lib), hidden=8, depth=1)
+        >>> net = HybridQValueNetwork(nn.Identity(), 5, arg_mask(lib), hidden=8, num_layers=1)
         >>> onehot = torch.tensor([[1, 0]])
         >>> q1 = net(torch.zeros(1, 5), onehot, torch.tensor([[0.3, 0.0, 0.0, 0.0]]))
         >>> q2 = net(torch.zeros(1, 5), onehot, torch.tensor([[0.3, 0.9, -0.9, 0.5]]))
@@ -68,7 +63,7 @@ class HybridQValueNetwork(nn.Module):
         True
     """
 
-    def __init__(self, encoder: nn.Module, embed: int, mask: torch.Tensor, *, hidden: int, depth: int) -> None:
+    def __init__(self, encoder: nn.Module, embed: int, mask: torch.Tensor, *, hidden: int, num_layers: int) -> None:
         super().__init__()
         if mask.ndim != 2:
             raise ValueError(f"mask must be (K, A), got shape {tuple(mask.shape)}")
@@ -78,7 +73,7 @@ class HybridQValueNetwork(nn.Module):
         self.mlp = MLP(
             in_features=embed + num_primitives + num_args,
             out_features=1,
-            num_cells=[hidden] * depth,
+            num_cells=[hidden] * num_layers,
             activation_class=nn.ELU,
         )
 
@@ -109,15 +104,15 @@ def make_hybrid_sac_actor(
     library: PrimitiveLibrary | None = None,
     from_pixels: bool | None = None,
     hidden: int = 256,
-    depth: int = 2,
-    conv_depth: int = 32,
+    num_layers: int = 2,
+    conv_channels: int = 32,
     mean_scale: float = 5.0,
     min_std: float = 1e-4,
     std_bias: float = 0.0,
 ) -> ProbabilisticActor:
     """The actor of :class:`~torchrl_raps.objectives.HybridSACLoss`: ``pi(k|s) pi(args|s, k)``.
 
-    One network ``encoder -> depth x (Linear(hidden), ELU) ->`` :class:`~torchrl_raps.modules.HybridHead`
+    One network ``encoder -> num_layers x (Linear(hidden), ELU) ->`` :class:`~torchrl_raps.modules.HybridHead`
     gives ``K`` logits and the tanh-normal ``(loc, scale)`` of all ``A`` args; the args of primitive
     ``k`` are its slice ``library.arg_slice(k)``. The slices are disjoint, so every primitive has
     its own output units (per-primitive argument heads on a shared trunk) and one forward pass
@@ -131,9 +126,9 @@ def make_hybrid_sac_actor(
         library: the primitive library, for envs whose transform cannot be found (batched envs).
         from_pixels: read ``"pixels"`` (``True``) or ``"observation"`` (``False``); ``None``:
             pixels when the env has them.
-        hidden, depth, conv_depth: network sizes, as :func:`~torchrl_raps.modules.make_actor`.
+        hidden, num_layers, conv_channels: network sizes, as :func:`~torchrl_raps.modules.make_actor`.
         mean_scale, min_std, std_bias: the tanh-normal parametrisation; ``min_std`` is small so that
-            the continuous temperature, not the head, sets the noise (as :func:`make_sac_actor`).
+            the continuous temperature, not the head, sets the noise (as :func:`~torchrl_raps.modules.make_actor` with ``relaxed=True``).
 
     Examples:
         >>> from torchrl_raps.envs import make_env
@@ -147,7 +142,7 @@ def make_hybrid_sac_actor(
     head = HybridHead(
         hidden, library.num_primitives, library.num_args, mean_scale=mean_scale, min_std=min_std, std_bias=std_bias
     )
-    network = nn.Sequential(_features(env, obs_key, hidden, depth, conv_depth), head)
+    network = nn.Sequential(_features(env, obs_key, hidden, num_layers, conv_channels), head)
     return make_composite_actor(network, [obs_key], spec=env.action_spec, return_log_prob=False)
 
 
@@ -157,8 +152,8 @@ def make_hybrid_qvalue(
     library: PrimitiveLibrary | None = None,
     from_pixels: bool | None = None,
     hidden: int = 256,
-    depth: int = 2,
-    conv_depth: int = 32,
+    num_layers: int = 2,
+    conv_channels: int = 32,
     action_key: NestedKey = "action",
 ) -> ValueOperator:
     """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a :class:`HybridQValueNetwork`.
@@ -168,7 +163,7 @@ def make_hybrid_qvalue(
 
     Args:
         env: a RAPS env with ``layout="composite"``.
-        library, from_pixels, hidden, depth, conv_depth: as :func:`make_hybrid_sac_actor`.
+        library, from_pixels, hidden, num_layers, conv_channels: as :func:`make_hybrid_sac_actor`.
         action_key: the composite action entry.
 
     Examples:
@@ -179,8 +174,8 @@ def make_hybrid_qvalue(
     """
     library = _composite_library(env, library, "make_hybrid_qvalue")
     obs_key = _observation_key(env, from_pixels)
-    encoder, embed = _encoder(env, obs_key, depth=conv_depth)
-    network = HybridQValueNetwork(encoder, embed, arg_mask(library), hidden=hidden, depth=depth)
+    encoder, embed = _encoder(env, obs_key, channels=conv_channels)
+    network = HybridQValueNetwork(encoder, embed, arg_mask(library), hidden=hidden, num_layers=num_layers)
     action = (action_key,) if isinstance(action_key, str) else tuple(action_key)
     return ValueOperator(
         network, in_keys=[obs_key, (*action, "primitive"), (*action, "args")], out_keys=["state_action_value"]

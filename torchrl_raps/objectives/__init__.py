@@ -9,7 +9,6 @@ from __future__ import annotations
 from torchrl_raps.objectives.behaviour import (
     DreamerRAPSActorLoss,
     DreamerRAPSValueLoss,
-    explore_hybrid,
     imagine,
     make_latent_actor,
     make_latent_value,
@@ -41,7 +40,6 @@ __all__ = [
     "PixelDecoder",
     "RSSM",
     "continuation_weights",
-    "explore_hybrid",
     "hybrid_soft_value",
     "imagine",
     "kl_balance_loss",

@@ -1,4 +1,4 @@
-"""Dreamer-RAPS behaviour learning in imagination: latent actor / value networks, exploration,
+"""Dreamer-RAPS behaviour learning in imagination: latent actor / value networks,
 the imagination rollout, :class:`DreamerRAPSActorLoss` and :class:`DreamerRAPSValueLoss`.
 
 Why not TorchRL's :class:`~torchrl.objectives.DreamerV3ActorLoss` (0.14.1)? Its
@@ -42,7 +42,6 @@ from torchrl_raps.objectives.world_model import DreamerRAPSWorldModel
 __all__ = [
     "DreamerRAPSActorLoss",
     "DreamerRAPSValueLoss",
-    "explore_hybrid",
     "imagine",
     "make_latent_actor",
     "make_latent_value",
@@ -52,14 +51,14 @@ LATENT_KEYS = ["state", "belief"]
 
 
 class _LatentNet(nn.Module):
-    """``(state, belief) -> depth x (Linear(hidden), ELU) -> head``."""
+    """``(state, belief) -> num_layers x (Linear(hidden), ELU) -> head``."""
 
-    def __init__(self, in_features: int, hidden: int, depth: int, head: nn.Module) -> None:
+    def __init__(self, in_features: int, hidden: int, num_layers: int, head: nn.Module) -> None:
         super().__init__()
-        if depth < 1:
-            raise ValueError(f"depth must be >= 1, got {depth}")
+        if num_layers < 1:
+            raise ValueError(f"num_layers must be >= 1, got {num_layers}")
         self.trunk = MLP(
-            in_features=in_features, out_features=hidden, depth=depth - 1, num_cells=hidden,
+            in_features=in_features, out_features=hidden, depth=num_layers - 1, num_cells=hidden,
             activation_class=nn.ELU, activate_last_layer=True,
         )
         self.head = head
@@ -73,7 +72,7 @@ def make_latent_actor(
     *,
     num_primitives: int | None,
     hidden: int = 400,
-    depth: int = 4,
+    num_layers: int = 4,
 ) -> ProbabilisticActor:
     """The Dreamer actor on the latent ``("state", "belief")``: RAPS' 4 x 400 ELU MLP.
 
@@ -82,8 +81,8 @@ def make_latent_actor(
     the raw action (:func:`torchrl_raps.modules.make_tanh_normal_actor`).
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=7, stoch=4, deter=8, rssm_hidden=8, hidden=8, depth=2)
-        >>> actor = make_latent_actor(wm, num_primitives=3, hidden=16, depth=2)
+        >>> wm = DreamerRAPSWorldModel(action_dim=7, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
+        >>> actor = make_latent_actor(wm, num_primitives=3, hidden=16, num_layers=2)
         >>> td = actor(TensorDict(state=torch.zeros(2, 4), belief=torch.zeros(2, 8), batch_size=[2]))
         >>> td["action"].shape
         torch.Size([2, 7])
@@ -91,42 +90,19 @@ def make_latent_actor(
     features = world_model.rssm.stoch + world_model.rssm.deter
     action_dim = world_model.action_dim
     if num_primitives is None:
-        net = _LatentNet(features, hidden, depth, TanhNormalHead(hidden, action_dim))
+        net = _LatentNet(features, hidden, num_layers, TanhNormalHead(hidden, action_dim))
         return make_tanh_normal_actor(net, LATENT_KEYS, return_log_prob=False)
     if not 0 < num_primitives < action_dim:
         raise ValueError(f"num_primitives must be in (0, action_dim={action_dim}), got {num_primitives}")
     head = HybridHead(hidden, num_primitives, action_dim - num_primitives)
-    return make_hybrid_actor(_LatentNet(features, hidden, depth, head), LATENT_KEYS, num_primitives=num_primitives,
+    return make_hybrid_actor(_LatentNet(features, hidden, num_layers, head), LATENT_KEYS, num_primitives=num_primitives,
                              return_log_prob=False)
 
 
-def make_latent_value(world_model: DreamerRAPSWorldModel, *, hidden: int = 400, depth: int = 3) -> ValueOperator:
+def make_latent_value(world_model: DreamerRAPSWorldModel, *, hidden: int = 400, num_layers: int = 3) -> ValueOperator:
     """``V(state, belief)`` -> ``"state_value"``: RAPS' 3 x 400 ELU MLP."""
     features = world_model.rssm.stoch + world_model.rssm.deter
-    return ValueOperator(_LatentNet(features, hidden, depth, nn.Linear(hidden, 1)), in_keys=LATENT_KEYS)
-
-
-def explore_hybrid(action: Tensor, num_primitives: int, *, random_prob: float = 0.3, noise: float = 0.3) -> Tensor:
-    """RAPS exploration on flat hybrid actions ``[..., K + A]`` in ``[-1, 1]``.
-
-    With probability ``random_prob`` per action the primitive is replaced by a uniformly random one
-    (signed one-hot, the layout of :class:`~torchrl_raps.modules.HybridActionDistribution`); every
-    argument gets ``N(0, noise)`` added, clamped to ``[-1, 1]``.
-
-    Examples:
-        >>> a = explore_hybrid(torch.tensor([[1.0, -1.0, 0.0, 0.0]]), 2, random_prob=1.0, noise=0.0)
-        >>> sorted(a[0, :2].tolist())
-        [-1.0, 1.0]
-    """
-    if not 0.0 <= random_prob <= 1.0 or noise < 0:
-        raise ValueError(f"random_prob must be in [0, 1] and noise >= 0, got {random_prob}, {noise}")
-    scores, args = action[..., :num_primitives], action[..., num_primitives:]
-    random_index = torch.randint(num_primitives, scores.shape[:-1], device=action.device)
-    random_scores = 2.0 * nn.functional.one_hot(random_index, num_primitives).to(scores.dtype) - 1.0
-    replace = torch.rand(scores.shape[:-1] + (1,), device=action.device) < random_prob
-    scores = torch.where(replace, random_scores, scores)
-    args = (args + noise * torch.randn_like(args)).clamp(-1.0, 1.0)
-    return torch.cat([scores, args], -1)
+    return ValueOperator(_LatentNet(features, hidden, num_layers, nn.Linear(hidden, 1)), in_keys=LATENT_KEYS)
 
 
 def imagine(
@@ -197,9 +173,9 @@ class DreamerRAPSActorLoss(LossModule):
         predict_continuation: use the continuation head for :math:`d_t` (else the constant ``gamma``).
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, depth=2)
-        >>> actor = make_latent_actor(wm, num_primitives=2, hidden=8, depth=1)
-        >>> value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, depth=1))
+        >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
+        >>> actor = make_latent_actor(wm, num_primitives=2, hidden=8, num_layers=1)
+        >>> value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, num_layers=1))
         >>> loss = DreamerRAPSActorLoss(actor, wm, value_loss.target_value_network, horizon=5, gamma=0.8)
         >>> start = TensorDict(state=torch.zeros(3, 2, 4), belief=torch.zeros(3, 2, 8), batch_size=[3, 2])
         >>> losses, imagined = loss(start)
@@ -329,8 +305,8 @@ class DreamerRAPSValueLoss(LossModule):
         target_update_period: updates between two copies.
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, depth=2)
-        >>> value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, depth=1), target_update_period=2)
+        >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
+        >>> value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, num_layers=1), target_update_period=2)
         >>> imagined = TensorDict(state=torch.zeros(3, 5, 4), belief=torch.zeros(3, 5, 8),
         ...     lambda_target=torch.ones(3, 5, 1), continuation_weight=torch.ones(3, 5, 1), batch_size=[3, 5])
         >>> value_loss(imagined)["loss_value"].requires_grad

@@ -147,37 +147,37 @@ class RSSM(nn.Module):
 class PixelDecoder(nn.Module):
     """64x64 RGB decoder: TorchRL's ``ObsDecoder`` network (Dreamer's), first layer as a ``Linear``.
 
-    ``Linear(feature -> 32 depth) -> ReLU -> ConvT(32 depth -> 4 depth, 5) -> ReLU ->
-    ConvT(-> 2 depth, 5) -> ReLU -> ConvT(-> depth, 6) -> ReLU -> ConvT(-> 3, 6)``, stride 2. The
+    ``Linear(feature -> 32 c) -> ReLU -> ConvT(32 c -> 4 c, 5) -> ReLU ->
+    ConvT(-> 2 c, 5) -> ReLU -> ConvT(-> c, 6) -> ReLU -> ConvT(-> 3, 6)`` with ``c = channels``, stride 2. The
     first transposed convolution sees a 1x1 input, so it is a matrix product (``to_grid``) plus a
     per-channel bias.
 
     Args:
         feature_dim: input size (``stoch + deter``).
-        depth: channel multiplier (32 in the paper).
+        channels: channel multiplier (32 in the paper).
     """
 
-    def __init__(self, feature_dim: int, depth: int = 32) -> None:
+    def __init__(self, feature_dim: int, channels: int = 32) -> None:
         super().__init__()
-        self.depth = depth
-        self.fc = nn.Linear(feature_dim, 32 * depth)
-        self.to_grid = nn.Linear(32 * depth, 4 * depth * 25, bias=False)
-        self.grid_bias = nn.Parameter(torch.zeros(4 * depth, 1, 1))
+        self.channels = channels
+        self.fc = nn.Linear(feature_dim, 32 * channels)
+        self.to_grid = nn.Linear(32 * channels, 4 * channels * 25, bias=False)
+        self.grid_bias = nn.Parameter(torch.zeros(4 * channels, 1, 1))
         # in-place ReLUs: a transposed convolution's backward needs its input, not its output, so
         # each activation is stored once (less memory and one copy fewer per layer)
         self.deconv = nn.Sequential(
             nn.ReLU(inplace=True),
-            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2),
+            nn.ConvTranspose2d(4 * channels, 2 * channels, 5, stride=2),
             nn.ReLU(inplace=True),
-            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2),
+            nn.ConvTranspose2d(2 * channels, channels, 6, stride=2),
             nn.ReLU(inplace=True),
-            nn.ConvTranspose2d(depth, 3, 6, stride=2),
+            nn.ConvTranspose2d(channels, 3, 6, stride=2),
         )
 
     def forward(self, features: Tensor) -> Tensor:
         batch = features.shape[:-1]
         grid = self.to_grid(F.relu(self.fc(features.reshape(-1, features.shape[-1]))))
-        grid = grid.view(-1, 4 * self.depth, 5, 5) + self.grid_bias
+        grid = grid.view(-1, 4 * self.channels, 5, 5) + self.grid_bias
         return self.deconv(grid).view(*batch, *IMAGE_SHAPE)
 
 
@@ -190,7 +190,7 @@ class DreamerRAPSWorldModel(nn.Module):
     Args:
         action_dim: size of the flat action (``K + A`` for RAPS).
         stoch, deter, rssm_hidden, hidden: sizes (paper: 50, 200, 200, 400).
-        depth: conv channel multiplier (32: embedding 1024).
+        channels: conv channel multiplier (32: embedding 1024).
 
     Examples:
         >>> wm = DreamerRAPSWorldModel(action_dim=29)
@@ -206,15 +206,15 @@ class DreamerRAPSWorldModel(nn.Module):
         deter: int = 200,
         rssm_hidden: int = 200,
         hidden: int = 400,
-        depth: int = 32,
+        channels: int = 32,
     ) -> None:
         super().__init__()
         self.action_dim = action_dim
-        self.embedding_dim = 32 * depth  # 64x64 -> 2x2 x 8 depth
+        self.embedding_dim = 32 * channels  # 64x64 -> 2x2 x 8 channels
         # channels-last convolutions: ~1.4x faster encoder forward + backward on CPU (oneDNN)
-        self.encoder = ObsEncoder(channels=depth, num_layers=4, in_channels=3).to(memory_format=torch.channels_last)
+        self.encoder = ObsEncoder(channels=channels, num_layers=4, in_channels=3).to(memory_format=torch.channels_last)
         self.rssm = RSSM(action_dim, self.embedding_dim, stoch=stoch, deter=deter, hidden=rssm_hidden)
-        self.decoder = PixelDecoder(stoch + deter, depth)
+        self.decoder = PixelDecoder(stoch + deter, channels)
         self.reward_head = MLP(
             in_features=stoch + deter, out_features=1, depth=2, num_cells=hidden, activation_class=nn.ELU
         )
@@ -279,7 +279,7 @@ class DreamerRAPSModelLoss(LossModule):
         image_scale: weight of the reconstruction loss.
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=3, stoch=4, deter=8, rssm_hidden=8, hidden=8, depth=2)
+        >>> wm = DreamerRAPSWorldModel(action_dim=3, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
         >>> loss = DreamerRAPSModelLoss(wm, gamma=0.8)
         >>> B, T = 2, 5
         >>> td = TensorDict({

@@ -5,7 +5,7 @@ Knows robot state and targets only; no suite, no TorchRL env.
 from __future__ import annotations
 
 from torchrl_raps.primitives.controller import controller_action, phase_error
-from torchrl_raps.primitives.library import (
+from torchrl_raps.primitives.catalog import (
     PRIMITIVE_NAMES,
     SEMANTICS,
     full_library,

@@ -10,6 +10,9 @@ from torchrl_raps.training.evaluation import (
     primitive_usage,
     save_video,
 )
+from torchrl_raps.training.hooks import LossHistory
+from torchrl_raps.training.launch import launch
+from torchrl_raps.training.plots import load_run, mean_ci, plot_groups
 from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
 
 __all__ = [
@@ -17,12 +20,17 @@ __all__ = [
     "Progress",
     "EVAL_COLUMNS",
     "EvalResult",
+    "LossHistory",
     "RunLog",
     "Schedule",
     "annotate_frame",
     "count_primitives",
     "describe_action",
     "evaluate",
+    "launch",
+    "load_run",
+    "mean_ci",
+    "plot_groups",
     "primitive_usage",
     "save_video",
 ]

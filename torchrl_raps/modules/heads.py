@@ -1,0 +1,87 @@
+"""Policy heads: ``features -> (loc, scale)`` (raw actions) and ``features -> (logits, loc, scale)`` (RAPS)."""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["HybridHead", "TanhNormalHead"]
+
+
+def _gaussian_params(raw_loc, raw_scale, mean_scale: float, min_std: float, std_bias: float):
+    loc = mean_scale * torch.tanh(raw_loc / mean_scale)
+    scale = F.softplus(raw_scale + std_bias) + min_std
+    return loc, scale
+
+
+class TanhNormalHead(nn.Module):
+    """``features -> (loc, scale)`` of a tanh-normal over ``num_args`` values.
+
+    The authors' Dreamer parametrisation: ``loc = mean_scale * tanh(m / mean_scale)``,
+    ``scale = softplus(s + std_bias) + min_std`` (pre-tanh; ``std_bias=0`` starts near 0.8).
+
+    Args:
+        in_features: size of the features.
+        num_args: number of continuous values.
+        mean_scale: bound of the pre-tanh mean.
+        min_std: lower bound of the pre-tanh std.
+        std_bias: added to the raw std before the softplus.
+
+    Examples:
+        >>> loc, scale = TanhNormalHead(8, 3)(torch.zeros(2, 8))
+        >>> loc.shape, bool((scale > 0.1).all())
+        (torch.Size([2, 3]), True)
+    """
+
+    def __init__(
+        self, in_features: int, num_args: int, *, mean_scale: float = 5.0, min_std: float = 0.1, std_bias: float = 0.0
+    ) -> None:
+        super().__init__()
+        self.linear = nn.Linear(in_features, 2 * num_args)
+        self.num_args = num_args
+        self.mean_scale, self.min_std, self.std_bias = mean_scale, min_std, std_bias
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        raw_loc, raw_scale = self.linear(features).split([self.num_args, self.num_args], -1)
+        return _gaussian_params(raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias)
+
+
+class HybridHead(nn.Module):
+    """``features -> (logits, loc, scale)``: ``K`` primitive logits and the tanh-normal of all ``A`` args.
+
+    One linear layer ``[K logits | A means | A stds]`` as in the authors' Dreamer actor (the args do
+    not depend on the chosen primitive); ``loc`` and ``scale`` as :class:`TanhNormalHead`.
+
+    Args:
+        in_features: size of the features.
+        num_primitives: ``K``.
+        num_args: ``A``.
+        mean_scale, min_std, std_bias: see :class:`TanhNormalHead`.
+
+    Examples:
+        >>> logits, loc, scale = HybridHead(8, 4, 6)(torch.zeros(2, 8))
+        >>> logits.shape, loc.shape, scale.shape
+        (torch.Size([2, 4]), torch.Size([2, 6]), torch.Size([2, 6]))
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        num_primitives: int,
+        num_args: int,
+        *,
+        mean_scale: float = 5.0,
+        min_std: float = 0.1,
+        std_bias: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.linear = nn.Linear(in_features, num_primitives + 2 * num_args)
+        self.num_primitives, self.num_args = num_primitives, num_args
+        self.mean_scale, self.min_std, self.std_bias = mean_scale, min_std, std_bias
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        logits, raw_loc, raw_scale = self.linear(features).split(
+            [self.num_primitives, self.num_args, self.num_args], -1
+        )
+        loc, scale = _gaussian_params(raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias)
+        return logits, loc, scale
