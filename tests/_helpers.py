@@ -44,11 +44,14 @@ def load_recipe(relative_path: str):
     """Import a recipe script (``"examples/sac/sac.py"``) as a module, by path, once per session.
 
     The recipes are scripts, not a package; registering the module before running it lets its
-    dataclasses resolve their annotations.
+    dataclasses resolve their annotations, and cloudpickle sends its functions (env factories) to
+    worker processes by value, since a worker cannot import the module by name.
     """
     import importlib.util
     import sys
     from pathlib import Path
+
+    import cloudpickle
 
     path = Path(__file__).resolve().parents[1] / relative_path
     name = "recipe_" + "_".join(path.with_suffix("").parts[-2:])
@@ -57,4 +60,5 @@ def load_recipe(relative_path: str):
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
+        cloudpickle.register_pickle_by_value(module)
     return sys.modules[name]
