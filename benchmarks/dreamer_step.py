@@ -1,12 +1,15 @@
-"""Updates/s and peak memory of one full Dreamer update (world model + actor + value), ours vs TorchRL's.
+"""Updates/s and peak memory of one full Dreamer update (world model + actor + value), ours vs
+TorchRL's.
 
 ``ours``: :mod:`torchrl_raps.objectives` at the paper's sizes — ``DreamerRAPSModelLoss`` (layer-norm
 GRU RSSM, decoder, reward, continuation), ``DreamerRAPSActorLoss`` (REINFORCE over the hybrid
 action, imagination = primitive horizon), ``DreamerRAPSValueLoss`` (target network).
 ``torchrl``: TorchRL 0.14.1's own Dreamer — ``ObsEncoder``/``ObsDecoder``/``RSSMPrior``/
 ``RSSMPosterior``/``RSSMRollout`` + ``DreamerModelLoss``/``DreamerActorLoss`` (imagination in a
-``DreamerEnv``)/``DreamerValueLoss``, wired as its Dreamer recipe does — at the same sizes (stoch 50,
-deter 200, RSSM hidden 200, heads 400, conv channels 32), same batch of ``B`` episodes x ``H`` steps of
+``DreamerEnv``)/``DreamerValueLoss``, wired as its Dreamer recipe does — at the same sizes (stoch
+50,
+deter 200, RSSM hidden 200, heads 400, conv channels 32), same batch of ``B`` episodes x ``H`` steps
+of
 64x64 pixels, same imagination horizon and the same flat action (K + A of the Metaworld library).
 TorchRL's update has no continuation head, encodes and decodes only the H "next" frames of each
 episode (ours: H + 1, the reset frame too) and uses dynamics backprop (its only actor gradient).
@@ -19,9 +22,11 @@ the headline ratio) and in wall-clock. Memory: the process's peak RSS
 (``getrusage``), and that peak minus the RSS once built (what the updates need: activations,
 gradients, Adam state, allocator caches). A ratio > 1 means ours is faster / lighter.
 
-    python benchmarks/dreamer_step.py                     # CPU default: 50 episodes, 6 updates each, ~2 minutes
+    python benchmarks/dreamer_step.py                     # CPU default: 50 episodes, 6 updates
+    each, ~2 minutes
     python benchmarks/dreamer_step.py --batch 500 --updates 5   # the paper's 2500 / H episodes
 """
+
 from __future__ import annotations
 
 import argparse
@@ -76,13 +81,20 @@ def build_ours(batch: int, horizon: int, num_primitives: int, action_dim: int):
     )
 
     gamma = raps_discount(horizon)
-    wm = DreamerRAPSWorldModel(action_dim, stoch=STOCH, deter=DETER, rssm_hidden=RSSM_HIDDEN, hidden=HIDDEN, channels=DEPTH)
+    wm = DreamerRAPSWorldModel(
+        action_dim, stoch=STOCH, deter=DETER, rssm_hidden=RSSM_HIDDEN, hidden=HIDDEN, channels=DEPTH
+    )
     actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=HIDDEN, num_layers=4)
     value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=HIDDEN, num_layers=3))
     model_loss = DreamerRAPSModelLoss(wm, gamma=gamma)
     model_loss.set_keys(terminated="done")
-    actor_loss = DreamerRAPSActorLoss(actor, wm, value_loss.target_value_network, horizon=horizon, gamma=gamma)
-    opts = [torch.optim.Adam(m.parameters(), lr=lr, eps=1e-5) for m, lr in ((wm, 3e-4), (actor, 8e-5), (value_loss, 8e-5))]
+    actor_loss = DreamerRAPSActorLoss(
+        actor, wm, value_loss.target_value_network, horizon=horizon, gamma=gamma
+    )
+    opts = [
+        torch.optim.Adam(m.parameters(), lr=lr, eps=1e-5)
+        for m, lr in ((wm, 3e-4), (actor, 8e-5), (value_loss, 8e-5))
+    ]
     data = _batch(batch, horizon, action_dim, float_pixels=False)
 
     def update():
@@ -124,23 +136,47 @@ def build_torchrl(batch: int, horizon: int, num_primitives: int, action_dim: int
     action_spec = Bounded(-1.0, 1.0, (action_dim,))
     encoder = ObsEncoder(channels=DEPTH, in_channels=3)
     decoder = ObsDecoder(channels=DEPTH, latent_dim=STOCH + DETER)
-    prior = RSSMPrior(action_spec, hidden_dim=RSSM_HIDDEN, rnn_hidden_dim=DETER, state_dim=STOCH, action_dim=action_dim)
-    posterior = RSSMPosterior(hidden_dim=RSSM_HIDDEN, state_dim=STOCH, rnn_hidden_dim=DETER, obs_embed_dim=32 * DEPTH)
-    reward = MLP(in_features=STOCH + DETER, out_features=1, depth=2, num_cells=HIDDEN, activation_class=torch.nn.ELU)
+    prior = RSSMPrior(
+        action_spec,
+        hidden_dim=RSSM_HIDDEN,
+        rnn_hidden_dim=DETER,
+        state_dim=STOCH,
+        action_dim=action_dim,
+    )
+    posterior = RSSMPosterior(
+        hidden_dim=RSSM_HIDDEN, state_dim=STOCH, rnn_hidden_dim=DETER, obs_embed_dim=32 * DEPTH
+    )
+    reward = MLP(
+        in_features=STOCH + DETER,
+        out_features=1,
+        depth=2,
+        num_cells=HIDDEN,
+        activation_class=torch.nn.ELU,
+    )
 
     def normal(module, in_keys, loc_key, out_key, event_dim):
         return ProbabilisticTensorDictSequential(
             TensorDictModule(module, in_keys=in_keys, out_keys=[loc_key]),
-            ProbabilisticTensorDictModule(in_keys=[loc_key], out_keys=[out_key], distribution_class=IndependentNormal,
-                                          distribution_kwargs={"scale": 1.0, "event_dim": event_dim}),
+            ProbabilisticTensorDictModule(
+                in_keys=[loc_key],
+                out_keys=[out_key],
+                distribution_class=IndependentNormal,
+                distribution_kwargs={"scale": 1.0, "event_dim": event_dim},
+            ),
         )
 
     nxt = lambda k: ("next", k)  # noqa: E731
     rollout = RSSMRollout(
-        TensorDictModule(prior, in_keys=["state", "belief", "action"],
-                         out_keys=[nxt("prior_mean"), nxt("prior_std"), "_", nxt("belief")]),
-        TensorDictModule(posterior, in_keys=[nxt("belief"), nxt("encoded_latents")],
-                         out_keys=[nxt("posterior_mean"), nxt("posterior_std"), nxt("state")]),
+        TensorDictModule(
+            prior,
+            in_keys=["state", "belief", "action"],
+            out_keys=[nxt("prior_mean"), nxt("prior_std"), "_", nxt("belief")],
+        ),
+        TensorDictModule(
+            posterior,
+            in_keys=[nxt("belief"), nxt("encoded_latents")],
+            out_keys=[nxt("posterior_mean"), nxt("posterior_std"), nxt("state")],
+        ),
     )
     world_model = WorldModelWrapper(
         TensorDictSequential(
@@ -152,24 +188,39 @@ def build_torchrl(batch: int, horizon: int, num_primitives: int, action_dim: int
     )
     mb_env = DreamerEnv(
         world_model=WorldModelWrapper(
-            TensorDictModule(prior, in_keys=["state", "belief", "action"], out_keys=["_", "_", "state", "belief"]),
+            TensorDictModule(
+                prior, in_keys=["state", "belief", "action"], out_keys=["_", "_", "state", "belief"]
+            ),
             normal(reward, ["state", "belief"], "loc", "reward", 1),
         ),
-        prior_shape=torch.Size([STOCH]), belief_shape=torch.Size([DETER]),
+        prior_shape=torch.Size([STOCH]),
+        belief_shape=torch.Size([DETER]),
     )
     mb_env.action_spec = action_spec
     mb_env.observation_spec = Composite(state=Unbounded((STOCH,)), belief=Unbounded((DETER,)))
     mb_env.state_spec = Composite(state=Unbounded((STOCH,)), belief=Unbounded((DETER,)))
     mb_env.reward_spec = Unbounded((1,))
     actor = ProbabilisticTensorDictSequential(
-        TensorDictModule(DreamerActor(action_dim, depth=4, num_cells=HIDDEN), in_keys=["state", "belief"],
-                         out_keys=["loc", "scale"]),
-        ProbabilisticTensorDictModule(in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
-                                      distribution_kwargs={"tanh_loc": True},
-                                      default_interaction_type=InteractionType.RANDOM),
+        TensorDictModule(
+            DreamerActor(action_dim, depth=4, num_cells=HIDDEN),
+            in_keys=["state", "belief"],
+            out_keys=["loc", "scale"],
+        ),
+        ProbabilisticTensorDictModule(
+            in_keys=["loc", "scale"],
+            out_keys=["action"],
+            distribution_class=TanhNormal,
+            distribution_kwargs={"tanh_loc": True},
+            default_interaction_type=InteractionType.RANDOM,
+        ),
     )
-    value = normal(MLP(out_features=1, depth=3, num_cells=HIDDEN, activation_class=torch.nn.ELU),
-                   ["state", "belief"], "loc", "state_value", 1)
+    value = normal(
+        MLP(out_features=1, depth=3, num_cells=HIDDEN, activation_class=torch.nn.ELU),
+        ["state", "belief"],
+        "loc",
+        "state_value",
+        1,
+    )
     model_loss = DreamerModelLoss(world_model, free_nats=1.0, lambda_reward=2.0)
     actor_loss = DreamerActorLoss(actor, value, mb_env, imagination_horizon=horizon)
     actor_loss.make_value_estimator(gamma=1 - 1 / horizon, lmbda=0.95)
@@ -179,11 +230,18 @@ def build_torchrl(batch: int, horizon: int, num_primitives: int, action_dim: int
     data["belief"] = torch.zeros(batch, horizon, DETER)
     with torch.no_grad():  # initialise lazy layers (the value MLP)
         value(data[:, 0].select("state", "belief").clone())
-    opts = [torch.optim.Adam(m.parameters(), lr=lr, eps=1e-5) for m, lr in ((world_model, 3e-4), (actor, 8e-5), (value, 8e-5))]
+    opts = [
+        torch.optim.Adam(m.parameters(), lr=lr, eps=1e-5)
+        for m, lr in ((world_model, 3e-4), (actor, 8e-5), (value, 8e-5))
+    ]
 
     def update():
         out, sampled = model_loss(data.clone())
-        _step(out["loss_model_kl"] + out["loss_model_reco"] + out["loss_model_reward"], world_model.parameters(), opts[0])
+        _step(
+            out["loss_model_kl"] + out["loss_model_reco"] + out["loss_model_reward"],
+            world_model.parameters(),
+            opts[0],
+        )
         start = sampled.select(nxt("state"), nxt("belief")).get("next").detach().reshape(-1)
         out, fake = actor_loss(start)
         _step(out["loss_actor"], actor.parameters(), opts[1])
@@ -243,15 +301,20 @@ def run(args: dict) -> dict:
         results[name].update(
             updates_per_s=1.0 / wall[len(wall) // 2],  # median wall-clock
             updates_per_cpu_s=1.0 / cpu[len(cpu) // 2],  # median CPU time of the process
-            wall_s=[round(t[0], 3) for t in times[name]], cpu_s=[round(t[1], 3) for t in times[name]],
+            wall_s=[round(t[0], 3) for t in times[name]],
+            cpu_s=[round(t[1], 3) for t in times[name]],
         )
     return results
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, default=50, help="episodes per batch (paper: 2500 // H = 500)")
-    parser.add_argument("--horizon", type=int, default=5, help="primitive horizon = imagination horizon")
+    parser.add_argument(
+        "--batch", type=int, default=50, help="episodes per batch (paper: 2500 // H = 500)"
+    )
+    parser.add_argument(
+        "--horizon", type=int, default=5, help="primitive horizon = imagination horizon"
+    )
     parser.add_argument("--updates", type=int, default=6)
     parser.add_argument("--threads", type=int, default=1)
     args = vars(parser.parse_args(argv))
@@ -263,22 +326,30 @@ def main(argv: list[str] | None = None) -> dict:
     ours, theirs = results["ours"], results["torchrl"]
     # ours filters and reconstructs H + 1 frames per episode (the reset frame too, as RAPS trains),
     # TorchRL's Dreamer only the H "next" frames: the same update on 20% more images for H=5
-    frames = {"ours": args["batch"] * (args["horizon"] + 1), "torchrl": args["batch"] * args["horizon"]}
+    frames = {
+        "ours": args["batch"] * (args["horizon"] + 1),
+        "torchrl": args["batch"] * args["horizon"],
+    }
     for name in ("ours", "torchrl"):
         results[name]["frames_per_cpu_s"] = frames[name] * results[name]["updates_per_cpu_s"]
     results["ratio"] = {
-        "updates_per_cpu_s (ours / torchrl)": ours["updates_per_cpu_s"] / theirs["updates_per_cpu_s"],
+        "updates_per_cpu_s (ours / torchrl)": ours["updates_per_cpu_s"]
+        / theirs["updates_per_cpu_s"],
         "updates_per_s (ours / torchrl)": ours["updates_per_s"] / theirs["updates_per_s"],
         "peak_rss (torchrl / ours)": theirs["peak_rss_mb"] / ours["peak_rss_mb"],
         "frames_per_cpu_s (ours / torchrl)": ours["frames_per_cpu_s"] / theirs["frames_per_cpu_s"],
     }
-    print(f"Dreamer update, batch {args['batch']} episodes x H={args['horizon']}, 64x64 pixels, action "
-          f"K+A={args['action_dim']}, {args['threads']} thread(s), {args['updates']} timed updates")
+    print(
+        f"Dreamer update, batch {args['batch']} episodes x H={args['horizon']}, 64x64 pixels, action "
+        f"K+A={args['action_dim']}, {args['threads']} thread(s), {args['updates']} timed updates"
+    )
     for name in ("ours", "torchrl"):
         r = results[name]
-        print(f"  {name:8s} {r['updates_per_cpu_s']:7.3f} updates/CPU-s  {r['updates_per_s']:7.3f} updates/s (wall)  "
-              f"peak RSS {r['peak_rss_mb']:7.0f} MB "
-              f"(+{r['update_mem_mb']:.0f} MB over the built model)")
+        print(
+            f"  {name:8s} {r['updates_per_cpu_s']:7.3f} updates/CPU-s  {r['updates_per_s']:7.3f} updates/s (wall)  "
+            f"peak RSS {r['peak_rss_mb']:7.0f} MB "
+            f"(+{r['update_mem_mb']:.0f} MB over the built model)"
+        )
     for key, value in results["ratio"].items():
         print(f"  ratio {key}: {value:.2f}")
     print(json.dumps(results))

@@ -10,6 +10,7 @@ evaluation, primitive calls, low-level steps per episode (5 primitive calls) and
     python benchmarks/semantics_sac.py                                  # 3 seeds x 15 min
     python benchmarks/semantics_sac.py --budget_minutes 2 --seeds 0     # a quick look
 """
+
 from __future__ import annotations
 
 import os
@@ -46,7 +47,9 @@ def summarise(run_dir: Path, summary: dict, horizon: int = 5) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--suite", default="metaworld")
     parser.add_argument("--task", default="drawer-open")
     parser.add_argument("--budget_minutes", type=float, default=15.0)
@@ -57,12 +60,29 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     jobs = []
     for seed in args.seeds:
         for position, semantics in enumerate(SEMANTICS):
-            jobs.append([
-                "--preset", "raps", "--suite", args.suite, "--task", args.task, "--semantics", semantics,
-                "--seed", str(seed), "--budget_minutes", str(args.budget_minutes), "--total_frames", "100000000",
-                "--run_dir", str(root / f"{semantics}-s{seed}"), "--progress_position", str(position),
-                *recipe_flags,
-            ])
+            jobs.append(
+                [
+                    "--preset",
+                    "raps",
+                    "--suite",
+                    args.suite,
+                    "--task",
+                    args.task,
+                    "--semantics",
+                    semantics,
+                    "--seed",
+                    str(seed),
+                    "--budget_minutes",
+                    str(args.budget_minutes),
+                    "--total_frames",
+                    "100000000",
+                    "--run_dir",
+                    str(root / f"{semantics}-s{seed}"),
+                    "--progress_position",
+                    str(position),
+                    *recipe_flags,
+                ]
+            )
     summaries = launch(SAC_RECIPE, jobs, workers=len(SEMANTICS))  # one process per run
 
     results: dict[str, list[dict]] = {s: [] for s in SEMANTICS}
@@ -70,21 +90,29 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         semantics = job[job.index("--semantics") + 1]
         results[semantics].append(summarise(Path(job[job.index("--run_dir") + 1]), summary))
 
-    print(f"\nSAC-RAPS {args.suite}/{args.task} from state, {args.budget_minutes:g} min per run, "
-          f"seeds {args.seeds}, 2 runs at a time on {os.cpu_count()} cores")
-    print(f"{'semantics':<10}{'seed':>5}{'last-3 success':>15}{'first success (s)':>19}{'calls':>8}"
-          f"{'steps/episode':>15}{'updates':>9}")
+    print(
+        f"\nSAC-RAPS {args.suite}/{args.task} from state, {args.budget_minutes:g} min per run, "
+        f"seeds {args.seeds}, 2 runs at a time on {os.cpu_count()} cores"
+    )
+    print(
+        f"{'semantics':<10}{'seed':>5}{'last-3 success':>15}{'first success (s)':>19}{'calls':>8}"
+        f"{'steps/episode':>15}{'updates':>9}"
+    )
     for semantics, rows in results.items():
         for seed, row in zip(args.seeds, rows):
             first = "never" if row["first_success_s"] is None else f"{row['first_success_s']:.0f}"
-            print(f"{semantics:<10}{seed:>5}{row['last3']:>15.2f}{first:>19}{row['calls']:>8}"
-                  f"{row['steps_per_episode']:>15.0f}{row['updates']:>9}")
+            print(
+                f"{semantics:<10}{seed:>5}{row['last3']:>15.2f}{first:>19}{row['calls']:>8}"
+                f"{row['steps_per_episode']:>15.0f}{row['updates']:>9}"
+            )
     for semantics, rows in results.items():
         firsts = [r["first_success_s"] for r in rows if r["first_success_s"] is not None]
-        print(f"{semantics:<10} mean last-3 success {statistics.fmean(r['last3'] for r in rows):.2f}, "
-              f"first success in {len(firsts)}/{len(rows)} seeds"
-              + (f" (mean {statistics.fmean(firsts):.0f} s)" if firsts else "")
-              + f", {statistics.fmean(r['steps_per_episode'] for r in rows):.0f} low-level steps/episode")
+        print(
+            f"{semantics:<10} mean last-3 success {statistics.fmean(r['last3'] for r in rows):.2f}, "
+            f"first success in {len(firsts)}/{len(rows)} seeds"
+            + (f" (mean {statistics.fmean(firsts):.0f} s)" if firsts else "")
+            + f", {statistics.fmean(r['steps_per_episode'] for r in rows):.0f} low-level steps/episode"
+        )
     return results
 
 

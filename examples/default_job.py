@@ -1,4 +1,5 @@
-"""The default job: SAC with RAPS against SAC with raw actions on Metaworld drawer-open-v3, from state.
+"""The default job: SAC with RAPS against SAC with raw actions on Metaworld drawer-open-v3, from
+state.
 
 The RAPS run trains HybridSACLoss (exact over the primitives, two temperatures) on the authors'
 primitives; the raw run trains stock SACLoss on the raw end-effector action.
@@ -10,6 +11,7 @@ deterministic policy) and writes the success-vs-wall-clock / vs-updates plot.
     python examples/default_job.py                       # 14-minute runs, ~15 minutes in all
     python examples/default_job.py --budget_minutes 5 --seeds 0 1
 """
+
 from __future__ import annotations
 
 import os
@@ -42,15 +44,26 @@ def evaluation_summary(run_dir: Path) -> tuple[float, float, float]:
 
 
 def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--suite", default="metaworld")
     parser.add_argument("--task", default="drawer-open")
-    parser.add_argument("--budget_minutes", type=float, default=14.0, help="wall-clock training budget per run (the whole job: ~15 min)")
+    parser.add_argument(
+        "--budget_minutes",
+        type=float,
+        default=14.0,
+        help="wall-clock training budget per run (the whole job: ~15 min)",
+    )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--run_dir", default="runs/default")
     parser.add_argument("--workers", type=int, default=2, help="runs trained at the same time")
-    parser.add_argument("--loss", default=DEFAULT_LOSS, help="SAC loss of the RAPS run: relaxed or hybrid")
-    parser.add_argument("--semantics", default=DEFAULT_SEMANTICS, help="primitive definitions: paper or tuned")
+    parser.add_argument(
+        "--loss", default=DEFAULT_LOSS, help="SAC loss of the RAPS run: relaxed or hybrid"
+    )
+    parser.add_argument(
+        "--semantics", default=DEFAULT_SEMANTICS, help="primitive definitions: paper or tuned"
+    )
     args, recipe_flags = parser.parse_known_args(argv)
     if args.budget_minutes <= 0:
         parser.error(f"--budget_minutes must be positive, got {args.budget_minutes}")
@@ -61,28 +74,58 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         for position, action_space in enumerate(("raps", "raw")):
             run_dir = root / f"sac-{action_space}-s{seed}"
             groups[action_space].append(str(run_dir))
-            raps_only = ["--loss", args.loss, "--semantics", args.semantics] if action_space == "raps" else []
-            jobs.append([
-                "--preset", f"{action_space}", "--suite", args.suite, "--task", args.task,
-                "--action_space", action_space, "--seed", str(seed), "--budget_minutes", str(args.budget_minutes),
-                "--total_frames", "100000000", "--run_dir", str(run_dir), "--progress_position", str(position),
-                *raps_only, *recipe_flags,
-            ])
+            raps_only = (
+                ["--loss", args.loss, "--semantics", args.semantics]
+                if action_space == "raps"
+                else []
+            )
+            jobs.append(
+                [
+                    "--preset",
+                    f"{action_space}",
+                    "--suite",
+                    args.suite,
+                    "--task",
+                    args.task,
+                    "--action_space",
+                    action_space,
+                    "--seed",
+                    str(seed),
+                    "--budget_minutes",
+                    str(args.budget_minutes),
+                    "--total_frames",
+                    "100000000",
+                    "--run_dir",
+                    str(run_dir),
+                    "--progress_position",
+                    str(position),
+                    *raps_only,
+                    *recipe_flags,
+                ]
+            )
     summaries = launch(SAC_RECIPE, jobs, workers=args.workers)  # one process per run
 
-    print(f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run, one core each; "
-          f"RAPS: --loss {args.loss}, --semantics {args.semantics} primitives")
-    print(f"{'action space':<13}{'seed':>5}{'last-3 mean':>12}{'final eval':>11}{'best eval':>10}{'updates':>9}"
-          f"{'frames':>9}{'low-level':>11}")
+    print(
+        f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run, one core each; "
+        f"RAPS: --loss {args.loss}, --semantics {args.semantics} primitives"
+    )
+    print(
+        f"{'action space':<13}{'seed':>5}{'last-3 mean':>12}{'final eval':>11}{'best eval':>10}{'updates':>9}"
+        f"{'frames':>9}{'low-level':>11}"
+    )
     results: dict[str, list[dict]] = {"raps": [], "raw": []}
     for job, summary in zip(jobs, summaries):
         action_space, seed = job[job.index("--action_space") + 1], job[job.index("--seed") + 1]
         run_dir = Path(job[job.index("--run_dir") + 1])
         best, final, last3 = evaluation_summary(run_dir)
         results[action_space].append(summary)
-        print(f"{action_space:<13}{seed:>5}{last3:>12.2f}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
-              f"{summary['frames']:>9}{summary['low_level_steps']:>11}")
-        print(f"{'':<18}checkpoints: last {run_dir / 'checkpoint.pt'}, best {run_dir / 'best_checkpoint.pt'}")
+        print(
+            f"{action_space:<13}{seed:>5}{last3:>12.2f}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
+            f"{summary['frames']:>9}{summary['low_level_steps']:>11}"
+        )
+        print(
+            f"{'':<18}checkpoints: last {run_dir / 'checkpoint.pt'}, best {run_dir / 'best_checkpoint.pt'}"
+        )
     print("plot:", plot_groups(groups, root / "success.png"))
     return results
 

@@ -5,6 +5,7 @@ and the block went. No learning: the policy here is a script written with ``libr
 
     python examples/demo.py
 """
+
 from __future__ import annotations
 
 import argparse

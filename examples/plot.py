@@ -6,6 +6,7 @@ paper's Fig. 3 style: one panel per x-axis, one curve per group (e.g. ``raps`` a
     python examples/plot.py --group raps runs/ppo-raps-s0 runs/ppo-raps-s1 \
                             --group raw runs/ppo-raw-s0 runs/ppo-raw-s1 --out runs/success.png
 """
+
 from __future__ import annotations
 
 import argparse
@@ -14,9 +15,15 @@ from torchrl_raps.training.plots import plot_groups
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument(
-        "--group", nargs="+", action="append", required=True, metavar=("LABEL", "RUN_DIR"),
+        "--group",
+        nargs="+",
+        action="append",
+        required=True,
+        metavar=("LABEL", "RUN_DIR"),
         help="a label and its run directories (one per seed)",
     )
     parser.add_argument("--out", default="runs/success.png")

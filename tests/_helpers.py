@@ -1,4 +1,5 @@
 """Shared test helpers: a toy robot under the primitive transform, stepped by primitive name."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """A user's own robot env in ~60 lines: a kinematic point hand, with switchable contract flaws."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,7 +48,9 @@ class PointRobot(EnvBase):
             del robot["gripper"]
         if "gripper_percent" in self.flaws:
             robot["gripper"] = Unbounded((1,), dtype=torch.float32)
-        self.observation_spec = Composite(observation=Unbounded((3,), dtype=torch.float32), robot=robot)
+        self.observation_spec = Composite(
+            observation=Unbounded((3,), dtype=torch.float32), robot=robot
+        )
         self.action_spec = Bounded(-1.0, 1.0, (7 if has_rotation else 4,), dtype=torch.float32)
         self.reward_spec = Unbounded((1,), dtype=torch.float32)
         self.full_done_spec = Composite(

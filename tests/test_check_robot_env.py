@@ -1,4 +1,5 @@
 """check_robot_env: our envs pass, a user's env passes, and each broken contract is named."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -30,12 +31,21 @@ def test_a_users_own_env_passes(has_rotation):
         ("no_gripper_key", r"observation spec: \('robot', 'gripper'\) \(1,\) is missing"),
         ("quat_xyzw", r"rotation: drz=\+1 .* Is ee_quat in wxyz order"),
         ("quat_unnormalised", r"must be a unit quaternion \(wxyz\).* of norm 2\.0000"),
-        ("grip_opens", r"grip: after \d+ steps of grip=-1 \(open\) the gripper reads .* flip its sign"),
+        (
+            "grip_opens",
+            r"grip: after \d+ steps of grip=-1 \(open\) the gripper reads .* flip its sign",
+        ),
         ("gripper_percent", r"must be the opening in \[0, 1\] .* got 100"),
         ("slow", r"motion: dx=\+1 .* it moved \+0\.001 m per step"),
         ("dx_moves_y", r"motion: dx=\+1 .* it moved \+0 m per step"),
-        ("no_control_period", r"robot_spec.control_period: expected the simulated seconds .* got None"),
-        ("wrong_action_dim", r"action: the raw action 'action' has shape \(7,\), but the RobotSpec"),
+        (
+            "no_control_period",
+            r"robot_spec.control_period: expected the simulated seconds .* got None",
+        ),
+        (
+            "wrong_action_dim",
+            r"action: the raw action 'action' has shape \(7,\), but the RobotSpec",
+        ),
     ],
 )
 def test_each_broken_contract_is_named(flaw, match):

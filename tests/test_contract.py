@@ -1,4 +1,5 @@
 """The robot contract: one module, the lowest floor, and the transform checks it when appended."""
+
 from __future__ import annotations
 
 import ast
@@ -46,7 +47,9 @@ def test_old_import_paths_re_export_the_same_objects():
     import torchrl_raps.transforms.robot as old_transforms
 
     assert old_primitives.RobotState is old_transforms.RobotState is RobotState
-    assert old_primitives.RobotSpec is old_transforms.RobotSpec is torchrl_raps.RobotSpec is RobotSpec
+    assert (
+        old_primitives.RobotSpec is old_transforms.RobotSpec is torchrl_raps.RobotSpec is RobotSpec
+    )
     assert old_transforms.ROBOT_KEYS is ROBOT_KEYS
     assert old_transforms.FastRobot is contract.FastRobot
     assert old_transforms.LowLevelResult is contract.LowLevelResult
@@ -83,7 +86,9 @@ def test_the_grip_map_is_linear_and_grip_hold_uses_it():
 
 # ---------------------------------------------------------------- checked when appended
 def test_missing_robot_keys_are_named_with_how_to_provide_them():
-    with pytest.raises(ValueError, match=r"\('robot', 'gripper'\) \(1,\) is missing.*RobotStateTransform before it"):
+    with pytest.raises(
+        ValueError, match=r"\('robot', 'gripper'\) \(1,\) is missing.*RobotStateTransform before it"
+    ):
         TransformedEnv(PointRobot("no_gripper_key"), PrimitiveTransform(full_library()))
 
 
@@ -95,7 +100,9 @@ def test_misshapen_robot_key_is_named():
             spec["robot", "ee_quat"] = Unbounded((3,), dtype=torch.float32)
             self.observation_spec = spec
 
-    with pytest.raises(ValueError, match=r"\('robot', 'ee_quat'\) has shape \(3,\), expected trailing \(4,\)"):
+    with pytest.raises(
+        ValueError, match=r"\('robot', 'ee_quat'\) has shape \(3,\), expected trailing \(4,\)"
+    ):
         TransformedEnv(FlatQuat(), PrimitiveTransform(full_library()))
 
 
@@ -110,7 +117,9 @@ def test_batched_env_without_robot_keys_fails_when_its_specs_are_built():
 
 def test_raw_action_size_must_match_the_robot_spec():
     spec = RobotSpec(metres_per_unit=0.01, control_period=0.02)  # 4-D, the env takes 7
-    with pytest.raises(ValueError, match=r"raw action has 7 entries but its RobotSpec .* describes 4"):
+    with pytest.raises(
+        ValueError, match=r"raw action has 7 entries but its RobotSpec .* describes 4"
+    ):
         TransformedEnv(PointRobot(), PrimitiveTransform(metaworld_library(), robot_spec=spec))
 
 
@@ -123,7 +132,9 @@ def test_a_users_env_that_meets_the_contract_runs_primitives():
 
 
 def test_states_from_a_tensordict_without_the_robot_keys_names_them():
-    td = TensorDict({"robot": {"ee_pos": torch.zeros(3), "ee_quat": torch.tensor([1.0, 0, 0, 0])}}, [])
+    td = TensorDict(
+        {"robot": {"ee_pos": torch.zeros(3), "ee_quat": torch.tensor([1.0, 0, 0, 0])}}, []
+    )
     with pytest.raises(KeyError, match=r"has no \[\('robot', 'gripper'\)\]"):
         _states_from(td)
     td["robot", "gripper"] = torch.ones(1)

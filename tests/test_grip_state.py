@@ -1,4 +1,5 @@
 """The held grip command lives in the TensorDict ("grip_command"), like StepCounter's step_count."""
+
 from __future__ import annotations
 
 import functools
@@ -23,7 +24,9 @@ def test_grasp_sets_the_entry_and_the_next_move_keeps_it():
     assert grasp[GRIP_COMMAND_KEY].tolist() == [1.0]
     lift = run("lift", 0.05)
     assert lift[GRIP_COMMAND_KEY].tolist() == [1.0]
-    assert lift["robot", "gripper"].item() == pytest.approx(grasp["robot", "gripper"].item(), abs=0.02)
+    assert lift["robot", "gripper"].item() == pytest.approx(
+        grasp["robot", "gripper"].item(), abs=0.02
+    )
     assert run("release", 1.0)[GRIP_COMMAND_KEY].tolist() == [-1.0]
     assert not hasattr(run.env.transform, "_grip")  # no state on the transform object
 
@@ -48,7 +51,9 @@ def test_declared_in_the_observation_and_state_specs():
         assert spec.shape == (1,) and spec.dtype == torch.float32
         assert spec.space.low.item() == -1.0 and spec.space.high.item() == 1.0
     check_env_specs(env)
-    generic = TransformedEnv(ToyRobotEnv("lift"), Compose(StepCounter(), PrimitiveTransform(full_library())))
+    generic = TransformedEnv(
+        ToyRobotEnv("lift"), Compose(StepCounter(), PrimitiveTransform(full_library()))
+    )
     check_env_specs(generic)
 
 

@@ -1,10 +1,11 @@
-"""HybridSACLoss (composite layout): a hybrid bandit, both temperatures, K = 1 against stock SACLoss,
+"""HybridSACLoss (composite layout): a hybrid bandit, both temperatures, K = 1 against stock
+SACLoss,
 gradient routing, the critic's masking, and a stock Collector + ReplayBuffer + SoftUpdate run."""
+
 from __future__ import annotations
 
 import copy
 import math
-import sys
 from pathlib import Path
 
 import pytest
@@ -50,7 +51,9 @@ def _networks(library: PrimitiveLibrary, hidden: int = 32):
     net = nn.Sequential(nn.Linear(OBS, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(), head)
     actor = make_composite_actor(net, ["observation"], return_log_prob=False)
     critic = HybridQValueNetwork(nn.Identity(), OBS, arg_mask(library), hidden=hidden, num_layers=2)
-    qvalue = ValueOperator(critic, in_keys=["observation", *ACTION_KEYS], out_keys=["state_action_value"])
+    qvalue = ValueOperator(
+        critic, in_keys=["observation", *ACTION_KEYS], out_keys=["state_action_value"]
+    )
     return head, actor, qvalue
 
 
@@ -73,8 +76,11 @@ def _transitions(td: TensorDict, generator: torch.Generator | None = None) -> Te
     n = td.shape[0]
     done = torch.ones(n, 1, dtype=torch.bool)
     td["next"] = TensorDict(
-        observation=torch.randn(n, OBS, generator=generator), reward=_bandit_reward(td), done=done,
-        terminated=done.clone(), batch_size=[n],
+        observation=torch.randn(n, OBS, generator=generator),
+        reward=_bandit_reward(td),
+        done=done,
+        terminated=done.clone(),
+        batch_size=[n],
     )
     return td.exclude("params")
 
@@ -83,14 +89,22 @@ def _random_batch(n: int, library: PrimitiveLibrary = BANDIT, seed: int = 0) -> 
     g = torch.Generator().manual_seed(seed)
     k = torch.randint(library.num_primitives, (n,), generator=g)
     action = TensorDict(
-        primitive=F.one_hot(k, library.num_primitives), args=torch.rand(n, library.num_args, generator=g) * 2 - 1,
+        primitive=F.one_hot(k, library.num_primitives),
+        args=torch.rand(n, library.num_args, generator=g) * 2 - 1,
         batch_size=[n],
     )
-    return _transitions(TensorDict(observation=torch.randn(n, OBS, generator=g), action=action, batch_size=[n]), g)
+    return _transitions(
+        TensorDict(observation=torch.randn(n, OBS, generator=g), action=action, batch_size=[n]), g
+    )
 
 
 def _total(out: TensorDict) -> torch.Tensor:
-    return out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha_discrete"] + out["loss_alpha_continuous"]
+    return (
+        out["loss_actor"]
+        + out["loss_qvalue"]
+        + out["loss_alpha_discrete"]
+        + out["loss_alpha_continuous"]
+    )
 
 
 # ---------------------------------------------------------------------- pure math
@@ -98,11 +112,18 @@ def test_soft_value_and_temperature_loss_match_hand_computed_values():
     log_probs = torch.tensor([[0.2, 0.8]]).log()
     args_log_prob, q = torch.tensor([[0.5, -1.0]]), torch.tensor([[1.0, 3.0]])
     v = hybrid_soft_value(log_probs, args_log_prob, q, alpha_discrete=0.1, alpha_continuous=0.2)
-    expected = 0.2 * (1.0 - 0.2 * 0.5 - 0.1 * math.log(0.2)) + 0.8 * (3.0 + 0.2 * 1.0 - 0.1 * math.log(0.8))
+    expected = 0.2 * (1.0 - 0.2 * 0.5 - 0.1 * math.log(0.2)) + 0.8 * (
+        3.0 + 0.2 * 1.0 - 0.1 * math.log(0.8)
+    )
     torch.testing.assert_close(v, torch.tensor([expected]))
     # a primitive of probability 0 contributes nothing (no 0 * -inf NaN)
-    v0 = hybrid_soft_value(torch.tensor([0.0, -math.inf]), torch.zeros(2), torch.tensor([2.0, 9.0]),
-                           alpha_discrete=1.0, alpha_continuous=1.0)
+    v0 = hybrid_soft_value(
+        torch.tensor([0.0, -math.inf]),
+        torch.zeros(2),
+        torch.tensor([2.0, 9.0]),
+        alpha_discrete=1.0,
+        alpha_continuous=1.0,
+    )
     assert float(v0) == 2.0
     log_alpha = torch.tensor(0.3, requires_grad=True)
     out = temperature_loss(log_alpha, torch.tensor([1.0, 2.0]), torch.tensor([0.5, -1.0]))
@@ -133,7 +154,9 @@ def test_hybrid_bandit_learns_the_right_primitive_and_an_argument_in_the_band():
     replay.extend(_random_batch(1000))  # uniform primitives and args: the band is 15% of lift's arg
     for _ in range(400):
         with torch.no_grad():
-            replay.extend(_transitions(actor(TensorDict(observation=torch.randn(32, OBS), batch_size=[32]))))
+            replay.extend(
+                _transitions(actor(TensorDict(observation=torch.randn(32, OBS), batch_size=[32])))
+            )
         out = loss(replay.sample())
         optim.zero_grad()
         _total(out).backward()
@@ -141,7 +164,9 @@ def test_hybrid_bandit_learns_the_right_primitive_and_an_argument_in_the_band():
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         mode = actor(TensorDict(observation=torch.randn(200, OBS), batch_size=[200]))
     chosen = mode["action", "primitive"].argmax(-1)
-    assert (chosen == BANDIT.index("lift")).all(), f"mode picked {chosen.bincount(minlength=3).tolist()}"
+    assert (chosen == BANDIT.index("lift")).all(), (
+        f"mode picked {chosen.bincount(minlength=3).tolist()}"
+    )
     arg = mode["action", "args"][:, 0]
     assert ((arg - 0.6).abs() < 0.15).all(), f"lift's arg in [{arg.min():.3f}, {arg.max():.3f}]"
     assert out["entropy_discrete"] < 0.5 * math.log(3)  # it committed
@@ -167,13 +192,17 @@ def test_both_temperatures_move_toward_their_targets(regime):
     out = loss(batch)
     high = regime == "spread"
     assert (out["entropy_discrete"] > loss.target_entropy_discrete) == high
-    # the continuous target is the chosen primitive's: -1 for lift, -(1 + 1 + 3) / 3 on average if uniform
+    # the continuous target is the chosen primitive's: -1 for lift, -(1 + 1 + 3) / 3 on average if
+    # uniform
     target_c = -5.0 / 3 if high else -1.0
     assert (out["entropy_continuous"] > target_c) == high
     alphas = [loss.log_alpha_discrete, loss.log_alpha_continuous]
     grads = torch.autograd.grad(out["loss_alpha_discrete"] + out["loss_alpha_continuous"], alphas)
-    # d loss / d log_alpha = entropy - target: positive above target (alpha goes down), negative below
-    assert float(grads[0]) == pytest.approx(float(out["entropy_discrete"] - loss.target_entropy_discrete), abs=1e-5)
+    # d loss / d log_alpha = entropy - target: positive above target (alpha goes down), negative
+    # below
+    assert float(grads[0]) == pytest.approx(
+        float(out["entropy_discrete"] - loss.target_entropy_discrete), abs=1e-5
+    )
     assert float(grads[1]) == pytest.approx(float(out["entropy_continuous"]) - target_c, abs=1e-3)
     optim = torch.optim.SGD(alphas, lr=0.05)
     before = (float(out["alpha_discrete"]), float(out["alpha_continuous"]))
@@ -188,7 +217,9 @@ def test_both_temperatures_move_toward_their_targets(regime):
 
 # ---------------------------------------------------------------------- K = 1 is stock SAC
 class _ArgsOnly(nn.Module):
-    """The hybrid network without its (single) logit: ``(loc, scale)`` for a plain tanh-normal actor."""
+    """The hybrid network without its (single) logit: ``(loc, scale)`` for a plain tanh-normal
+    actor.
+    """
 
     def __init__(self, net: nn.Module) -> None:
         super().__init__()
@@ -203,7 +234,9 @@ class _FlatCritic(HybridQValueNetwork):
     """The same critic on a flat action: the one-hot of the only primitive is a constant 1."""
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        return super().forward(observation, torch.ones_like(action[..., :1], dtype=torch.int64), action)
+        return super().forward(
+            observation, torch.ones_like(action[..., :1], dtype=torch.int64), action
+        )
 
 
 def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
@@ -232,14 +265,22 @@ def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
     n = 32
     args = torch.rand(n, 3, generator=g) * 2 - 1
     done = torch.rand(n, 1, generator=g) < 0.3
-    next_td = dict(observation=torch.randn(n, OBS, generator=g), reward=torch.randn(n, 1, generator=g),
-                   done=done, terminated=done.clone())
+    next_td = dict(
+        observation=torch.randn(n, OBS, generator=g),
+        reward=torch.randn(n, 1, generator=g),
+        done=done,
+        terminated=done.clone(),
+    )
     obs = torch.randn(n, OBS, generator=g)
     batch_hybrid = TensorDict(
-        observation=obs, action=TensorDict(primitive=torch.ones(n, 1, dtype=torch.int64), args=args, batch_size=[n]),
-        next=TensorDict(next_td, [n]), batch_size=[n],
+        observation=obs,
+        action=TensorDict(primitive=torch.ones(n, 1, dtype=torch.int64), args=args, batch_size=[n]),
+        next=TensorDict(next_td, [n]),
+        batch_size=[n],
     )
-    batch_stock = TensorDict(observation=obs, action=args, next=TensorDict(next_td, [n]).clone(), batch_size=[n])
+    batch_stock = TensorDict(
+        observation=obs, action=args, next=TensorDict(next_td, [n]).clone(), batch_size=[n]
+    )
 
     torch.manual_seed(7)  # the same draws: the target's args at s', then the actor's at s
     out_h = hybrid(batch_hybrid)
@@ -257,10 +298,14 @@ def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
     (out_h["loss_actor"] + out_h["loss_qvalue"]).backward()
     (out_s["loss_actor"] + out_s["loss_qvalue"]).backward()
     # the args rows of the head (loc, scale): row 0 is the single logit, which stock SAC never reads
-    torch.testing.assert_close(head.linear.weight.grad[1:], stock_head.linear.weight.grad[1:], **close)
+    torch.testing.assert_close(
+        head.linear.weight.grad[1:], stock_head.linear.weight.grad[1:], **close
+    )
     for key, value in hybrid.qvalue_network_params.items(True, True):
         if value.requires_grad:
-            torch.testing.assert_close(value.grad, stock.qvalue_network_params.get(key).grad, **close)
+            torch.testing.assert_close(
+                value.grad, stock.qvalue_network_params.get(key).grad, **close
+            )
 
 
 # ---------------------------------------------------------------------- gradient routing, masking
@@ -275,10 +320,14 @@ def test_gradients_reach_the_logits_and_the_argument_heads_and_nothing_else():
     assert grad[k : k + a].abs().sum(-1).gt(0).all(), "no gradient to some arg's loc"
     assert grad[k + a :].abs().sum(-1).gt(0).all(), "no gradient to some arg's scale"
     critic = [p for p in loss.qvalue_network_params.values(True, True) if p.requires_grad]
-    assert all(p.grad is None or not p.grad.any() for p in critic), "the actor loss moved the critics"
+    assert all(p.grad is None or not p.grad.any() for p in critic), (
+        "the actor loss moved the critics"
+    )
     head.linear.weight.grad = None
     out["loss_qvalue"].backward()
-    assert head.linear.weight.grad is None or not head.linear.weight.grad.any(), "the critic loss moved the actor"
+    assert head.linear.weight.grad is None or not head.linear.weight.grad.any(), (
+        "the critic loss moved the actor"
+    )
     assert all(p.grad is not None and p.grad.any() for p in critic)
 
 
@@ -288,7 +337,9 @@ def test_the_critic_sees_only_the_chosen_primitives_args():
     batch = _random_batch(64)
     noisy = batch.clone()
     chosen = noisy["action", "primitive"].float() @ arg_mask(BANDIT)
-    noisy["action", "args"] = torch.where(chosen.bool(), noisy["action", "args"], torch.randn_like(chosen) * 5)
+    noisy["action", "args"] = torch.where(
+        chosen.bool(), noisy["action", "args"], torch.randn_like(chosen) * 5
+    )
     torch.manual_seed(3)
     out = loss(batch)
     torch.manual_seed(3)
@@ -329,7 +380,9 @@ def test_runs_with_a_stock_collector_replay_buffer_and_soft_update_on_the_toy_ro
     target_update = SoftUpdate(loss, tau=0.5)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
     replay = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
-    collector = Collector(env, actor, frames_per_batch=4, total_frames=8, auto_register_policy_transforms=False)
+    collector = Collector(
+        env, actor, frames_per_batch=4, total_frames=8, auto_register_policy_transforms=False
+    )
     target_before = loss.target_qvalue_network_params.clone()
     batches = 0
     for batch in collector:
@@ -348,8 +401,13 @@ def test_runs_with_a_stock_collector_replay_buffer_and_soft_update_on_the_toy_ro
     collector.shutdown()
     env.close()
     assert batches == 2
-    moved = [(a - b).abs().max() > 0 for a, b in zip(loss.target_qvalue_network_params.values(True, True),
-                                                     target_before.values(True, True)) if a.is_floating_point()]
+    moved = [
+        (a - b).abs().max() > 0
+        for a, b in zip(
+            loss.target_qvalue_network_params.values(True, True), target_before.values(True, True)
+        )
+        if a.is_floating_point()
+    ]
     assert any(moved), "SoftUpdate did not move the target critics"
 
 
@@ -382,8 +440,10 @@ def test_sac_recipe_debug_run_with_the_hybrid_loss(tmp_path, sac_recipe):
 
 @pytest.mark.parametrize(
     "flags, message",
-    [(["--loss", "exact"], r"loss must be one of \['relaxed', 'hybrid'\]"),
-     (["--loss", "hybrid", "--action_space", "raw"], "action_space='raps'")],
+    [
+        (["--loss", "exact"], r"loss must be one of \['relaxed', 'hybrid'\]"),
+        (["--loss", "hybrid", "--action_space", "raw"], "action_space='raps'"),
+    ],
 )
 def test_sac_recipe_rejects_a_bad_loss_at_start(tmp_path, sac_recipe, flags, message):
     with pytest.raises(ValueError, match=message):

@@ -1,6 +1,7 @@
 """Policy heads: the hybrid distribution (exact log-prob, straight-through one-hot, entropy, mode),
 the composite-layout actor, encoders, and the actor / critic factories on the toy robot and
 Metaworld."""
+
 from __future__ import annotations
 
 import math

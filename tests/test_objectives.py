@@ -1,13 +1,13 @@
 """Dreamer-RAPS losses: loss math against hand-computed values, gradient isolation, REINFORCE on a
 bandit, continuation weighting, a tiny end-to-end learner, shapes for horizons 5 and 15."""
+
 from __future__ import annotations
 
 import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_raps.modules import HybridActionDistribution
-from torchrl_raps.modules import explore_hybrid
+from torchrl_raps.modules import HybridActionDistribution, explore_hybrid
 from torchrl_raps.objectives import (
     DreamerRAPSActorLoss,
     DreamerRAPSModelLoss,
@@ -29,13 +29,22 @@ STEPS = 150  # of the end-to-end test
 
 
 def _agent(
-    num_primitives: int | None = K, action_dim: int = K + A, horizon: int = 5, gradient: str = "reinforce", **sizes
+    num_primitives: int | None = K,
+    action_dim: int = K + A,
+    horizon: int = 5,
+    gradient: str = "reinforce",
+    **sizes,
 ):
     wm = DreamerRAPSWorldModel(action_dim=action_dim, **{**TINY, **sizes})
     actor = make_latent_actor(wm, num_primitives=num_primitives, hidden=16, num_layers=2)
     value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=16, num_layers=2))
     actor_loss = DreamerRAPSActorLoss(
-        actor, wm, value_loss.target_value_network, horizon=horizon, gamma=raps_discount(horizon), gradient=gradient
+        actor,
+        wm,
+        value_loss.target_value_network,
+        horizon=horizon,
+        gamma=raps_discount(horizon),
+        gradient=gradient,
     )
     return wm, actor, actor_loss, value_loss
 
@@ -50,11 +59,17 @@ def _episodes(batch: int, steps: int, action_dim: int = K + A) -> TensorDict:
     g = torch.Generator().manual_seed(0)
     return TensorDict(
         {
-            "pixels": torch.randint(0, 255, (batch, steps, 3, 64, 64), dtype=torch.uint8, generator=g),
+            "pixels": torch.randint(
+                0, 255, (batch, steps, 3, 64, 64), dtype=torch.uint8, generator=g
+            ),
             "action": torch.rand(batch, steps, action_dim, generator=g) * 2 - 1,
-            ("next", "pixels"): torch.randint(0, 255, (batch, steps, 3, 64, 64), dtype=torch.uint8, generator=g),
+            ("next", "pixels"): torch.randint(
+                0, 255, (batch, steps, 3, 64, 64), dtype=torch.uint8, generator=g
+            ),
             ("next", "reward"): torch.rand(batch, steps, 1, generator=g),
-            ("next", "done"): torch.zeros(batch, steps, 1, dtype=torch.bool).index_fill_(1, torch.tensor([steps - 1]), True),
+            ("next", "done"): torch.zeros(batch, steps, 1, dtype=torch.bool).index_fill_(
+                1, torch.tensor([steps - 1]), True
+            ),
         },
         [batch, steps],
     )
@@ -87,7 +102,9 @@ def test_lambda_return_matches_the_recursion_by_hand():
 
 def test_continuation_weights_zero_steps_after_a_predicted_terminal():
     disc = torch.tensor([[0.8], [0.0], [0.8], [0.8]])
-    torch.testing.assert_close(continuation_weights(disc).flatten(), torch.tensor([1.0, 0.8, 0.0, 0.0]))
+    torch.testing.assert_close(
+        continuation_weights(disc).flatten(), torch.tensor([1.0, 0.8, 0.0, 0.0])
+    )
 
 
 def test_kl_balance_free_nats_and_balance():
@@ -108,7 +125,9 @@ def test_explore_hybrid_random_primitive_rate_and_arg_noise():
     action = torch.cat([torch.tensor([1.0, -1.0, -1.0]), torch.zeros(A)]).expand(20_000, K + A)
     out = explore_hybrid(action, K, random_prob=0.3, noise=0.3)
     changed = (out[:, :K].argmax(-1) != 0).float().mean()
-    assert changed == pytest.approx(0.3 * 2 / 3, abs=0.02)  # a random primitive is the same one 1/3 of the time
+    assert changed == pytest.approx(
+        0.3 * 2 / 3, abs=0.02
+    )  # a random primitive is the same one 1/3 of the time
     assert out[:, K:].std() == pytest.approx(0.3, abs=0.02)
     assert ((out[:, :K] == 1).sum(-1) == 1).all()
 
@@ -121,13 +140,18 @@ def test_reinforce_moves_a_bandit_policy_to_its_optimum():
     raw_scale = torch.zeros(2, requires_grad=True)
     optim = torch.optim.Adam([logits, loc, raw_scale], lr=0.05)
     for _ in range(300):
-        dist = HybridActionDistribution(logits.expand(256, K), loc.expand(256, 2),
-                                        torch.nn.functional.softplus(raw_scale).expand(256, 2) + 0.05)
+        dist = HybridActionDistribution(
+            logits.expand(256, K),
+            loc.expand(256, 2),
+            torch.nn.functional.softplus(raw_scale).expand(256, 2) + 0.05,
+        )
         action = dist.sample()
         reward = (action[:, :K].argmax(-1) == 1).float() - (action[:, K:] - 0.5).pow(2).sum(-1)
         advantage = (reward - reward.mean()).unsqueeze(-1)
         ones = torch.ones_like(advantage)
-        loss = reinforce_actor_loss(dist.log_prob(action).unsqueeze(-1), advantage, ones, dist.entropy().unsqueeze(-1), 1e-4)
+        loss = reinforce_actor_loss(
+            dist.log_prob(action).unsqueeze(-1), advantage, ones, dist.entropy().unsqueeze(-1), 1e-4
+        )
         optim.zero_grad()
         loss.backward()
         optim.step()
@@ -164,8 +188,11 @@ def test_reinforce_actor_gradient_is_the_score_function_at_stopped_latents():
     dist = actor.get_dist(imagined.select("state", "belief"))
     baseline = value_loss.target_value_network(imagined.select("state", "belief"))["state_value"]
     manual = reinforce_actor_loss(
-        dist.log_prob(imagined["action"]).unsqueeze(-1), imagined["lambda_target"] - baseline,
-        imagined["continuation_weight"], dist.entropy().unsqueeze(-1), 1e-4,
+        dist.log_prob(imagined["action"]).unsqueeze(-1),
+        imagined["lambda_target"] - baseline,
+        imagined["continuation_weight"],
+        dist.entropy().unsqueeze(-1),
+        1e-4,
     )
     for got, want in zip(grads, torch.autograd.grad(manual, list(actor.parameters()))):
         torch.testing.assert_close(got, want)
@@ -190,9 +217,13 @@ def test_imagined_steps_after_a_predicted_terminal_get_zero_weight():
     start = TensorDict(state=torch.randn(3, 4), belief=torch.randn(3, 8), batch_size=[3])
     _, imagined = actor_loss(start)
     weight = imagined["continuation_weight"].squeeze(-1)
-    torch.testing.assert_close(weight, torch.tensor([1.0, 0, 0, 0, 0]).expand(3, 5), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        weight, torch.tensor([1.0, 0, 0, 0, 0]).expand(3, 5), atol=1e-12, rtol=0
+    )
     # nothing is bootstrapped past the terminal: the return is the first reward
-    torch.testing.assert_close(imagined["lambda_target"][:, 0], imagined["reward"][:, 0], atol=1e-6, rtol=0)
+    torch.testing.assert_close(
+        imagined["lambda_target"][:, 0], imagined["reward"][:, 0], atol=1e-6, rtol=0
+    )
 
 
 def test_value_target_is_copied_every_period():
@@ -218,7 +249,11 @@ def test_shapes_for_primitive_horizons(horizon):
     batch = _episodes(2, horizon)
     out = _model_loss(wm, raps_discount(horizon))(batch)
     assert all(out[k].shape == () for k in out.keys() if k.startswith("loss_"))
-    assert batch["state"].shape == (2, horizon, 4) and batch["next", "belief"].shape == (2, horizon, 8)
+    assert batch["state"].shape == (2, horizon, 4) and batch["next", "belief"].shape == (
+        2,
+        horizon,
+        8,
+    )
     losses, imagined = actor_loss(batch)
     assert imagined.batch_size == (2 * horizon, horizon)
     assert imagined["action"].shape == (2 * horizon, horizon, K + A)
@@ -268,8 +303,13 @@ def test_tiny_dreamer_learns_a_one_step_task():
     actions = explore_hybrid(torch.zeros(n, 1, K + A), K, random_prob=1.0, noise=0.5)
     reward = (actions[..., :K].argmax(-1, keepdim=True) == 2).float()
     data = TensorDict(
-        {"pixels": frames, "action": actions, ("next", "pixels"): frames,
-         ("next", "reward"): reward, ("next", "done"): torch.ones(n, 1, 1, dtype=torch.bool)},
+        {
+            "pixels": frames,
+            "action": actions,
+            ("next", "pixels"): frames,
+            ("next", "reward"): reward,
+            ("next", "done"): torch.ones(n, 1, 1, dtype=torch.bool),
+        },
         [n, 1],
     )
     model_loss = _model_loss(wm, raps_discount(5))

@@ -1,8 +1,8 @@
 """``--preset paper`` of each recipe gives the paper's hyperparameters, and runs (frame stacking)."""
+
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -23,7 +23,11 @@ def test_sac_paper_preset_is_the_papers_sac_table():
     paper = sac_config.PRESETS["paper"]
     assert paper["from_pixels"] and paper["frame_stack"] == 4
     assert paper["init_random_frames"] == 2500 and paper["alpha_lr"] == 1e-4
-    assert paper["target_update_period"] == 2 and paper["alpha_init"] == 0.1 and paper["hidden"] == 1024
+    assert (
+        paper["target_update_period"] == 2
+        and paper["alpha_init"] == 0.1
+        and paper["hidden"] == 1024
+    )
     defaults = sac_config.SACConfig()
     assert (defaults.batch_size, defaults.lr, defaults.tau) == (512, 2e-4, 0.01)  # as the paper
 
@@ -53,25 +57,62 @@ def _config(run_dir: Path) -> dict:
 
 def test_sac_paper_preset_runs_on_stacked_pixels(tmp_path):
     run_dir = tmp_path / "sac"
-    summary = sac.main([
-        "--preset", "debug", "--preset", "paper", "--init_random_frames", "10", "--hidden", "32",
-        "--buffer_size", "200", "--batch_size", "8", "--total_frames", "20", "--run_dir", str(run_dir),
-    ])
+    summary = sac.main(
+        [
+            "--preset",
+            "debug",
+            "--preset",
+            "paper",
+            "--init_random_frames",
+            "10",
+            "--hidden",
+            "32",
+            "--buffer_size",
+            "200",
+            "--batch_size",
+            "8",
+            "--total_frames",
+            "20",
+            "--run_dir",
+            str(run_dir),
+        ]
+    )
     config = _config(run_dir)
-    assert config["from_pixels"] and config["frame_stack"] == 4 and config["target_update_period"] == 2
+    assert (
+        config["from_pixels"] and config["frame_stack"] == 4 and config["target_update_period"] == 2
+    )
     assert summary["frames"] == 20 and summary["updates"] > 0
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
-    first_conv = next(v for k, v in checkpoint["loss"].items() if k.endswith("weight") and v.dim() == 4)
+    first_conv = next(
+        v for k, v in checkpoint["loss"].items() if k.endswith("weight") and v.dim() == 4
+    )
     assert first_conv.shape[1] == 12  # 4 RGB frames stacked as channels
 
 
 def test_ppo_paper_preset_runs_on_stacked_84_pixel_frames(tmp_path):
     run_dir = tmp_path / "ppo"
-    summary = ppo.main([
-        "--preset", "debug", "--preset", "paper", "--workers", "1", "--frames_per_batch", "20",
-        "--minibatches", "2", "--epochs", "1", "--hidden", "32", "--total_frames", "20",
-        "--run_dir", str(run_dir),
-    ])
+    summary = ppo.main(
+        [
+            "--preset",
+            "debug",
+            "--preset",
+            "paper",
+            "--workers",
+            "1",
+            "--frames_per_batch",
+            "20",
+            "--minibatches",
+            "2",
+            "--epochs",
+            "1",
+            "--hidden",
+            "32",
+            "--total_frames",
+            "20",
+            "--run_dir",
+            str(run_dir),
+        ]
+    )
     config = _config(run_dir)
     assert config["image_size"] == 84 and config["frame_stack"] == 4
     assert summary["frames"] == 20

@@ -8,6 +8,7 @@ primitive's fixed horizon (5% of the error commanded per simulator step, through
 OSC), so motion is checked as "moved along the right axis by a good part of the argument", and the
 command itself is checked exactly where it can be.
 """
+
 from __future__ import annotations
 
 import os
@@ -82,7 +83,8 @@ def _state(quat=(1.0, 0.0, 0.0, 0.0), gripper=1.0):
     return RobotState(np.array([0.1, 0.5, 0.2]), np.asarray(quat, dtype=np.float64), gripper)
 
 
-# ====================================================================== library level (no simulator)
+# ====================================================================== library level (no
+# simulator)
 @pytest.mark.parametrize(
     "factory, k, a, scale",
     [
@@ -173,7 +175,11 @@ def test_robosuite_top_z_grasp_takes_one_arg_and_descends_its_magnitude():
         # open 300 substeps of 2 ms
         (robosuite_library, 0.024, {"lift": 100, "grasp": 12, "release": 25, "top_z_grasp": 112}),
         # Kitchen: goto_pose 300, rotate_ee and grippers 200 steps of 2 ms; angled grasp 1000
-        (kitchen_library, 0.002, {"lift": 300, "x_twist": 200, "grasp": 200, "angled_forward_grasp": 1000}),
+        (
+            kitchen_library,
+            0.002,
+            {"lift": 300, "x_twist": 200, "grasp": 200, "angled_forward_grasp": 1000},
+        ),
     ],
 )
 def test_horizons_are_the_authors_simulated_time(factory, period, expected):
@@ -207,7 +213,9 @@ def test_kitchen_twists_edit_zyz_euler_angles():
     # world Z; rotate_about_y_axis(angle): rpy - [0, 0, angle] -> a turn of -angle about the hand's
     # own z axis
     lib = kitchen_library()
-    quat = quat_multiply(quat_from_axis_angle([1, 0, 0], -1.2), quat_from_axis_angle([0, 0, 1], 0.4))
+    quat = quat_multiply(
+        quat_from_axis_angle([1, 0, 0], -1.2), quat_from_axis_angle([0, 0, 1], 0.4)
+    )
     state = _state(quat)
     (x_turn,) = lib.primitive("x_twist").phases(state, np.array([0.5]))
     np.testing.assert_allclose(_turn(quat, x_turn.orientation), [0.0, 0.0, -0.5], atol=1e-9)
@@ -258,7 +266,9 @@ def test_metaworld_paper_runs_at_the_simulator_step(metaworld_env):
     [("push", 1, 1), ("pull", 1, -1), ("shift_right", 0, 1), ("shift_left", 0, -1), ("lift", 2, 1),
      ("drop", 2, -1)],
 )  # fmt: skip
-def test_metaworld_moves_go_along_their_axis_with_the_fingers_closed(metaworld_env, name, axis, sign):
+def test_metaworld_moves_go_along_their_axis_with_the_fingers_closed(
+    metaworld_env, name, axis, sign
+):
     # move_forward/backward/right/left, lift, drop: goto_pose(ee +- dist, grasp=True), 300 steps
     run = Run(metaworld_env)
     start = run.ee
@@ -311,7 +321,9 @@ def test_metaworld_top_grasp_ends_closed_and_z_is_signed(metaworld_env):
     assert run.gripper < 0.1 and out["low_level_steps"].item() == 1400
     # the authors' z is signed: during its z sub-move the hand goes up for +z, down for -z (the
     # gripper phases leave the arm uncommanded, so it also sags under gravity around them)
-    climbs = {z: _phase_climb(metaworld_env.base_env, "top_grasp", (0.0, 0.0, z), 3) for z in (0.1, -0.1)}
+    climbs = {
+        z: _phase_climb(metaworld_env.base_env, "top_grasp", (0.0, 0.0, z), 3) for z in (0.1, -0.1)
+    }
     assert climbs[0.1] > 0.0 and climbs[-0.1] < -0.02 and climbs[0.1] - climbs[-0.1] > 0.02, climbs
 
 
@@ -323,7 +335,9 @@ def _phase_climb(robot, name: str, args, phase: int) -> float:
     lib = metaworld_library()
     decision = lib.decode(lib.encode(name, *args).numpy())
     state = robot.robot_state()
-    rollout = PrimitiveRollout(decision, state, robot.robot_spec, -1.0, position_gain=lib.position_gain)
+    rollout = PrimitiveRollout(
+        decision, state, robot.robot_spec, -1.0, position_gain=lib.position_gain
+    )
     heights = {}
     while not rollout.finished:
         robot.step_low_level(rollout.next_action(state))
@@ -352,7 +366,9 @@ def _into_workspace(run: Run) -> None:
     [("push", 0, 1), ("pull", 0, -1), ("shift_right", 1, 1), ("shift_left", 1, -1), ("lift", 2, 1),
      ("drop", 2, -1)],
 )  # fmt: skip
-def test_robosuite_moves_use_the_authors_axes_with_the_gripper_closed(robosuite_env, name, axis, sign):
+def test_robosuite_moves_use_the_authors_axes_with_the_gripper_closed(
+    robosuite_env, name, axis, sign
+):
     # RobosuitePrimitives.move_*/lift/drop: goto_pose(eef + dist, grasp=True), OSC input = delta
     run = Run(robosuite_env)
     _into_workspace(run)
@@ -505,7 +521,9 @@ def test_kitchen_angled_forward_grasp_turns_moves_and_closes(kitchen_env):
     ],
 )
 def test_unknown_semantics_lists_the_valid_ones(build):
-    with pytest.raises(ValueError, match=r"unknown semantics 'authors'; valid: \['paper', 'tuned'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown semantics 'authors'; valid: \['paper', 'tuned'\]"
+    ):
         build()
 
 
@@ -524,7 +542,9 @@ def test_a_robot_spec_without_control_period_is_refused():
 
     robot = ToyRobotEnv("lift")
     with pytest.raises(ValueError, match="control_period"):
-        TransformedEnv(robot, PrimitiveTransform(full_library(), robot_spec=RobotSpec(0.01, 0.05, True)))
+        TransformedEnv(
+            robot, PrimitiveTransform(full_library(), robot_spec=RobotSpec(0.01, 0.05, True))
+        )
     assert robot.episode_steps == 0
 
 

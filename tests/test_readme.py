@@ -1,4 +1,7 @@
-"""The README's code runs as written: the "Primitives on your own env" example on TorchRL's GymWrapper."""
+"""The README's code runs as written: the "Primitives on your own env" example on TorchRL's
+GymWrapper.
+"""
+
 from __future__ import annotations
 
 import re
@@ -13,7 +16,9 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def _python_block(containing: str) -> str:
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     matches = [b for b in blocks if containing in b]
-    assert len(matches) == 1, f"expected one README python block with {containing!r}, found {len(matches)}"
+    assert len(matches) == 1, (
+        f"expected one README python block with {containing!r}, found {len(matches)}"
+    )
     return matches[0]
 
 

@@ -5,6 +5,7 @@ every field), so a new field gets its bad values tried without editing this file
 bad config raises a ``ValueError``/``TypeError`` naming the field and its domain; on the command
 line the recipe stops with that error before any env, network or file exists.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,8 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from _helpers import load_recipe
 from torchrl_raps.training.config import check_config, parse_config
+
+from _helpers import load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,18 +52,34 @@ def _cases():
             domain = config.DOMAINS[field.name]
             floating = isinstance(field.default, float) or "float" in str(field.type)
             if isinstance(domain, tuple):
-                yield pytest.param(recipe, field.name, "no-such-choice", ValueError, id=f"{recipe}-{field.name}-choice")
+                yield pytest.param(
+                    recipe,
+                    field.name,
+                    "no-such-choice",
+                    ValueError,
+                    id=f"{recipe}-{field.name}-choice",
+                )
             for value in BAD_VALUES.get(domain, []):
-                yield pytest.param(recipe, field.name, value, ValueError, id=f"{recipe}-{field.name}-{value}")
+                yield pytest.param(
+                    recipe, field.name, value, ValueError, id=f"{recipe}-{field.name}-{value}"
+                )
             if domain in BAD_VALUES and floating:
-                yield pytest.param(recipe, field.name, math.nan, ValueError, id=f"{recipe}-{field.name}-nan")
+                yield pytest.param(
+                    recipe, field.name, math.nan, ValueError, id=f"{recipe}-{field.name}-nan"
+                )
             if "int" in str(field.type) and "float" not in str(field.type):
                 for value in ("3", 2.5, True):
-                    yield pytest.param(recipe, field.name, value, TypeError, id=f"{recipe}-{field.name}-{value!r}")
+                    yield pytest.param(
+                        recipe, field.name, value, TypeError, id=f"{recipe}-{field.name}-{value!r}"
+                    )
             if str(field.type).startswith("str"):
-                yield pytest.param(recipe, field.name, 3, TypeError, id=f"{recipe}-{field.name}-int")
+                yield pytest.param(
+                    recipe, field.name, 3, TypeError, id=f"{recipe}-{field.name}-int"
+                )
             if str(field.type) == "bool":
-                yield pytest.param(recipe, field.name, "yes", TypeError, id=f"{recipe}-{field.name}-str")
+                yield pytest.param(
+                    recipe, field.name, "yes", TypeError, id=f"{recipe}-{field.name}-str"
+                )
 
 
 @pytest.mark.parametrize("recipe,field,value,error", list(_cases()))
@@ -111,8 +129,11 @@ def test_cross_field_rules():
 
 def test_parse_config_presets_then_flags_and_lowercase_bools():
     sac = _config_class("sac")
-    cfg = parse_config(sac, ["--preset", "debug", "--hidden", "48", "--resume", "true", "--budget_minutes", "None"],
-                       load_recipe(RECIPES["sac"][0]).PRESETS)
+    cfg = parse_config(
+        sac,
+        ["--preset", "debug", "--hidden", "48", "--resume", "true", "--budget_minutes", "None"],
+        load_recipe(RECIPES["sac"][0]).PRESETS,
+    )
     assert (cfg.suite, cfg.hidden, cfg.resume, cfg.budget_minutes) == ("toy", 48, True, None)
 
 
@@ -120,8 +141,20 @@ def test_parse_config_presets_then_flags_and_lowercase_bools():
 def test_a_bad_flag_exits_before_any_file_is_written(recipe, tmp_path):
     run_dir = tmp_path / "run"
     result = subprocess.run(
-        [sys.executable, RECIPES[recipe][0], "--preset", "debug", "--eval_every", "0", "--run_dir", str(run_dir)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            RECIPES[recipe][0],
+            "--preset",
+            "debug",
+            "--eval_every",
+            "0",
+            "--run_dir",
+            str(run_dir),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode != 0
     assert "ValueError" in result.stderr and "eval_every must be > 0" in result.stderr
@@ -130,7 +163,11 @@ def test_a_bad_flag_exits_before_any_file_is_written(recipe, tmp_path):
 
 def test_help_lists_each_field_with_its_comment():
     result = subprocess.run(
-        [sys.executable, "examples/sac/sac.py", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120
+        [sys.executable, "examples/sac/sac.py", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0
     assert "--init_random_frames" in result.stdout and "paper: 2500 warm-up steps" in result.stdout

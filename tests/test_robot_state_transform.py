@@ -1,4 +1,5 @@
 """RobotStateTransform: primitives on a stock TorchRL env (TorchRL's GymWrapper of Metaworld)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -73,19 +74,27 @@ def stock_metaworld_raps():
 def test_adapter_writes_the_robot_keys_from_the_observation():
     env = TransformedEnv(stock_metaworld(), metaworld_adapter())
     td = env.reset()
-    np.testing.assert_allclose(td["robot", "ee_pos"].numpy(), td["observation"][:3].numpy(), atol=1e-6)
+    np.testing.assert_allclose(
+        td["robot", "ee_pos"].numpy(), td["observation"][:3].numpy(), atol=1e-6
+    )
     assert td["robot", "ee_quat"].tolist() == [1.0, 0.0, 0.0, 0.0]  # position-only robot
     assert td["robot", "gripper"].item() == pytest.approx(1.0, abs=0.02)
     assert all(td[key].dtype == torch.float32 for key in ROBOT_KEYS.values())
 
 
 def test_stock_metaworld_with_the_adapter_passes_check_robot_env():
-    check_robot_env(TransformedEnv(stock_metaworld(), metaworld_adapter()), robot_spec=METAWORLD_SPEC)
+    check_robot_env(
+        TransformedEnv(stock_metaworld(), metaworld_adapter()), robot_spec=METAWORLD_SPEC
+    )
 
 
 def test_stock_metaworld_without_the_adapter_is_refused_with_a_hint():
-    with pytest.raises(ValueError, match=r"\('robot', 'ee_pos'\) \(3,\) is missing.*RobotStateTransform"):
-        TransformedEnv(stock_metaworld(), PrimitiveTransform(metaworld_library(), robot_spec=METAWORLD_SPEC))
+    with pytest.raises(
+        ValueError, match=r"\('robot', 'ee_pos'\) \(3,\) is missing.*RobotStateTransform"
+    ):
+        TransformedEnv(
+            stock_metaworld(), PrimitiveTransform(metaworld_library(), robot_spec=METAWORLD_SPEC)
+        )
 
 
 def test_stock_metaworld_raps_passes_check_env_specs():
@@ -106,7 +115,9 @@ def test_scripted_drawer_close_solves_through_the_stock_env():
     td["action"] = lib.encode("push", 0.25)
     out = env.step(td)["next"]
     assert out["success"].item()
-    assert out["low_level_steps"].item() == lib.primitive("push").steps(METAWORLD_SPEC.control_period)
+    assert out["low_level_steps"].item() == lib.primitive("push").steps(
+        METAWORLD_SPEC.control_period
+    )
 
 
 @pytest.mark.slow  # two spawned workers import Metaworld
@@ -146,7 +157,9 @@ def test_grip_sign_fixes_a_robot_whose_plus_one_opens():
     )
     env = TransformedEnv(PointRobot("grip_opens"), adapter)
     check_robot_env(env, robot_spec=env.base_env.robot_spec)
-    raps = TransformedEnv(PointRobot("grip_opens"), Compose(adapter.clone(), PrimitiveTransform(full_library())))
+    raps = TransformedEnv(
+        PointRobot("grip_opens"), Compose(adapter.clone(), PrimitiveTransform(full_library()))
+    )
     td = raps.reset()
     td["action"] = raps.transform[-1].library.encode("grasp", 1.0)
     assert raps.step(td)["next", "robot", "gripper"].item() < 0.05  # grasp closes
@@ -166,12 +179,20 @@ def test_gripper_range_maps_readings_onto_zero_one_and_clips():
     )
     assert TransformedEnv(PointRobot(), beyond).reset()["robot", "gripper"].item() == 1.0  # clipped
     with pytest.raises(ValueError, match="two different readings"):
-        RobotStateTransform(ee_pos=("observation", slice(0, 3)), gripper=("observation", slice(3, 4)), gripper_range=(1, 1))
+        RobotStateTransform(
+            ee_pos=("observation", slice(0, 3)),
+            gripper=("observation", slice(3, 4)),
+            gripper_range=(1, 1),
+        )
     with pytest.raises(TypeError, match=r"expected \(key, slice\)"):
         RobotStateTransform(ee_pos="observation", gripper=("observation", slice(3, 4)))
 
 
 def test_a_source_of_the_wrong_shape_is_named():
-    adapter = RobotStateTransform(ee_pos=("observation", slice(0, 2)), gripper=lambda td: td["robot", "gripper"])
-    with pytest.raises(ValueError, match=r"ee_pos read from .* has shape \(2,\), expected batch \(\) \+ \(3,\)"):
+    adapter = RobotStateTransform(
+        ee_pos=("observation", slice(0, 2)), gripper=lambda td: td["robot", "gripper"]
+    )
+    with pytest.raises(
+        ValueError, match=r"ee_pos read from .* has shape \(2,\), expected batch \(\) \+ \(3,\)"
+    ):
         TransformedEnv(PointRobot(), adapter).reset()

@@ -1,4 +1,7 @@
-"""SubtaskReward: each subtask paid once, from the state an outer step ends in (the authors' Kitchen)."""
+"""SubtaskReward: each subtask paid once, from the state an outer step ends in (the authors'
+Kitchen).
+"""
+
 from __future__ import annotations
 
 import pytest
@@ -27,8 +30,12 @@ class _Flags(EnvBase):
     def _step(self, tensordict):
         achieved = tensordict["action"] > 0.5
         return TensorDict(
-            {"subtasks_achieved": achieved, "reward": torch.tensor([7.0]), "done": torch.tensor([False]),
-             "terminated": torch.tensor([False])},
+            {
+                "subtasks_achieved": achieved,
+                "reward": torch.tensor([7.0]),
+                "done": torch.tensor([False]),
+                "terminated": torch.tensor([False]),
+            },
             [],
         )
 

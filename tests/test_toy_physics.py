@@ -1,10 +1,16 @@
 """Primitives move real MuJoCo physics on the toy robot as the paper's table says."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from torchrl_raps.primitives.quaternion import quat_angle_between, quat_conjugate, quat_multiply, quat_to_rotation_vector
+from torchrl_raps.primitives.quaternion import (
+    quat_angle_between,
+    quat_conjugate,
+    quat_multiply,
+    quat_to_rotation_vector,
+)
 
 from _helpers import Script, ee, toy_raps
 
@@ -73,7 +79,9 @@ def test_angled_forward_grasp_rotates_moves_and_closes():
     q0 = run.td["robot", "ee_quat"].numpy().astype(np.float64)
     out = run("angled_forward_grasp", 0.4, 0.05, 0.06, 1.0)
     np.testing.assert_allclose(ee(out) - start, [0.05, 0.06, 0.0], atol=0.01)
-    assert abs(quat_angle_between(q0, out["robot", "ee_quat"].numpy().astype(np.float64)) - 0.4) < np.deg2rad(3)
+    assert abs(
+        quat_angle_between(q0, out["robot", "ee_quat"].numpy().astype(np.float64)) - 0.4
+    ) < np.deg2rad(3)
     assert out["robot", "gripper"].item() < 0.05
 
 

@@ -1,12 +1,18 @@
-"""Policy heads for RAPS: the hybrid action distribution, encoders, heads, actor wrappers, factories.
+"""Policy heads for RAPS: the hybrid action distribution, encoders, heads, actor wrappers,
+factories.
 
 Layers, one way: ``distributions``/``encoders``/``heads`` know only tensors; ``actors`` wraps a
 network into a :class:`~torchrl.modules.ProbabilisticActor`; ``factories`` and ``hybrid_sac_heads``
 build networks from an env's specs and a :class:`~torchrl_raps.primitives.PrimitiveLibrary`.
 """
+
 from __future__ import annotations
 
-from torchrl_raps.modules.actors import make_composite_actor, make_hybrid_actor, make_tanh_normal_actor
+from torchrl_raps.modules.actors import (
+    make_composite_actor,
+    make_hybrid_actor,
+    make_tanh_normal_actor,
+)
 from torchrl_raps.modules.distributions import (
     HybridActionDistribution,
     TanhNormalWithEntropy,

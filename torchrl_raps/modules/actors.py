@@ -1,12 +1,14 @@
-"""Actor wrappers: a network's outputs -> a :class:`~torchrl.modules.ProbabilisticActor` over an action layout.
+"""Actor wrappers: a network's outputs -> a :class:`~torchrl.modules.ProbabilisticActor` over an
+action layout.
 
 :func:`make_hybrid_actor` (RAPS, flat layout), :func:`make_composite_actor` (RAPS, composite layout)
 and :func:`make_tanh_normal_actor` (raw actions). They know nothing of envs; the factories of
 :mod:`torchrl_raps.modules.factories` build the network from an env's specs and call them.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from tensordict.nn import CompositeDistribution, InteractionType, TensorDictModule
@@ -32,7 +34,8 @@ def make_hybrid_actor(
     low: float = -1.0,
     high: float = 1.0,
 ) -> ProbabilisticActor:
-    """A :class:`~torchrl.modules.ProbabilisticActor` over the **flat** layout (:class:`HybridActionDistribution`).
+    """A :class:`~torchrl.modules.ProbabilisticActor` over the **flat** layout
+    (:class:`HybridActionDistribution`).
 
     Args:
         network: maps the ``in_keys`` tensors to ``(logits (K,), loc (A,), scale (A,))``, e.g. an
@@ -111,7 +114,11 @@ def make_composite_actor(
     module = TensorDictModule(
         network,
         in_keys=list(in_keys),
-        out_keys=[("params", "primitive", "logits"), ("params", "args", "loc"), ("params", "args", "scale")],
+        out_keys=[
+            ("params", "primitive", "logits"),
+            ("params", "args", "loc"),
+            ("params", "args", "scale"),
+        ],
     )
     return ProbabilisticActor(
         module,
@@ -139,7 +146,8 @@ def make_tanh_normal_actor(
     action_key: NestedKey = "action",
     return_log_prob: bool = True,
 ) -> ProbabilisticActor:
-    """A :class:`~torchrl.modules.ProbabilisticActor` with a :class:`TanhNormalWithEntropy` (raw actions).
+    """A :class:`~torchrl.modules.ProbabilisticActor` with a :class:`TanhNormalWithEntropy` (raw
+    actions).
 
     Args:
         network: maps the ``in_keys`` tensors to ``(loc, scale)``, e.g. :class:`TanhNormalHead`.
@@ -166,4 +174,3 @@ def make_tanh_normal_actor(
         return_log_prob=return_log_prob,
         default_interaction_type=InteractionType.RANDOM,
     )
-

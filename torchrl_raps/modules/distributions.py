@@ -1,4 +1,7 @@
-"""Distributions over RAPS hybrid actions: which primitive (one-hot) and all primitives' args (tanh-normal)."""
+"""Distributions over RAPS hybrid actions: which primitive (one-hot) and all primitives' args
+(tanh-normal).
+"""
+
 from __future__ import annotations
 
 import math
@@ -41,7 +44,8 @@ def tanh_normal_entropy(
     ``H = H(N(loc, scale)) + E[log(1 - tanh(X)^2)] + log((high - low) / 2)``. The expectation has no
     closed form; it is computed by Gauss-Hermite quadrature with ``points`` nodes: deterministic and
     differentiable in ``loc`` and ``scale``. With 32 nodes the absolute error is below 1e-7 for
-    ``scale <= 1``, about 3e-3 at ``scale = 3`` and 3e-2 at ``scale = 5`` (where the entropy is about
+    ``scale <= 1``, about 3e-3 at ``scale = 3`` and 3e-2 at ``scale = 5`` (where the entropy is
+    about
     -6 nats per dimension), growing with ``scale`` because ``log cosh`` is analytic only in a strip.
 
     Args:
@@ -99,8 +103,17 @@ class TanhNormalWithEntropy(TanhNormal):
         upscale: torch.Tensor | Number = 5.0,
         tanh_loc: bool = False,
     ) -> None:
-        # upscale / tanh_loc keep TanhNormal's keywords working (its get_mode rebuilds type(self)(...))
-        super().__init__(loc, scale, upscale=upscale, low=low, high=high, event_dims=event_dims, tanh_loc=tanh_loc)
+        # upscale / tanh_loc keep TanhNormal's keywords working (its get_mode rebuilds
+        # type(self)(...))
+        super().__init__(
+            loc,
+            scale,
+            upscale=upscale,
+            low=low,
+            high=high,
+            event_dims=event_dims,
+            tanh_loc=tanh_loc,
+        )
         self.entropy_points = entropy_points
 
     def entropy(self) -> torch.Tensor:
@@ -116,7 +129,8 @@ class TanhNormalWithEntropy(TanhNormal):
 class HybridActionDistribution(D.Distribution):
     """Distribution over the RAPS **flat** hybrid action: ``K`` primitive scores, then ``A`` args.
 
-    * Which primitive: a categorical over ``K`` (``logits``). A sample is written into the K scores as
+    * Which primitive: a categorical over ``K`` (``logits``). A sample is written into the K scores
+    as
       a signed one-hot: ``high`` (+1) at the chosen primitive, ``low`` (-1) elsewhere, the same
       layout as :meth:`~torchrl_raps.primitives.PrimitiveLibrary.encode`, so the transform's argmax
       picks the sampled primitive and the action stays inside ``Bounded(low, high, (K + A,))``.
@@ -125,11 +139,14 @@ class HybridActionDistribution(D.Distribution):
       primitive (as in the authors' Dreamer actor); only the chosen primitive's slice is executed.
 
     ``rsample`` is straight-through for the primitive: the scores are
-    ``low + (high - low) * (onehot + (probs - probs.detach()))``, so their value is the signed one-hot
-    and their gradient flows to ``logits`` through ``softmax(logits)``; the args are reparameterised.
+    ``low + (high - low) * (onehot + (probs - probs.detach()))``, so their value is the signed
+    one-hot
+    and their gradient flows to ``logits`` through ``softmax(logits)``; the args are
+    reparameterised.
 
     ``log_prob(action)`` is exact and returns one tensor of batch shape:
-    ``log softmax(logits)[argmax(action[..., :K])] + TanhNormal(loc, scale).log_prob(action[..., K:])``
+    ``log softmax(logits)[argmax(action[..., :K])] + TanhNormal(loc, scale).log_prob(action[...,
+    K:])``
     (the args of all ``A`` dims are scored, as in the authors' Dreamer; ``action`` may be any flat
     action, e.g. from a replay buffer or ``library.encode``; args at exactly ``low``/``high`` are
     clamped inside by TorchRL's safe ``atanh``).
@@ -178,14 +195,18 @@ class HybridActionDistribution(D.Distribution):
     ) -> None:
         for name, value in (("logits", logits), ("loc", loc), ("scale", scale)):
             if not isinstance(value, torch.Tensor) or value.ndim < 1:
-                raise ValueError(f"{name} must be a tensor with a feature dim, got {_describe(value)}")
+                raise ValueError(
+                    f"{name} must be a tensor with a feature dim, got {_describe(value)}"
+                )
         if num_primitives is not None and logits.shape[-1] != num_primitives:
             raise ValueError(
                 f"logits must have num_primitives={num_primitives} entries in the last dim, "
                 f"got shape {tuple(logits.shape)}"
             )
         if loc.shape != scale.shape:
-            raise ValueError(f"loc and scale must have the same shape, got {tuple(loc.shape)} and {tuple(scale.shape)}")
+            raise ValueError(
+                f"loc and scale must have the same shape, got {tuple(loc.shape)} and {tuple(scale.shape)}"
+            )
         if logits.shape[:-1] != loc.shape[:-1]:
             raise ValueError(
                 f"logits (*batch, K) and loc/scale (*batch, A) must share the batch dims, "
@@ -221,7 +242,9 @@ class HybridActionDistribution(D.Distribution):
 
     def _scores(self, index: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
         onehot = F.one_hot(index, self.num_primitives).to(probs.dtype)
-        straight_through = onehot + (probs - probs.detach())  # exactly the one-hot, gradient of probs
+        straight_through = onehot + (
+            probs - probs.detach()
+        )  # exactly the one-hot, gradient of probs
         return self.low + (self.high - self.low) * straight_through
 
     def _sample_index(self, sample_shape: torch.Size) -> torch.Tensor:
@@ -250,7 +273,8 @@ class HybridActionDistribution(D.Distribution):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``rsample`` and the log-prob of that very draw (args scored from their pre-tanh value).
 
-        Used by TorchRL's ``rsample_and_log_prob`` helper (SAC, MC entropy); exact even where the tanh
+        Used by TorchRL's ``rsample_and_log_prob`` helper (SAC, MC entropy); exact even where the
+        tanh
         saturates, unlike ``log_prob(rsample())``.
         """
         sample_shape = torch.Size(sample_shape)
@@ -272,7 +296,9 @@ class HybridActionDistribution(D.Distribution):
 
     @property
     def deterministic_sample(self) -> torch.Tensor:
-        """Signed one-hot of ``argmax(logits)`` (straight-through) and ``tanh(loc)`` in ``[low, high]``."""
+        """Signed one-hot of ``argmax(logits)`` (straight-through) and ``tanh(loc)`` in ``[low,
+        high]``.
+        """
         scores = self._scores(self.logits.argmax(-1), self.probs)
         return torch.cat([scores, self.args_dist.deterministic_sample], -1)
 
@@ -283,7 +309,9 @@ class HybridActionDistribution(D.Distribution):
 
     # ------------------------------------------------------------------ scoring
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
-        """Exact log-prob of flat actions ``(*sample, *batch, K + A)``: primitive (argmax) + all args."""
+        """Exact log-prob of flat actions ``(*sample, *batch, K + A)``: primitive (argmax) + all
+        args.
+        """
         expected = self.num_primitives + self.num_args
         if not isinstance(value, torch.Tensor) or value.ndim < 1 or value.shape[-1] != expected:
             raise ValueError(
@@ -296,7 +324,9 @@ class HybridActionDistribution(D.Distribution):
                 f"got shape {tuple(value.shape)}"
             )
         index = value[..., : self.num_primitives].argmax(-1)
-        return self._categorical_log_prob(index) + self.args_dist.log_prob(value[..., self.num_primitives :])
+        return self._categorical_log_prob(index) + self.args_dist.log_prob(
+            value[..., self.num_primitives :]
+        )
 
     def primitive_log_prob(self, value: torch.Tensor) -> torch.Tensor:
         """Log-prob of the primitive part alone (argmax of the first K values)."""

@@ -1,7 +1,8 @@
 """Observation encoders: a DreamerV2-style conv net for pixels and an MLP for state vectors."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -15,12 +16,15 @@ def _conv_out(size: int, kernel: int, stride: int) -> int:
 
 
 class ConvEncoder(nn.Module):
-    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU), channels ``channels * [1, 2, 4, 8]``.
+    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU), channels ``channels * [1,
+    2, 4, 8]``.
 
     A 64x64 image becomes ``8 * channels`` channels of 2x2, flattened: a 1024-dim embedding for the
-    default ``channels=32``. ``uint8`` pixels (``0..255``) are scaled to ``[0, 1]``; floating pixels are
+    default ``channels=32``. ``uint8`` pixels (``0..255``) are scaled to ``[0, 1]``; floating pixels
+    are
     taken as already in ``[0, 1]`` (what TorchRL's ``ToTensorImage`` writes); both are then centred
-    by ``-0.5``. Any leading batch dims are accepted: ``(*batch, C, H, W) -> (*batch, out_features)``.
+    by ``-0.5``. Any leading batch dims are accepted: ``(*batch, C, H, W) -> (*batch,
+    out_features)``.
 
     Args:
         in_channels: image channels.
@@ -51,7 +55,9 @@ class ConvEncoder(nn.Module):
         for mult in (1, 2, 4, 8):
             size = _conv_out(size, kernel, stride)
             if size < 1:
-                raise ValueError(f"image_size={image_size} is too small for 4 conv layers (kernel 4, stride 2)")
+                raise ValueError(
+                    f"image_size={image_size} is too small for 4 conv layers (kernel 4, stride 2)"
+                )
             layers += [nn.Conv2d(width, channels * mult, kernel, stride), activation()]
             width = channels * mult
         self.net = nn.Sequential(*layers)
@@ -59,16 +65,24 @@ class ConvEncoder(nn.Module):
         self.out_features = width * size * size
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        if not isinstance(pixels, torch.Tensor) or pixels.ndim < 3 or tuple(pixels.shape[-3:]) != self.in_shape:
+        if (
+            not isinstance(pixels, torch.Tensor)
+            or pixels.ndim < 3
+            or tuple(pixels.shape[-3:]) != self.in_shape
+        ):
             got = tuple(pixels.shape) if isinstance(pixels, torch.Tensor) else type(pixels).__name__
-            raise ValueError(f"ConvEncoder expects pixels of shape (*batch, {', '.join(map(str, self.in_shape))}), got {got}")
+            raise ValueError(
+                f"ConvEncoder expects pixels of shape (*batch, {', '.join(map(str, self.in_shape))}), got {got}"
+            )
         batch = pixels.shape[:-3]
         if pixels.dtype == torch.uint8:
             x = pixels.float() / 255.0
         elif pixels.is_floating_point():
             x = pixels
         else:
-            raise ValueError(f"ConvEncoder expects uint8 or floating pixels, got dtype {pixels.dtype}")
+            raise ValueError(
+                f"ConvEncoder expects uint8 or floating pixels, got dtype {pixels.dtype}"
+            )
         x = x.reshape(-1, *self.in_shape) - 0.5
         return self.net(x).reshape(*batch, self.out_features)
 
@@ -76,7 +90,8 @@ class ConvEncoder(nn.Module):
 class StateEncoder(nn.Module):
     """An MLP embedding of a state vector, activated at every layer (the output included).
 
-    ``num_layers`` hidden layers of ``hidden`` units, then a layer to ``out_features``, each followed by
+    ``num_layers`` hidden layers of ``hidden`` units, then a layer to ``out_features``, each
+    followed by
     ``activation``; ``(*batch, in_features) -> (*batch, out_features)``.
 
     Args:
@@ -116,7 +131,17 @@ class StateEncoder(nn.Module):
         self.out_features = out_features
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        if not isinstance(observation, torch.Tensor) or observation.ndim < 1 or observation.shape[-1] != self.in_features:
-            got = tuple(observation.shape) if isinstance(observation, torch.Tensor) else type(observation).__name__
-            raise ValueError(f"StateEncoder expects observations of shape (*batch, {self.in_features}), got {got}")
+        if (
+            not isinstance(observation, torch.Tensor)
+            or observation.ndim < 1
+            or observation.shape[-1] != self.in_features
+        ):
+            got = (
+                tuple(observation.shape)
+                if isinstance(observation, torch.Tensor)
+                else type(observation).__name__
+            )
+            raise ValueError(
+                f"StateEncoder expects observations of shape (*batch, {self.in_features}), got {got}"
+            )
         return self.net(observation)

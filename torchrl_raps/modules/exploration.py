@@ -1,4 +1,7 @@
-"""Exploration on the policy side: RAPS' primitive-resampling and argument noise for flat hybrid actions."""
+"""Exploration on the policy side: RAPS' primitive-resampling and argument noise for flat hybrid
+actions.
+"""
+
 from __future__ import annotations
 
 import torch
@@ -7,7 +10,9 @@ from torch import Tensor, nn
 __all__ = ["explore_hybrid"]
 
 
-def explore_hybrid(action: Tensor, num_primitives: int, *, random_prob: float = 0.3, noise: float = 0.3) -> Tensor:
+def explore_hybrid(
+    action: Tensor, num_primitives: int, *, random_prob: float = 0.3, noise: float = 0.3
+) -> Tensor:
     """RAPS exploration on flat hybrid actions ``[..., K + A]`` in ``[-1, 1]``.
 
     With probability ``random_prob`` per action the primitive is replaced by a uniformly random one
@@ -20,7 +25,9 @@ def explore_hybrid(action: Tensor, num_primitives: int, *, random_prob: float = 
         [-1.0, 1.0]
     """
     if not 0.0 <= random_prob <= 1.0 or noise < 0:
-        raise ValueError(f"random_prob must be in [0, 1] and noise >= 0, got {random_prob}, {noise}")
+        raise ValueError(
+            f"random_prob must be in [0, 1] and noise >= 0, got {random_prob}, {noise}"
+        )
     scores, args = action[..., :num_primitives], action[..., num_primitives:]
     random_index = torch.randint(num_primitives, scores.shape[:-1], device=action.device)
     random_scores = 2.0 * nn.functional.one_hot(random_index, num_primitives).to(scores.dtype) - 1.0

@@ -4,6 +4,7 @@ The factories read only specs: the observation spec (``"pixels"`` or ``"observat
 spec (raw, RAPS flat or RAPS composite layout) and, for RAPS, the :class:`PrimitiveLibrary` (passed
 in, or found on the env's transforms). They import no env module.
 """
+
 from __future__ import annotations
 
 import torch
@@ -13,7 +14,11 @@ from torchrl.data import Composite, TensorSpec
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
-from torchrl_raps.modules.actors import make_composite_actor, make_hybrid_actor, make_tanh_normal_actor
+from torchrl_raps.modules.actors import (
+    make_composite_actor,
+    make_hybrid_actor,
+    make_tanh_normal_actor,
+)
 from torchrl_raps.modules.encoders import ConvEncoder, StateEncoder
 from torchrl_raps.modules.heads import HybridHead, TanhNormalHead
 from torchrl_raps.primitives import PrimitiveLibrary
@@ -23,7 +28,8 @@ __all__ = ["library_of", "make_actor", "make_critic", "make_qvalue"]
 
 # ---------------------------------------------------------------------- env introspection
 def library_of(env: EnvBase) -> PrimitiveLibrary | None:
-    """The :class:`PrimitiveLibrary` of the first transform of ``env`` that carries one, or ``None``.
+    """The :class:`PrimitiveLibrary` of the first transform of ``env`` that carries one, or
+    ``None``.
 
     Duck-typed on a ``library`` attribute (what :class:`~torchrl_raps.transforms.PrimitiveTransform`
     has), so this module needs no env or transform import. Batched envs hide their sub-envs'
@@ -44,7 +50,9 @@ def library_of(env: EnvBase) -> PrimitiveLibrary | None:
     return None
 
 
-def _action_layout(env: EnvBase, library: PrimitiveLibrary | None) -> tuple[str, PrimitiveLibrary | None]:
+def _action_layout(
+    env: EnvBase, library: PrimitiveLibrary | None
+) -> tuple[str, PrimitiveLibrary | None]:
     """``("flat" | "composite", library)`` for a RAPS env, ``("raw", None)`` otherwise."""
     spec = _hybrid_spec(env.action_spec)
     if library is None:
@@ -52,7 +60,9 @@ def _action_layout(env: EnvBase, library: PrimitiveLibrary | None) -> tuple[str,
     if library is None:
         # a batched RAPS env (SerialEnv/ParallelEnv) hides its transform but still writes the
         # transform's outputs: building a raw actor for it would silently be wrong
-        if isinstance(spec, Composite) or "low_level_steps" in env.full_observation_spec.keys(True, True):
+        if isinstance(spec, Composite) or "low_level_steps" in env.full_observation_spec.keys(
+            True, True
+        ):
             raise ValueError(
                 f"{type(env).__name__} is a RAPS env but no PrimitiveTransform was found in it "
                 "(e.g. a batched env): pass library=... explicitly"
@@ -61,8 +71,13 @@ def _action_layout(env: EnvBase, library: PrimitiveLibrary | None) -> tuple[str,
     if isinstance(spec, Composite):
         keys = set(spec.keys())
         if keys != {"primitive", "args"}:
-            raise ValueError(f"expected a composite action with 'primitive' and 'args', got keys {sorted(keys)}")
-        if spec["primitive"].shape[-1] != library.num_primitives or spec["args"].shape[-1] != library.num_args:
+            raise ValueError(
+                f"expected a composite action with 'primitive' and 'args', got keys {sorted(keys)}"
+            )
+        if (
+            spec["primitive"].shape[-1] != library.num_primitives
+            or spec["args"].shape[-1] != library.num_args
+        ):
             raise ValueError(
                 f"composite action spec (primitive {tuple(spec['primitive'].shape)}, args "
                 f"{tuple(spec['args'].shape)}) does not match {library}"
@@ -79,11 +94,16 @@ def _hybrid_spec(spec: TensorSpec) -> TensorSpec:
     """The action entry of an env's ``action_spec``.
 
     With one action key TorchRL returns that leaf spec; the composite layout has two leaves under
-    ``"action"`` (``("action", "primitive")``, ``("action", "args")``), so ``env.action_spec`` is the
+    ``"action"`` (``("action", "primitive")``, ``("action", "args")``), so ``env.action_spec`` is
+    the
     whole ``Composite(action=Composite(primitive=..., args=...))`` and the hybrid action is its
     ``"action"`` entry.
     """
-    if isinstance(spec, Composite) and set(spec.keys()) == {"action"} and isinstance(spec["action"], Composite):
+    if (
+        isinstance(spec, Composite)
+        and set(spec.keys()) == {"action"}
+        and isinstance(spec["action"], Composite)
+    ):
         return spec["action"]
     return spec
 
@@ -111,12 +131,16 @@ def _encoder(env: EnvBase, obs_key: str, *, channels: int = 32) -> tuple[nn.Modu
     return nn.Identity(), shape[-1]
 
 
-def _features(env: EnvBase, obs_key: str, hidden: int, num_layers: int, conv_channels: int) -> nn.Module:
+def _features(
+    env: EnvBase, obs_key: str, hidden: int, num_layers: int, conv_channels: int
+) -> nn.Module:
     """Observation -> ``hidden`` activated features: an encoder then ``num_layers`` ELU layers."""
     if num_layers < 1:
         raise ValueError(f"num_layers must be >= 1, got {num_layers}")
     encoder, embed = _encoder(env, obs_key, channels=conv_channels)
-    return nn.Sequential(encoder, StateEncoder(embed, hidden, hidden=hidden, num_layers=num_layers - 1))
+    return nn.Sequential(
+        encoder, StateEncoder(embed, hidden, hidden=hidden, num_layers=num_layers - 1)
+    )
 
 
 def _bounds(spec: TensorSpec) -> tuple[float | torch.Tensor, float | torch.Tensor]:
@@ -146,7 +170,8 @@ def make_actor(
     The network is ``encoder -> num_layers x (Linear(hidden), ELU) -> head``: the encoder is a
     :class:`ConvEncoder` on ``"pixels"`` or nothing on ``"observation"``; the head is
     :class:`HybridHead` (RAPS) or :class:`TanhNormalHead` (raw, and ``relaxed``). ``K`` and ``A``
-    come from the library (passed in, or the env's :class:`~torchrl_raps.transforms.PrimitiveTransform`
+    come from the library (passed in, or the env's
+    :class:`~torchrl_raps.transforms.PrimitiveTransform`
     one, see :func:`library_of`), the layout from the env's action spec.
 
     With ``relaxed=True`` the actor is one tanh-normal over the env's whole **flat** action vector,
@@ -209,12 +234,16 @@ def make_actor(
             network, [obs_key], spec=spec, low=low, high=high, return_log_prob=return_log_prob
         )
     assert library is not None  # narrowed by _action_layout
-    network = nn.Sequential(features, HybridHead(hidden, library.num_primitives, library.num_args, **params))
+    network = nn.Sequential(
+        features, HybridHead(hidden, library.num_primitives, library.num_args, **params)
+    )
     if layout == "composite":
         return make_composite_actor(network, [obs_key], spec=spec, return_log_prob=return_log_prob)
     low, high = _bounds(spec)
     if not (isinstance(low, float) and isinstance(high, float)):
-        raise ValueError(f"the flat hybrid action needs one bound for all dims, got low={low}, high={high}")
+        raise ValueError(
+            f"the flat hybrid action needs one bound for all dims, got low={low}, high={high}"
+        )
     return make_hybrid_actor(
         network,
         [obs_key],
@@ -227,7 +256,12 @@ def make_actor(
 
 
 def make_critic(
-    env: EnvBase, *, from_pixels: bool | None = None, hidden: int = 256, num_layers: int = 2, conv_channels: int = 32
+    env: EnvBase,
+    *,
+    from_pixels: bool | None = None,
+    hidden: int = 256,
+    num_layers: int = 2,
+    conv_channels: int = 32,
 ) -> ValueOperator:
     """A state-value network ``V(s)``: ``"observation"`` or ``"pixels"`` -> ``"state_value"`` (1,).
 
@@ -242,23 +276,32 @@ def make_critic(
         torch.Size([1])
     """
     obs_key = _observation_key(env, from_pixels)
-    network = nn.Sequential(_features(env, obs_key, hidden, num_layers, conv_channels), nn.Linear(hidden, 1))
+    network = nn.Sequential(
+        _features(env, obs_key, hidden, num_layers, conv_channels), nn.Linear(hidden, 1)
+    )
     return ValueOperator(network, in_keys=[obs_key])
 
 
 class _QValueNetwork(nn.Module):
-    def __init__(self, encoder: nn.Module, embed: int, action_dim: int, hidden: int, num_layers: int) -> None:
+    def __init__(
+        self, encoder: nn.Module, embed: int, action_dim: int, hidden: int, num_layers: int
+    ) -> None:
         super().__init__()
         self.encoder = encoder
         self.action_dim = action_dim
         self.mlp = MLP(
-            in_features=embed + action_dim, out_features=1, num_cells=[hidden] * num_layers, activation_class=nn.ELU
+            in_features=embed + action_dim,
+            out_features=1,
+            num_cells=[hidden] * num_layers,
+            activation_class=nn.ELU,
         )
 
     def forward(self, observation: torch.Tensor, *actions: torch.Tensor) -> torch.Tensor:
         action = torch.cat([a.to(torch.get_default_dtype()) for a in actions], -1)
         if action.shape[-1] != self.action_dim:
-            raise ValueError(f"Q-value network expects actions of size {self.action_dim}, got shape {tuple(action.shape)}")
+            raise ValueError(
+                f"Q-value network expects actions of size {self.action_dim}, got shape {tuple(action.shape)}"
+            )
         return self.mlp(torch.cat([self.encoder(observation), action], -1))
 
 
@@ -299,4 +342,3 @@ def make_qvalue(
         action_dim = env.action_spec.shape[-1]
     network = _QValueNetwork(encoder, embed, action_dim, hidden, num_layers)
     return ValueOperator(network, in_keys=[obs_key, *action_keys], out_keys=["state_action_value"])
-

@@ -1,4 +1,7 @@
-"""Policy heads: ``features -> (loc, scale)`` (raw actions) and ``features -> (logits, loc, scale)`` (RAPS)."""
+"""Policy heads: ``features -> (loc, scale)`` (raw actions) and ``features -> (logits, loc, scale)``
+(RAPS).
+"""
+
 from __future__ import annotations
 
 import torch
@@ -34,7 +37,13 @@ class TanhNormalHead(nn.Module):
     """
 
     def __init__(
-        self, in_features: int, num_args: int, *, mean_scale: float = 5.0, min_std: float = 0.1, std_bias: float = 0.0
+        self,
+        in_features: int,
+        num_args: int,
+        *,
+        mean_scale: float = 5.0,
+        min_std: float = 0.1,
+        std_bias: float = 0.0,
     ) -> None:
         super().__init__()
         self.linear = nn.Linear(in_features, 2 * num_args)
@@ -47,7 +56,8 @@ class TanhNormalHead(nn.Module):
 
 
 class HybridHead(nn.Module):
-    """``features -> (logits, loc, scale)``: ``K`` primitive logits and the tanh-normal of all ``A`` args.
+    """``features -> (logits, loc, scale)``: ``K`` primitive logits and the tanh-normal of all ``A``
+    args.
 
     One linear layer ``[K logits | A means | A stds]`` as in the authors' Dreamer actor (the args do
     not depend on the chosen primitive); ``loc`` and ``scale`` as :class:`TanhNormalHead`.
@@ -83,5 +93,7 @@ class HybridHead(nn.Module):
         logits, raw_loc, raw_scale = self.linear(features).split(
             [self.num_primitives, self.num_args, self.num_args], -1
         )
-        loc, scale = _gaussian_params(raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias)
+        loc, scale = _gaussian_params(
+            raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias
+        )
         return logits, loc, scale

@@ -1,9 +1,11 @@
-"""Actor and twin-critic factories for :class:`~torchrl_raps.objectives.HybridSACLoss` (composite layout).
+"""Actor and twin-critic factories for :class:`~torchrl_raps.objectives.HybridSACLoss` (composite
+layout).
 
 The actor writes the composite action a stock :class:`~torchrl.collectors.Collector` hands to a
 ``make_env(..., layout="composite")`` env: ``("action", "primitive")`` (one-hot int64, K) and
 ``("action", "args")`` (float, A). The critic scores ``Q(s, onehot k, args masked to k's slice)``.
 """
+
 from __future__ import annotations
 
 import torch
@@ -63,7 +65,9 @@ class HybridQValueNetwork(nn.Module):
         True
     """
 
-    def __init__(self, encoder: nn.Module, embed: int, mask: torch.Tensor, *, hidden: int, num_layers: int) -> None:
+    def __init__(
+        self, encoder: nn.Module, embed: int, mask: torch.Tensor, *, hidden: int, num_layers: int
+    ) -> None:
         super().__init__()
         if mask.ndim != 2:
             raise ValueError(f"mask must be (K, A), got shape {tuple(mask.shape)}")
@@ -77,7 +81,9 @@ class HybridQValueNetwork(nn.Module):
             activation_class=nn.ELU,
         )
 
-    def forward(self, observation: torch.Tensor, primitive: torch.Tensor, args: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, observation: torch.Tensor, primitive: torch.Tensor, args: torch.Tensor
+    ) -> torch.Tensor:
         if primitive.shape[-1] != self.mask.shape[0] or args.shape[-1] != self.mask.shape[1]:
             raise ValueError(
                 f"expected primitive (..., {self.mask.shape[0]}) and args (..., {self.mask.shape[1]}), "
@@ -88,7 +94,9 @@ class HybridQValueNetwork(nn.Module):
         return self.mlp(torch.cat([self.encoder(observation), onehot, masked], -1))
 
 
-def _composite_library(env: EnvBase, library: PrimitiveLibrary | None, what: str) -> PrimitiveLibrary:
+def _composite_library(
+    env: EnvBase, library: PrimitiveLibrary | None, what: str
+) -> PrimitiveLibrary:
     layout, library = _action_layout(env, library)
     if layout != "composite" or library is None:
         raise ValueError(
@@ -112,7 +120,8 @@ def make_hybrid_sac_actor(
 ) -> ProbabilisticActor:
     """The actor of :class:`~torchrl_raps.objectives.HybridSACLoss`: ``pi(k|s) pi(args|s, k)``.
 
-    One network ``encoder -> num_layers x (Linear(hidden), ELU) ->`` :class:`~torchrl_raps.modules.HybridHead`
+    One network ``encoder -> num_layers x (Linear(hidden), ELU) ->``
+    :class:`~torchrl_raps.modules.HybridHead`
     gives ``K`` logits and the tanh-normal ``(loc, scale)`` of all ``A`` args; the args of primitive
     ``k`` are its slice ``library.arg_slice(k)``. The slices are disjoint, so every primitive has
     its own output units (per-primitive argument heads on a shared trunk) and one forward pass
@@ -126,9 +135,11 @@ def make_hybrid_sac_actor(
         library: the primitive library, for envs whose transform cannot be found (batched envs).
         from_pixels: read ``"pixels"`` (``True``) or ``"observation"`` (``False``); ``None``:
             pixels when the env has them.
-        hidden, num_layers, conv_channels: network sizes, as :func:`~torchrl_raps.modules.make_actor`.
+        hidden, num_layers, conv_channels: network sizes, as
+        :func:`~torchrl_raps.modules.make_actor`.
         mean_scale, min_std, std_bias: the tanh-normal parametrisation; ``min_std`` is small so that
-            the continuous temperature, not the head, sets the noise (as :func:`~torchrl_raps.modules.make_actor` with ``relaxed=True``).
+            the continuous temperature, not the head, sets the noise (as
+            :func:`~torchrl_raps.modules.make_actor` with ``relaxed=True``).
 
     Examples:
         >>> from torchrl_raps.envs import make_env
@@ -140,7 +151,12 @@ def make_hybrid_sac_actor(
     library = _composite_library(env, library, "make_hybrid_sac_actor")
     obs_key = _observation_key(env, from_pixels)
     head = HybridHead(
-        hidden, library.num_primitives, library.num_args, mean_scale=mean_scale, min_std=min_std, std_bias=std_bias
+        hidden,
+        library.num_primitives,
+        library.num_args,
+        mean_scale=mean_scale,
+        min_std=min_std,
+        std_bias=std_bias,
     )
     network = nn.Sequential(_features(env, obs_key, hidden, num_layers, conv_channels), head)
     return make_composite_actor(network, [obs_key], spec=env.action_spec, return_log_prob=False)
@@ -156,7 +172,8 @@ def make_hybrid_qvalue(
     conv_channels: int = 32,
     action_key: NestedKey = "action",
 ) -> ValueOperator:
-    """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a :class:`HybridQValueNetwork`.
+    """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a
+    :class:`HybridQValueNetwork`.
 
     Reads the observation, ``(action_key, "primitive")`` and ``(action_key, "args")``; writes
     ``"state_action_value"`` (1,). The loss makes the twin copies and their targets.
@@ -175,8 +192,12 @@ def make_hybrid_qvalue(
     library = _composite_library(env, library, "make_hybrid_qvalue")
     obs_key = _observation_key(env, from_pixels)
     encoder, embed = _encoder(env, obs_key, channels=conv_channels)
-    network = HybridQValueNetwork(encoder, embed, arg_mask(library), hidden=hidden, num_layers=num_layers)
+    network = HybridQValueNetwork(
+        encoder, embed, arg_mask(library), hidden=hidden, num_layers=num_layers
+    )
     action = (action_key,) if isinstance(action_key, str) else tuple(action_key)
     return ValueOperator(
-        network, in_keys=[obs_key, (*action, "primitive"), (*action, "args")], out_keys=["state_action_value"]
+        network,
+        in_keys=[obs_key, (*action, "primitive"), (*action, "args")],
+        out_keys=["state_action_value"],
     )

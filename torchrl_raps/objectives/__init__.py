@@ -1,9 +1,12 @@
-"""Dreamer-RAPS losses: world model (RSSM + decoder + reward + continuation), REINFORCE actor, value;
-and :class:`HybridSACLoss`, SAC on the composite hybrid action (:mod:`~torchrl_raps.objectives.hybrid_sac`).
+"""Dreamer-RAPS losses: world model (RSSM + decoder + reward + continuation), REINFORCE actor,
+value;
+and :class:`HybridSACLoss`, SAC on the composite hybrid action
+(:mod:`~torchrl_raps.objectives.hybrid_sac`).
 
 Pure loss math lives in :mod:`torchrl_raps.objectives.functional`; TorchRL ``LossModule`` s in
 :mod:`~torchrl_raps.objectives.world_model` and :mod:`~torchrl_raps.objectives.behaviour`.
 """
+
 from __future__ import annotations
 
 from torchrl_raps.objectives.behaviour import (
@@ -23,11 +26,11 @@ from torchrl_raps.objectives.functional import (
 )
 from torchrl_raps.objectives.hybrid_sac import HybridSACLoss, hybrid_soft_value, temperature_loss
 from torchrl_raps.objectives.world_model import (
+    RSSM,
     DreamerRAPSModelLoss,
     DreamerRAPSWorldModel,
     LayerNormGRUCell,
     PixelDecoder,
-    RSSM,
 )
 
 __all__ = [

@@ -15,6 +15,7 @@ unit-variance Gaussian on raw returns with a hard-copied target. So both are wri
 math in :mod:`torchrl_raps.objectives.functional` (whose ``lambda_return`` is TorchRL's
 ``td_lambda_return_estimate`` with per-step discounts).
 """
+
 from __future__ import annotations
 
 import copy
@@ -30,7 +31,12 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import hold_out_net
 
-from torchrl_raps.modules import HybridHead, TanhNormalHead, make_hybrid_actor, make_tanh_normal_actor
+from torchrl_raps.modules import (
+    HybridHead,
+    TanhNormalHead,
+    make_hybrid_actor,
+    make_tanh_normal_actor,
+)
 from torchrl_raps.objectives.functional import (
     continuation_weights,
     lambda_return,
@@ -58,8 +64,12 @@ class _LatentNet(nn.Module):
         if num_layers < 1:
             raise ValueError(f"num_layers must be >= 1, got {num_layers}")
         self.trunk = MLP(
-            in_features=in_features, out_features=hidden, depth=num_layers - 1, num_cells=hidden,
-            activation_class=nn.ELU, activate_last_layer=True,
+            in_features=in_features,
+            out_features=hidden,
+            depth=num_layers - 1,
+            num_cells=hidden,
+            activation_class=nn.ELU,
+            activate_last_layer=True,
         )
         self.head = head
 
@@ -76,7 +86,8 @@ def make_latent_actor(
 ) -> ProbabilisticActor:
     """The Dreamer actor on the latent ``("state", "belief")``: RAPS' 4 x 400 ELU MLP.
 
-    With ``num_primitives=K`` it is the hybrid actor of :func:`torchrl_raps.modules.make_hybrid_actor`
+    With ``num_primitives=K`` it is the hybrid actor of
+    :func:`torchrl_raps.modules.make_hybrid_actor`
     over the flat ``K + A`` action (``A = action_dim - K``); with ``None`` a tanh-normal actor over
     the raw action (:func:`torchrl_raps.modules.make_tanh_normal_actor`).
 
@@ -93,16 +104,26 @@ def make_latent_actor(
         net = _LatentNet(features, hidden, num_layers, TanhNormalHead(hidden, action_dim))
         return make_tanh_normal_actor(net, LATENT_KEYS, return_log_prob=False)
     if not 0 < num_primitives < action_dim:
-        raise ValueError(f"num_primitives must be in (0, action_dim={action_dim}), got {num_primitives}")
+        raise ValueError(
+            f"num_primitives must be in (0, action_dim={action_dim}), got {num_primitives}"
+        )
     head = HybridHead(hidden, num_primitives, action_dim - num_primitives)
-    return make_hybrid_actor(_LatentNet(features, hidden, num_layers, head), LATENT_KEYS, num_primitives=num_primitives,
-                             return_log_prob=False)
+    return make_hybrid_actor(
+        _LatentNet(features, hidden, num_layers, head),
+        LATENT_KEYS,
+        num_primitives=num_primitives,
+        return_log_prob=False,
+    )
 
 
-def make_latent_value(world_model: DreamerRAPSWorldModel, *, hidden: int = 400, num_layers: int = 3) -> ValueOperator:
+def make_latent_value(
+    world_model: DreamerRAPSWorldModel, *, hidden: int = 400, num_layers: int = 3
+) -> ValueOperator:
     """``V(state, belief)`` -> ``"state_value"``: RAPS' 3 x 400 ELU MLP."""
     features = world_model.rssm.stoch + world_model.rssm.deter
-    return ValueOperator(_LatentNet(features, hidden, num_layers, nn.Linear(hidden, 1)), in_keys=LATENT_KEYS)
+    return ValueOperator(
+        _LatentNet(features, hidden, num_layers, nn.Linear(hidden, 1)), in_keys=LATENT_KEYS
+    )
 
 
 def imagine(
@@ -131,10 +152,17 @@ def imagine(
             td = actor(TensorDict(state=state, belief=belief, batch_size=state.shape[:-1]))
             action = td.get("action")
             with torch.set_grad_enabled(through_dynamics and torch.is_grad_enabled()):
-                state, belief = world_model.rssm.img_step(state, belief, action if through_dynamics else action.detach())
+                state, belief = world_model.rssm.img_step(
+                    state, belief, action if through_dynamics else action.detach()
+                )
             params.append(td.exclude("state", "belief", "action"))
             states.append(state), beliefs.append(belief), actions.append(action)
-    return torch.stack(states, 1), torch.stack(beliefs, 1), torch.stack(actions, 1), torch.stack(params, 1)
+    return (
+        torch.stack(states, 1),
+        torch.stack(beliefs, 1),
+        torch.stack(actions, 1),
+        torch.stack(params, 1),
+    )
 
 
 class DreamerRAPSActorLoss(LossModule):
@@ -145,10 +173,12 @@ class DreamerRAPSActorLoss(LossModule):
     :math:`s_{t+1}` (the continuation head, trained on :math:`\gamma(1 - \text{terminal})`),
     :math:`G_t` the :math:`\lambda`-return on the **target** value network
     (:func:`~torchrl_raps.objectives.functional.lambda_return`) and
-    :math:`w_t = \prod_{k<t} d_k` (:func:`~torchrl_raps.objectives.functional.continuation_weights`):
+    :math:`w_t = \prod_{k<t} d_k`
+    (:func:`~torchrl_raps.objectives.functional.continuation_weights`):
 
     - ``gradient="reinforce"`` (RAPS):
-      :math:`L = -\overline{w_t(\log\pi(a_t|s_t)\,\mathrm{sg}(G_t - V_{targ}(s_t)) + \eta\mathcal{H}_t)}`.
+      :math:`L = -\overline{w_t(\log\pi(a_t|s_t)\,\mathrm{sg}(G_t - V_{targ}(s_t)) +
+      \eta\mathcal{H}_t)}`.
       The RSSM runs under ``no_grad`` and the actions are scored at detached latents, so no
       gradient reaches the actor through the dynamics (and none reaches the world model).
     - ``gradient="dynamics"`` (DreamerV2's default for continuous actions, our raw-action baseline):
@@ -170,7 +200,8 @@ class DreamerRAPSActorLoss(LossModule):
         lmbda: :math:`\lambda` of the returns (0.95).
         entropy_coeff: :math:`\eta` (1e-4).
         gradient: ``"reinforce"`` or ``"dynamics"``.
-        predict_continuation: use the continuation head for :math:`d_t` (else the constant ``gamma``).
+        predict_continuation: use the continuation head for :math:`d_t` (else the constant
+            ``gamma``).
 
     Examples:
         >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
@@ -245,7 +276,12 @@ class DreamerRAPSActorLoss(LossModule):
         reinforce = self.gradient == "reinforce"
         with hold_out_net(wm), hold_out_net(target_value):
             states, beliefs, actions, params = imagine(
-                wm, self.actor, start_state, start_belief, self.horizon, through_dynamics=not reinforce
+                wm,
+                self.actor,
+                start_state,
+                start_belief,
+                self.horizon,
+                through_dynamics=not reinforce,
             )
             reward = wm.reward(states[:, 1:], beliefs[:, 1:])
             if self.predict_continuation:
@@ -270,9 +306,13 @@ class DreamerRAPSActorLoss(LossModule):
 
         imagined = TensorDict(
             {
-                keys.state: states[:, :-1], keys.belief: beliefs[:, :-1], keys.action: actions,
-                keys.lambda_target: returns, keys.continuation_weight: weight,
-                "discount": discount, "reward": reward,
+                keys.state: states[:, :-1],
+                keys.belief: beliefs[:, :-1],
+                keys.action: actions,
+                keys.lambda_target: returns,
+                keys.continuation_weight: weight,
+                "discount": discount,
+                "reward": reward,
             },
             batch_size=[states.shape[0], self.horizon],
         ).detach()
@@ -294,7 +334,8 @@ class DreamerRAPSValueLoss(LossModule):
     r"""Value regression on imagined :math:`\lambda`-returns, with a hard-copied target network.
 
     :math:`L = \overline{w_t \tfrac12 (V(s_t) - \mathrm{sg}(G_t))^2}` on the trajectory
-    :class:`DreamerRAPSActorLoss` returns (:func:`~torchrl_raps.objectives.functional.weighted_value_loss`).
+    :class:`DreamerRAPSActorLoss` returns
+    (:func:`~torchrl_raps.objectives.functional.weighted_value_loss`).
     ``target_value_network`` is a frozen copy of ``value_network``; :meth:`step` (call it once per
     update) copies the online weights into it every ``target_update_period`` calls (RAPS: 100).
     TorchRL's :class:`~torchrl.objectives.HardUpdate` needs functional target params inside one
@@ -347,7 +388,9 @@ class DreamerRAPSValueLoss(LossModule):
 
     @torch.no_grad()
     def step(self) -> bool:
-        """Counts one update; copies the online weights into the target every period. Returns whether it copied."""
+        """Counts one update; copies the online weights into the target every period. Returns
+        whether it copied.
+        """
         self.updates += 1
         if int(self.updates) % self.target_update_period:
             return False
@@ -358,5 +401,7 @@ class DreamerRAPSValueLoss(LossModule):
         keys = self.tensor_keys
         td = self.value_network(tensordict.select(*self.value_network.in_keys).detach())
         value = td.get(keys.value)
-        loss = weighted_value_loss(value, tensordict.get(keys.lambda_target), tensordict.get(keys.continuation_weight))
+        loss = weighted_value_loss(
+            value, tensordict.get(keys.lambda_target), tensordict.get(keys.continuation_weight)
+        )
         return TensorDict({"loss_value": loss, "value": value.detach().mean()}, [])

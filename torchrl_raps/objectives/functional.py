@@ -7,6 +7,7 @@ imagined trajectory goes from state ``s_t`` with action ``a_t`` to ``s_{t+1}``; 
 ``V(s_{t+1})``. The predicted ``discount`` is the continuation head's probability, trained on
 ``gamma * (1 - terminal)`` as in RAPS, so it already contains ``gamma``.
 """
+
 from __future__ import annotations
 
 import torch

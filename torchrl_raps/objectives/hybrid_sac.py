@@ -1,10 +1,12 @@
-"""``HybridSACLoss``: SAC over the RAPS composite action, exact over the primitive, pathwise in its args.
+"""``HybridSACLoss``: SAC over the RAPS composite action, exact over the primitive, pathwise in its
+args.
 
 The stock :class:`~torchrl.objectives.SACLoss` on the flat layout is the paper's continuous
 relaxation (one tanh-Gaussian over K scores and A args). This loss keeps the action hybrid:
 ``pi(k, args | s) = pi(k | s) pi(args_k | s, k)`` with the expectation over the ``K`` primitives
 taken exactly (as discrete SAC does) and only the arguments reparameterised.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,7 +19,12 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor
 from torchrl.modules.distributions import TanhNormal
 from torchrl.objectives import LossModule
-from torchrl.objectives.utils import ValueEstimators, _vmap_func, dispatch_value_estimator, distance_loss
+from torchrl.objectives.utils import (
+    ValueEstimators,
+    _vmap_func,
+    dispatch_value_estimator,
+    distance_loss,
+)
 
 from torchrl_raps.modules.hybrid_sac_heads import arg_mask
 from torchrl_raps.primitives import PrimitiveLibrary
@@ -27,7 +34,11 @@ __all__ = ["HybridSACLoss", "hybrid_soft_value", "temperature_loss"]
 
 # ---------------------------------------------------------------------- pure math
 def hybrid_soft_value(
-    log_probs: Tensor, args_log_prob: Tensor, q: Tensor, *, alpha_discrete: Tensor | float,
+    log_probs: Tensor,
+    args_log_prob: Tensor,
+    q: Tensor,
+    *,
+    alpha_discrete: Tensor | float,
     alpha_continuous: Tensor | float,
 ) -> Tensor:
     """``V(s) = sum_k pi(k|s) [Q(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``.
@@ -59,7 +70,8 @@ def hybrid_soft_value(
 
 
 def temperature_loss(log_alpha: Tensor, entropy: Tensor, target: Tensor | float) -> Tensor:
-    """``mean(log_alpha * (entropy - target))``: descending it lowers alpha while the entropy is above target.
+    """``mean(log_alpha * (entropy - target))``: descending it lowers alpha while the entropy is
+    above target.
 
     The same as SAC's ``-log_alpha * (log_prob + target_entropy)`` with ``entropy = -log_prob``.
 
@@ -77,21 +89,24 @@ class HybridSACLoss(LossModule):
     r"""SAC for the RAPS composite action: a categorical over ``K`` primitives and tanh-normal args.
 
     **Policy.** ``pi(k|s) pi(args|s, k)``. The actor (see
-    :func:`~torchrl_raps.modules.make_hybrid_sac_actor`) has one shared head writing ``K`` logits and
+    :func:`~torchrl_raps.modules.make_hybrid_sac_actor`) has one shared head writing ``K`` logits
+    and
     the tanh-normal ``(loc, scale)`` of all ``A`` args; the args of primitive ``k`` are its slice
     ``library.arg_slice(k)``. The slices are disjoint, so each primitive owns its output units: in
     effect per-primitive argument heads on a shared trunk, with one forward pass for every ``k``
     (the exact expectation below needs all ``K``), and the composite action the env already takes.
 
     **Critic.** Twin ``Q(s, onehot k, args * mask_k)``: args outside the chosen primitive's slice
-    are zeroed (here, and again in :class:`~torchrl_raps.modules.HybridQValueNetwork`), so the critic
+    are zeroed (here, and again in :class:`~torchrl_raps.modules.HybridQValueNetwork`), so the
+    critic
     sees only what the env executes. Target copies are made with ``convert_to_functional``, so
     :class:`~torchrl.objectives.SoftUpdate` updates them.
 
     **Losses.** One draw ``u ~ N(loc, scale)`` of all ``A`` pre-tanh args, ``a = tanh(u)``, gives an
     independent draw ``a_k`` of every primitive's args (disjoint slices); ``log pi(a_k|s, k)`` sums
     the per-arg log-probs over ``k``'s slice. With :func:`hybrid_soft_value`
-    ``V(s) = sum_k pi(k|s) [min_i Q_i(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``:
+    ``V(s) = sum_k pi(k|s) [min_i Q_i(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log
+    pi(k|s)]``:
 
     * ``loss_actor = -mean V(s)`` with the critic's parameters detached: exact in ``k`` (gradient to
       the logits through ``pi(k|s)``), pathwise in the args (gradient to ``loc``, ``scale``);
@@ -103,8 +118,10 @@ class HybridSACLoss(LossModule):
 
     **Target entropies.** ``target_entropy_discrete="auto"`` is ``0.5 log K``, half the uniform
     policy's entropy: discrete SAC's ``0.98 log K`` keeps the policy near uniform (its alpha grows
-    without bound once the policy commits), and 0.5 still lets the policy put most mass on one or two
-    primitives. It must be ``<= log K`` (no policy has more). ``target_entropy_continuous="auto"`` is
+    without bound once the policy commits), and 0.5 still lets the policy put most mass on one or
+    two
+    primitives. It must be ``<= log K`` (no policy has more). ``target_entropy_continuous="auto"``
+    is
     SAC's ``-dim`` rule per primitive, ``-(number of args of k)``, weighted by ``pi(k|s)`` like the
     entropy it is compared with (a primitive without args has entropy and target 0); a float is one
     target for whichever primitive is chosen. With ``K = 1`` the discrete terms vanish
@@ -147,13 +164,16 @@ class HybridSACLoss(LossModule):
         """Tensordict keys the loss reads and writes (``set_keys(name=key)`` changes them).
 
         Attributes:
-            primitive: the one-hot primitive of the stored action. Defaults to ``("action", "primitive")``.
+            primitive: the one-hot primitive of the stored action. Defaults to ``("action",
+                "primitive")``.
             args: the args of the stored action. Defaults to ``("action", "args")``.
-            logits: the primitive logits the actor writes. Defaults to ``("params", "primitive", "logits")``.
+            logits: the primitive logits the actor writes. Defaults to ``("params", "primitive",
+                "logits")``.
             loc: the args' pre-tanh mean. Defaults to ``("params", "args", "loc")``.
             scale: the args' pre-tanh std. Defaults to ``("params", "args", "scale")``.
             state_action_value: the critic's output. Defaults to ``"state_action_value"``.
-            value: the soft value of ``"next"`` handed to the value estimator. Defaults to ``"state_value"``.
+            value: the soft value of ``"next"`` handed to the value estimator. Defaults to
+                ``"state_value"``.
             priority: where the TD error is written. Defaults to ``"td_error"``.
             reward, done, terminated: the transition's, under ``"next"``.
         """
@@ -173,7 +193,11 @@ class HybridSACLoss(LossModule):
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
     default_value_estimator = ValueEstimators.TD0
-    SUPPORTED_VALUE_ESTIMATORS = (ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda)
+    SUPPORTED_VALUE_ESTIMATORS = (
+        ValueEstimators.TD0,
+        ValueEstimators.TD1,
+        ValueEstimators.TDLambda,
+    )
     out_keys = [
         "loss_actor",
         "loss_qvalue",
@@ -229,7 +253,10 @@ class HybridSACLoss(LossModule):
         max_entropy = math.log(self.num_primitives)
         if target_entropy_discrete == "auto":
             target_entropy_discrete = 0.5 * max_entropy
-        elif not isinstance(target_entropy_discrete, (int, float)) or target_entropy_discrete > max_entropy + 1e-6:
+        elif (
+            not isinstance(target_entropy_discrete, (int, float))
+            or target_entropy_discrete > max_entropy + 1e-6
+        ):
             # a target no policy reaches would grow alpha_discrete without bound
             raise ValueError(
                 f"target_entropy_discrete must be 'auto' or a float <= log K = {max_entropy:.3f} "
@@ -238,12 +265,16 @@ class HybridSACLoss(LossModule):
         if target_entropy_continuous == "auto":
             per_primitive = -mask.sum(-1)  # SAC's -dim, per primitive
         elif isinstance(target_entropy_continuous, (int, float)):
-            per_primitive = torch.full((self.num_primitives,), float(target_entropy_continuous), device=device)
+            per_primitive = torch.full(
+                (self.num_primitives,), float(target_entropy_continuous), device=device
+            )
         else:
             raise ValueError(
                 f"target_entropy_continuous must be 'auto' or a float, got {target_entropy_continuous!r}"
             )
-        self.register_buffer("target_entropy_discrete", torch.tensor(float(target_entropy_discrete), device=device))
+        self.register_buffer(
+            "target_entropy_discrete", torch.tensor(float(target_entropy_discrete), device=device)
+        )
         self.register_buffer("target_entropy_continuous", per_primitive)
 
         self.fixed_alpha = fixed_alpha
@@ -253,7 +284,9 @@ class HybridSACLoss(LossModule):
                 self.register_buffer(f"log_alpha_{kind}", value)
             else:
                 self.register_parameter(f"log_alpha_{kind}", torch.nn.Parameter(value))
-        self._vmap_qvalue = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        self._vmap_qvalue = _vmap_func(
+            self.qvalue_network, (None, 0), randomness=self.vmap_randomness
+        )
 
     # ------------------------------------------------------------------ keys and value estimator
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -265,7 +298,9 @@ class HybridSACLoss(LossModule):
                 terminated=self.tensor_keys.terminated,
             )
 
-    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> None:
+    def make_value_estimator(
+        self, value_type: ValueEstimators | None = None, **hyperparams
+    ) -> None:
         """Build the value target's estimator (TD(0) by default); ``gamma=...`` sets the discount."""
         value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
         if value_type is None:
@@ -315,7 +350,8 @@ class HybridSACLoss(LossModule):
 
     # ------------------------------------------------------------------ pieces
     def _policy(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
-        """``log pi(k|s)`` (*B, K), one reparameterised draw of all args (*B, A), ``log pi(a_k|s, k)`` (*B, K).
+        """``log pi(k|s)`` (*B, K), one reparameterised draw of all args (*B, A), ``log pi(a_k|s,
+        k)`` (*B, K).
 
         The draw is pathwise (``rsample``): gradients reach ``loc`` and ``scale`` through ``a``.
         """
@@ -334,11 +370,19 @@ class HybridSACLoss(LossModule):
         args, per_arg_log_prob = args_dist.rsample_and_log_prob()
         return logits.log_softmax(-1), args, per_arg_log_prob @ self.arg_mask.T
 
-    def _q_every_primitive(self, tensordict: TensorDictBase, args: Tensor, params: TensorDictBase) -> Tensor:
-        """``Q_i(s, k, a_k)`` for every critic ``i`` and primitive ``k``: ``(num_qvalue_nets, *B, K)``."""
+    def _q_every_primitive(
+        self, tensordict: TensorDictBase, args: Tensor, params: TensorDictBase
+    ) -> Tensor:
+        """``Q_i(s, k, a_k)`` for every critic ``i`` and primitive ``k``: ``(num_qvalue_nets, *B,
+        K)``.
+        """
         k = self.num_primitives
         batch = tensordict.batch_size
-        td = tensordict.select(*self._observation_keys(), strict=False).unsqueeze(-1).expand(*batch, k)
+        td = (
+            tensordict.select(*self._observation_keys(), strict=False)
+            .unsqueeze(-1)
+            .expand(*batch, k)
+        )
         onehot = torch.eye(k, dtype=torch.int64, device=args.device).expand(*batch, k, k)
         td.set(self.tensor_keys.primitive, onehot)
         td.set(self.tensor_keys.args, args.unsqueeze(-2) * self.arg_mask)
@@ -359,10 +403,17 @@ class HybridSACLoss(LossModule):
         with torch.no_grad():
             next_td = tensordict.get("next")
             log_probs, args, args_log_prob = self._policy(next_td)
-            q = self._q_every_primitive(next_td, args, self.target_qvalue_network_params).min(0).values
+            q = (
+                self._q_every_primitive(next_td, args, self.target_qvalue_network_params)
+                .min(0)
+                .values
+            )
             next_value = hybrid_soft_value(
-                log_probs, args_log_prob, q,
-                alpha_discrete=self.alpha_discrete, alpha_continuous=self.alpha_continuous,
+                log_probs,
+                args_log_prob,
+                q,
+                alpha_discrete=self.alpha_discrete,
+                alpha_continuous=self.alpha_continuous,
             )
             td = tensordict.clone(False)
             td.set(("next", self.tensor_keys.value), next_value.unsqueeze(-1))
@@ -389,10 +440,17 @@ class HybridSACLoss(LossModule):
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict[str, Tensor]]:
         """``-mean V(s)`` with the critics held fixed, and the policy's terms for the temperatures."""
         log_probs, args, args_log_prob = self._policy(tensordict)
-        q = self._q_every_primitive(tensordict, args, self.qvalue_network_params.detach()).min(0).values
+        q = (
+            self._q_every_primitive(tensordict, args, self.qvalue_network_params.detach())
+            .min(0)
+            .values
+        )
         value = hybrid_soft_value(
-            log_probs, args_log_prob, q,
-            alpha_discrete=self.alpha_discrete, alpha_continuous=self.alpha_continuous,
+            log_probs,
+            args_log_prob,
+            q,
+            alpha_discrete=self.alpha_discrete,
+            alpha_continuous=self.alpha_continuous,
         )
         probs = log_probs.exp().detach()
         return -value.mean(), {
@@ -403,7 +461,8 @@ class HybridSACLoss(LossModule):
 
     # ------------------------------------------------------------------ forward
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        # the critics' loss first (it draws the args at s'), then the actor's (at s): SACLoss's order
+        # the critics' loss first (it draws the args at s'), then the actor's (at s): SACLoss's
+        # order
         loss_qvalue, td_error = self.qvalue_loss(tensordict)
         tensordict.set(self.tensor_keys.priority, td_error)
         loss_actor, terms = self.actor_loss(tensordict)
@@ -411,7 +470,9 @@ class HybridSACLoss(LossModule):
             self.log_alpha_discrete, terms["entropy_discrete"], self.target_entropy_discrete
         )
         loss_alpha_continuous = temperature_loss(
-            self.log_alpha_continuous, terms["entropy_continuous"], terms["target_entropy_continuous"]
+            self.log_alpha_continuous,
+            terms["entropy_continuous"],
+            terms["target_entropy_continuous"],
         )
         return TensorDict(
             {

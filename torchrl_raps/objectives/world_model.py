@@ -12,6 +12,7 @@ with its first transposed convolution (1x1 -> 5x5) written as a ``Linear`` (forw
 ``DreamerModelLoss`` (V1) has no continuation head and no KL balancing, and ``DreamerV3ModelLoss``
 works on categorical latents with symlog/two-hot heads, not RAPS' Gaussian DreamerV2 model.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -27,7 +28,13 @@ from torchrl.objectives import LossModule
 
 from torchrl_raps.objectives.functional import kl_balance_loss
 
-__all__ = ["DreamerRAPSModelLoss", "DreamerRAPSWorldModel", "LayerNormGRUCell", "PixelDecoder", "RSSM"]
+__all__ = [
+    "DreamerRAPSModelLoss",
+    "DreamerRAPSWorldModel",
+    "LayerNormGRUCell",
+    "PixelDecoder",
+    "RSSM",
+]
 
 IMAGE_SHAPE = (3, 64, 64)
 
@@ -76,7 +83,13 @@ class RSSM(nn.Module):
     """
 
     def __init__(
-        self, action_dim: int, embedding_dim: int, *, stoch: int = 50, deter: int = 200, hidden: int = 200
+        self,
+        action_dim: int,
+        embedding_dim: int,
+        *,
+        stoch: int = 50,
+        deter: int = 200,
+        hidden: int = 200,
     ) -> None:
         super().__init__()
         self.stoch, self.deter = stoch, deter
@@ -85,7 +98,9 @@ class RSSM(nn.Module):
         self.img_in_state = nn.Linear(stoch, hidden)
         self.img_in_action = nn.Linear(action_dim, hidden, bias=False)
         self.gru = LayerNormGRUCell(hidden, deter)
-        self.prior_head = nn.Sequential(nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch))
+        self.prior_head = nn.Sequential(
+            nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch)
+        )
         self.post_in_belief = nn.Linear(deter, hidden, bias=False)
         self.post_in_embed = nn.Linear(embedding_dim, hidden)
         self.post_out = nn.Linear(hidden, 2 * stoch)
@@ -107,11 +122,15 @@ class RSSM(nn.Module):
         mean, std = self.prior(belief)
         return mean + std * torch.randn_like(std), belief
 
-    def obs_step(self, state: Tensor, belief: Tensor, action: Tensor, embedding: Tensor) -> tuple[Tensor, Tensor]:
+    def obs_step(
+        self, state: Tensor, belief: Tensor, action: Tensor, embedding: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """One filtering step (acting): ``(z, h, a, e') -> (z' ~ q(. | h', e'), h')``."""
         x = F.elu(self.img_in_state(state) + self.img_in_action(action.to(state.dtype)))
         belief = self.gru(x, belief)
-        mean, raw = self.post_out(F.elu(self.post_in_belief(belief) + self.post_in_embed(embedding))).chunk(2, -1)
+        mean, raw = self.post_out(
+            F.elu(self.post_in_belief(belief) + self.post_in_embed(embedding))
+        ).chunk(2, -1)
         std = _std(raw)
         return mean + std * torch.randn_like(std), belief
 
@@ -128,7 +147,9 @@ class RSSM(nn.Module):
         beliefs, states, means, stds = [], [], [], []
         for t in range(steps):
             belief = self.gru(F.elu(self.img_in_state(state) + action_in[:, t]), belief)
-            mean, raw = self.post_out(F.elu(self.post_in_belief(belief) + embed_in[:, t])).chunk(2, -1)
+            mean, raw = self.post_out(F.elu(self.post_in_belief(belief) + embed_in[:, t])).chunk(
+                2, -1
+            )
             std = _std(raw)
             state = mean + std * torch.randn_like(std)
             beliefs.append(belief), states.append(state), means.append(mean), stds.append(std)
@@ -148,7 +169,8 @@ class PixelDecoder(nn.Module):
     """64x64 RGB decoder: TorchRL's ``ObsDecoder`` network (Dreamer's), first layer as a ``Linear``.
 
     ``Linear(feature -> 32 c) -> ReLU -> ConvT(32 c -> 4 c, 5) -> ReLU ->
-    ConvT(-> 2 c, 5) -> ReLU -> ConvT(-> c, 6) -> ReLU -> ConvT(-> 3, 6)`` with ``c = channels``, stride 2. The
+    ConvT(-> 2 c, 5) -> ReLU -> ConvT(-> c, 6) -> ReLU -> ConvT(-> 3, 6)`` with ``c = channels``,
+    stride 2. The
     first transposed convolution sees a 1x1 input, so it is a matrix product (``to_grid``) plus a
     per-channel bias.
 
@@ -212,14 +234,26 @@ class DreamerRAPSWorldModel(nn.Module):
         self.action_dim = action_dim
         self.embedding_dim = 32 * channels  # 64x64 -> 2x2 x 8 channels
         # channels-last convolutions: ~1.4x faster encoder forward + backward on CPU (oneDNN)
-        self.encoder = ObsEncoder(channels=channels, num_layers=4, in_channels=3).to(memory_format=torch.channels_last)
-        self.rssm = RSSM(action_dim, self.embedding_dim, stoch=stoch, deter=deter, hidden=rssm_hidden)
+        self.encoder = ObsEncoder(channels=channels, num_layers=4, in_channels=3).to(
+            memory_format=torch.channels_last
+        )
+        self.rssm = RSSM(
+            action_dim, self.embedding_dim, stoch=stoch, deter=deter, hidden=rssm_hidden
+        )
         self.decoder = PixelDecoder(stoch + deter, channels)
         self.reward_head = MLP(
-            in_features=stoch + deter, out_features=1, depth=2, num_cells=hidden, activation_class=nn.ELU
+            in_features=stoch + deter,
+            out_features=1,
+            depth=2,
+            num_cells=hidden,
+            activation_class=nn.ELU,
         )
         self.continuation_head = MLP(
-            in_features=stoch + deter, out_features=1, depth=3, num_cells=hidden, activation_class=nn.ELU
+            in_features=stoch + deter,
+            out_features=1,
+            depth=3,
+            num_cells=hidden,
+            activation_class=nn.ELU,
         )
 
     @staticmethod
@@ -354,7 +388,9 @@ class DreamerRAPSModelLoss(LossModule):
         frames = torch.cat([pixels[:, :1], next_pixels], 1)  # [B, T+1, 3, 64, 64]
         action = tensordict.get(keys.action)
         if action.shape[-1] != wm.action_dim:
-            raise ValueError(f"action must have {wm.action_dim} features, got shape {tuple(action.shape)}")
+            raise ValueError(
+                f"action must have {wm.action_dim} features, got shape {tuple(action.shape)}"
+            )
         action = torch.cat([torch.zeros_like(action[:, :1]), action], 1).float()
         reward = tensordict.get(("next", keys.reward)).float()
         reward = torch.cat([torch.zeros_like(reward[:, :1]), reward], 1)
@@ -365,8 +401,12 @@ class DreamerRAPSModelLoss(LossModule):
         seq = wm.rssm.observe(wm.embed(target), action)
         state, belief = seq["state"], seq["belief"]
         kl_loss, kl = kl_balance_loss(
-            seq["post_mean"], seq["post_std"], seq["prior_mean"], seq["prior_std"],
-            balance=self.kl_balance, free_nats=self.free_nats,
+            seq["post_mean"],
+            seq["post_std"],
+            seq["prior_mean"],
+            seq["prior_std"],
+            balance=self.kl_balance,
+            free_nats=self.free_nats,
         )
         features = torch.cat([state, belief], -1)
         reco_error = wm.decoder(features) - target
@@ -375,7 +415,9 @@ class DreamerRAPSModelLoss(LossModule):
         reward_loss = 0.5 * (reward_pred - reward).pow(2).mean()
         continuation_logit = wm.continuation_head(features)
         continuation_target = self.gamma * (1.0 - terminated)
-        continuation_loss = F.binary_cross_entropy_with_logits(continuation_logit, continuation_target)
+        continuation_loss = F.binary_cross_entropy_with_logits(
+            continuation_logit, continuation_target
+        )
 
         with torch.no_grad():
             tensordict.set(keys.state, state[:, :-1].detach())

@@ -9,6 +9,7 @@ any env or network exists. :func:`parse_config` builds the config from the comma
 each field with the comment written after it in the dataclass, and ``--preset NAME`` starts from a
 named set of overrides.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,7 +18,8 @@ import dataclasses
 import math
 import types
 import typing
-from typing import Any, Mapping, Sequence, TypeVar, get_type_hints
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeVar, get_type_hints
 
 import tyro
 
@@ -81,7 +83,9 @@ class RecipeConfig:
             self.validate()
 
     def validate(self) -> None:
-        """Types and domains of every field, the shared names (suite, task, ...), then :meth:`check`."""
+        """Types and domains of every field, the shared names (suite, task, ...), then
+        :meth:`check`.
+        """
         check_config(self)
         if hasattr(self, "suite") and hasattr(self, "task"):
             check_common(self)
@@ -97,7 +101,11 @@ def _field_types(config_type: type) -> dict[str, tuple[type, ...]]:
     out = {}
     for field in dataclasses.fields(config_type):
         hint = hints[field.name]
-        args = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union else (hint,)
+        args = (
+            typing.get_args(hint)
+            if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union
+            else (hint,)
+        )
         out[field.name] = tuple(type(None) if a is type(None) else a for a in args)
     return out
 
@@ -138,12 +146,16 @@ def check_config(cfg: Any) -> None:
     types_ = _field_types(type(cfg))
     missing = [f for f in types_ if f not in domains]
     if missing:
-        raise ValueError(f"{name}.DOMAINS has no entry for {missing}: give every field its valid values")
+        raise ValueError(
+            f"{name}.DOMAINS has no entry for {missing}: give every field its valid values"
+        )
     for field, allowed in types_.items():
         value = getattr(cfg, field)
         if not _type_ok(value, allowed):
             expected = " | ".join("None" if t is type(None) else t.__name__ for t in allowed)
-            raise TypeError(f"{name}.{field} must be {expected}, got {value!r} ({type(value).__name__})")
+            raise TypeError(
+                f"{name}.{field} must be {expected}, got {value!r} ({type(value).__name__})"
+            )
         if value is None:
             continue
         domain = domains[field]
@@ -181,7 +193,9 @@ def check_collector(cfg: Any) -> None:
     if cfg.collector == "single" and cfg.workers != 1:
         raise ValueError(f"collector='single' has one env; got workers={cfg.workers}")
     if cfg.frames_per_batch % cfg.workers:
-        raise ValueError(f"frames_per_batch={cfg.frames_per_batch} must be a multiple of workers={cfg.workers}")
+        raise ValueError(
+            f"frames_per_batch={cfg.frames_per_batch} must be a multiple of workers={cfg.workers}"
+        )
 
 
 def _normalise_bools(config_type: type, argv: Sequence[str]) -> list[str]:
@@ -195,7 +209,9 @@ def _normalise_bools(config_type: type, argv: Sequence[str]) -> list[str]:
 
 
 def parse_config(
-    config_type: type[C], argv: Sequence[str] | None = None, presets: Mapping[str, Mapping[str, Any]] | None = None
+    config_type: type[C],
+    argv: Sequence[str] | None = None,
+    presets: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> C:
     """Build a recipe config from defaults, an optional ``--preset NAME``, then tyro flags.
 
@@ -225,7 +241,9 @@ def parse_config(
     known, rest = pre.parse_known_args(argv)
     description = (config_type.__doc__ or "").strip()
     if presets:
-        description += f"\n\n--preset NAME starts from a named set of overrides: {', '.join(sorted(presets))}."
+        description += (
+            f"\n\n--preset NAME starts from a named set of overrides: {', '.join(sorted(presets))}."
+        )
     token = _PARSING.set(True)
     try:
         default = config_type(**presets[known.preset]) if known.preset else config_type()

@@ -1,5 +1,6 @@
 """Evaluation shared by the recipes: success rate of the deterministic policy, primitive usage,
 and videos with the chosen primitive and its arguments drawn on every frame (the paper's Fig. 2)."""
+
 from __future__ import annotations
 
 from collections import Counter
@@ -12,7 +13,14 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-__all__ = ["EvalResult", "evaluate", "annotate_frame", "save_video", "describe_action", "primitive_usage"]
+__all__ = [
+    "EvalResult",
+    "evaluate",
+    "annotate_frame",
+    "save_video",
+    "describe_action",
+    "primitive_usage",
+]
 
 
 def primitive_usage(counts: Counter | dict[str, int], prefix: str) -> dict[str, float]:
@@ -64,12 +72,16 @@ def describe_action(library, action: torch.Tensor) -> str:
         decision = library.decode_composite(action["primitive"], action["args"])
     else:
         decision = library.decode(action)
-    args = ", ".join(f"{n}={v:+.3f}" for n, v in zip(decision.primitive.arg_names, decision.physical_args))
+    args = ", ".join(
+        f"{n}={v:+.3f}" for n, v in zip(decision.primitive.arg_names, decision.physical_args)
+    )
     return f"{decision.name}({args})"
 
 
 def annotate_frame(frame: np.ndarray, text: str, scale: int = 4) -> np.ndarray:
-    """Upscale an ``(H, W, 3)`` or ``(3, H, W)`` uint8 frame and write ``text`` in its bottom-left corner."""
+    """Upscale an ``(H, W, 3)`` or ``(3, H, W)`` uint8 frame and write ``text`` in its bottom-left
+    corner.
+    """
     from PIL import Image, ImageDraw
 
     if frame.shape[0] == 3 and frame.shape[-1] != 3:
@@ -113,8 +125,12 @@ def evaluate(
     successes, returns, counts, frames = [], [], Counter(), []
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         for episode in range(episodes):
-            rollout = env.rollout(max_steps, policy, break_when_any_done=True, auto_cast_to_device=True)
-            success = rollout["next", "success"] if ("next", "success") in rollout.keys(True) else None
+            rollout = env.rollout(
+                max_steps, policy, break_when_any_done=True, auto_cast_to_device=True
+            )
+            success = (
+                rollout["next", "success"] if ("next", "success") in rollout.keys(True) else None
+            )
             successes.append(bool(success.any()) if success is not None else False)
             returns.append(float(rollout["next", "reward"].sum()))
             if library is not None:

@@ -1,4 +1,5 @@
 """Hooks for TorchRL's stock trainers (``torchrl.trainers``)."""
+
 from __future__ import annotations
 
 from tensordict import TensorDictBase
@@ -24,5 +25,9 @@ class LossHistory:
     def __call__(self, optim_steps: int, average_losses: TensorDictBase | None) -> None:
         if average_losses is not None:
             self.losses.append(
-                {key: float(value) for key, value in average_losses.items() if key.startswith("loss_")}
+                {
+                    key: float(value)
+                    for key, value in average_losses.items()
+                    if key.startswith("loss_")
+                }
             )

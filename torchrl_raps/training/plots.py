@@ -1,7 +1,9 @@
-"""Success rate against wall-clock and against updates, mean and 95% CI over seeds (the paper's Fig. 3).
+"""Success rate against wall-clock and against updates, mean and 95% CI over seeds (the paper's Fig.
+3).
 
 Reads the ``evaluations.csv`` of each run directory (written by every recipe's :class:`RunLog`).
 """
+
 from __future__ import annotations
 
 import csv
@@ -31,7 +33,9 @@ def mean_ci(runs: list[dict[str, np.ndarray]], x_key: str, points: int = 50):
     grid = np.linspace(0.0, top, points)
     curves = np.stack([np.interp(grid, r[x_key], r["success_rate"]) for r in runs])
     mean = curves.mean(0)
-    half = 1.96 * curves.std(0, ddof=1) / np.sqrt(len(runs)) if len(runs) > 1 else np.zeros_like(mean)
+    half = (
+        1.96 * curves.std(0, ddof=1) / np.sqrt(len(runs)) if len(runs) > 1 else np.zeros_like(mean)
+    )
     return grid, mean, half
 
 
@@ -45,10 +49,15 @@ def plot_groups(groups: dict[str, list[str]], out: str | Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, dirs in groups.items():
         runs = [load_run(d) for d in dirs]
-        for ax, key, xlabel in ((axes[0], "wall_clock", "wall-clock (s)"), (axes[1], "updates", "updates")):
+        for ax, key, xlabel in (
+            (axes[0], "wall_clock", "wall-clock (s)"),
+            (axes[1], "updates", "updates"),
+        ):
             grid, mean, half = mean_ci(runs, key)
             ax.plot(grid, mean, label=f"{label} (n={len(runs)})")
-            ax.fill_between(grid, np.clip(mean - half, 0, 1), np.clip(mean + half, 0, 1), alpha=0.25)
+            ax.fill_between(
+                grid, np.clip(mean - half, 0, 1), np.clip(mean + half, 0, 1), alpha=0.25
+            )
             ax.set_xlabel(xlabel)
     for ax in axes:
         ax.set_ylabel("eval success rate")
