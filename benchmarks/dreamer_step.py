@@ -287,7 +287,7 @@ def run(args: dict) -> dict:
             raise RuntimeError(f"the {name} worker failed to build (exit code {proc.exitcode})")
     times = {name: [] for name in sides}
     for i in range(2 + args["updates"]):  # 2 warm-up rounds
-        for name, (proc, conn) in sides.items():
+        for name, (_proc, conn) in sides.items():
             conn.send("go")
             wall_cpu = conn.recv()
             if i >= 2:
@@ -340,13 +340,15 @@ def main(argv: list[str] | None = None) -> dict:
         "frames_per_cpu_s (ours / torchrl)": ours["frames_per_cpu_s"] / theirs["frames_per_cpu_s"],
     }
     print(
-        f"Dreamer update, batch {args['batch']} episodes x H={args['horizon']}, 64x64 pixels, action "
+        f"Dreamer update, batch {args['batch']} episodes x H={args['horizon']}, 64x64 pixels, "
+        "action "
         f"K+A={args['action_dim']}, {args['threads']} thread(s), {args['updates']} timed updates"
     )
     for name in ("ours", "torchrl"):
         r = results[name]
         print(
-            f"  {name:8s} {r['updates_per_cpu_s']:7.3f} updates/CPU-s  {r['updates_per_s']:7.3f} updates/s (wall)  "
+            f"  {name:8s} {r['updates_per_cpu_s']:7.3f} updates/CPU-s  {r['updates_per_s']:7.3f} "
+            "updates/s (wall)  "
             f"peak RSS {r['peak_rss_mb']:7.0f} MB "
             f"(+{r['update_mem_mb']:.0f} MB over the built model)"
         )

@@ -108,10 +108,12 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     for semantics, rows in results.items():
         firsts = [r["first_success_s"] for r in rows if r["first_success_s"] is not None]
         print(
-            f"{semantics:<10} mean last-3 success {statistics.fmean(r['last3'] for r in rows):.2f}, "
+            f"{semantics:<10} mean last-3 success "
+            f"{statistics.fmean(r['last3'] for r in rows):.2f}, "
             f"first success in {len(firsts)}/{len(rows)} seeds"
             + (f" (mean {statistics.fmean(firsts):.0f} s)" if firsts else "")
-            + f", {statistics.fmean(r['steps_per_episode'] for r in rows):.0f} low-level steps/episode"
+            + f", {statistics.fmean(r['steps_per_episode'] for r in rows):.0f} low-level "
+            "steps/episode"
         )
     return results
 

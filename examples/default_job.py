@@ -106,11 +106,13 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     summaries = launch(SAC_RECIPE, jobs, workers=args.workers)  # one process per run
 
     print(
-        f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run, one core each; "
+        f"\n{args.suite}/{args.task}, SAC from state, {args.budget_minutes:g} min per run, one "
+        "core each; "
         f"RAPS: --loss {args.loss}, --semantics {args.semantics} primitives"
     )
     print(
-        f"{'action space':<13}{'seed':>5}{'last-3 mean':>12}{'final eval':>11}{'best eval':>10}{'updates':>9}"
+        f"{'action space':<13}{'seed':>5}{'last-3 mean':>12}{'final eval':>11}{'best eval':>10}"
+        f"{'updates':>9}"
         f"{'frames':>9}{'low-level':>11}"
     )
     results: dict[str, list[dict]] = {"raps": [], "raw": []}
@@ -124,7 +126,8 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
             f"{summary['frames']:>9}{summary['low_level_steps']:>11}"
         )
         print(
-            f"{'':<18}checkpoints: last {run_dir / 'checkpoint.pt'}, best {run_dir / 'best_checkpoint.pt'}"
+            f"{'':<18}checkpoints: last {run_dir / 'checkpoint.pt'}, best "
+            f"{run_dir / 'best_checkpoint.pt'}"
         )
     print("plot:", plot_groups(groups, root / "success.png"))
     return results

@@ -51,12 +51,14 @@ def main() -> None:
         torchrl_logger.info(
             f"{name}({args_text}): {out['low_level_steps'].item():3d} low-level steps, "
             f"ee -> {np.round(out['robot', 'ee_pos'].numpy(), 3)}, "
-            f"gripper {out['robot', 'gripper'].item():.2f}, block -> {np.round(robot.block_pos, 3)}, "
+            f"gripper {out['robot', 'gripper'].item():.2f}, block -> "
+            f"{np.round(robot.block_pos, 3)}, "
             f"reward {out['reward'].item():.0f}, success {bool(out['success'].item())}"
         )
         td = step_mdp(stepped)
     torchrl_logger.info(
-        f"episode reward {total_reward:.0f}: each primitive during which the block was 5 cm up pays 1"
+        f"episode reward {total_reward:.0f}: each primitive during which the block was 5 cm up "
+        "pays 1"
     )
     env.close()
 

@@ -111,7 +111,7 @@ def test_batched_env_without_robot_keys_fails_when_its_specs_are_built():
         SerialEnv(2, lambda: PointRobot("no_gripper_key")), PrimitiveTransform(metaworld_library())
     )
     with pytest.raises(ValueError, match=r"\('robot', 'gripper'\) \(1,\) is missing"):
-        env.observation_spec
+        _ = env.observation_spec
     env.close(raise_if_closed=False)
 
 

@@ -1,4 +1,5 @@
-"""The default job (examples/default_job.py): both runs, the printout names the recipe, checkpoints."""
+"""The default job (examples/default_job.py): both runs, the printout names the recipe,
+checkpoints."""
 
 from __future__ import annotations
 

@@ -65,7 +65,7 @@ def _loss(library: PrimitiveLibrary = BANDIT, *, gamma: float = 0.9, **kwargs):
 
 
 def _bandit_reward(td: TensorDict) -> torch.Tensor:
-    """lift pays 1 only with its arg in (0.45, 0.75); push always pays 0.1 (a trap); go_to_pose 0."""
+    """lift pays 1 only with its arg in (0.45, 0.75); push always 0.1 (a trap); go_to_pose 0."""
     k = td["action", "primitive"].argmax(-1)
     in_band = ((td["action", "args"][..., 0] - 0.6).abs() < 0.15).float()
     return torch.where(k == 0, in_band, torch.where(k == 1, 0.1, 0.0)).unsqueeze(-1)

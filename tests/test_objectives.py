@@ -133,7 +133,7 @@ def test_explore_hybrid_random_primitive_rate_and_arg_noise():
 
 
 def test_reinforce_moves_a_bandit_policy_to_its_optimum():
-    """Reward 1 for primitive 1 and -(args - 0.5)^2: the policy converges to primitive 1, args 0.5."""
+    """Reward 1 for primitive 1 and -(args - 0.5)^2: the policy goes to primitive 1, args 0.5."""
     torch.manual_seed(0)
     logits = torch.zeros(K, requires_grad=True)
     loc = torch.zeros(2, requires_grad=True)

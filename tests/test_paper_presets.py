@@ -1,4 +1,5 @@
-"""``--preset paper`` of each recipe gives the paper's hyperparameters, and runs (frame stacking)."""
+"""``--preset paper`` of each recipe gives the paper's hyperparameters, and runs (frame
+stacking)."""
 
 from __future__ import annotations
 

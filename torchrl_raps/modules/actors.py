@@ -158,7 +158,8 @@ def make_tanh_normal_actor(
         return_log_prob: also write ``"action_log_prob"``.
 
     Examples:
-        >>> actor = make_tanh_normal_actor(nn.Sequential(nn.Linear(5, 8), TanhNormalHead(8, 2)), ["observation"])
+        >>> net = nn.Sequential(nn.Linear(5, 8), TanhNormalHead(8, 2))
+        >>> actor = make_tanh_normal_actor(net, ["observation"])
         >>> from tensordict import TensorDict
         >>> actor(TensorDict(observation=torch.zeros(5))).get("action").shape
         torch.Size([2])

@@ -205,7 +205,8 @@ class HybridActionDistribution(D.Distribution):
             )
         if loc.shape != scale.shape:
             raise ValueError(
-                f"loc and scale must have the same shape, got {tuple(loc.shape)} and {tuple(scale.shape)}"
+                f"loc and scale must have the same shape, got {tuple(loc.shape)} and "
+                f"{tuple(scale.shape)}"
             )
         if logits.shape[:-1] != loc.shape[:-1]:
             raise ValueError(
@@ -320,7 +321,8 @@ class HybridActionDistribution(D.Distribution):
             )
         if value.shape[-1 - len(self.batch_shape) : -1] != self.batch_shape:
             raise ValueError(
-                f"flat actions must end with the batch shape {tuple(self.batch_shape)} + ({expected},), "
+                f"flat actions must end with the batch shape {tuple(self.batch_shape)} + "
+                f"({expected},), "
                 f"got shape {tuple(value.shape)}"
             )
         index = value[..., : self.num_primitives].argmax(-1)
@@ -333,7 +335,7 @@ class HybridActionDistribution(D.Distribution):
         return self._categorical_log_prob(value[..., : self.num_primitives].argmax(-1))
 
     def entropy(self) -> torch.Tensor:
-        """Exact categorical entropy + tanh-normal entropy of the args (Gauss-Hermite quadrature)."""
+        """Exact categorical entropy + tanh-normal entropy of the args (Gauss-Hermite)."""
         return self.primitive_entropy() + self.args_dist.entropy()
 
     def primitive_entropy(self) -> torch.Tensor:
@@ -343,7 +345,8 @@ class HybridActionDistribution(D.Distribution):
 
     def __repr__(self) -> str:
         return (
-            f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, K={self.num_primitives}, "
+            f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, "
+            f"K={self.num_primitives}, "
             f"A={self.num_args}, low={self.low}, high={self.high})"
         )
 

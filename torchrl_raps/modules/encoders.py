@@ -72,7 +72,8 @@ class ConvEncoder(nn.Module):
         ):
             got = tuple(pixels.shape) if isinstance(pixels, torch.Tensor) else type(pixels).__name__
             raise ValueError(
-                f"ConvEncoder expects pixels of shape (*batch, {', '.join(map(str, self.in_shape))}), got {got}"
+                "ConvEncoder expects pixels of shape (*batch, "
+                f"{', '.join(map(str, self.in_shape))}), got {got}"
             )
         batch = pixels.shape[:-3]
         if pixels.dtype == torch.uint8:
@@ -142,6 +143,7 @@ class StateEncoder(nn.Module):
                 else type(observation).__name__
             )
             raise ValueError(
-                f"StateEncoder expects observations of shape (*batch, {self.in_features}), got {got}"
+                f"StateEncoder expects observations of shape (*batch, {self.in_features}), got "
+                f"{got}"
             )
         return self.net(observation)

@@ -85,7 +85,8 @@ def _action_layout(
         return "composite", library
     if spec.shape[-1] != library.flat_dim:
         raise ValueError(
-            f"flat action spec of shape {tuple(spec.shape)} does not match {library} (K + A = {library.flat_dim})"
+            f"flat action spec of shape {tuple(spec.shape)} does not match {library} (K + A = "
+            f"{library.flat_dim})"
         )
     return "flat", library
 
@@ -218,8 +219,10 @@ def make_actor(
     if relaxed:
         if isinstance(spec, Composite):
             raise ValueError(
-                "make_actor(relaxed=True) needs a flat action vector (make_env(..., layout='flat') or a "
-                f"raw env), got a composite action spec with keys {sorted(map(str, spec.keys(True, True)))}"
+                "make_actor(relaxed=True) needs a flat action vector (make_env(..., layout='flat') "
+                "or a "
+                "raw env), got a composite action spec with keys "
+                f"{sorted(map(str, spec.keys(True, True)))}"
             )
         layout = "raw"
     else:
@@ -300,7 +303,8 @@ class _QValueNetwork(nn.Module):
         action = torch.cat([a.to(torch.get_default_dtype()) for a in actions], -1)
         if action.shape[-1] != self.action_dim:
             raise ValueError(
-                f"Q-value network expects actions of size {self.action_dim}, got shape {tuple(action.shape)}"
+                f"Q-value network expects actions of size {self.action_dim}, got shape "
+                f"{tuple(action.shape)}"
             )
         return self.mlp(torch.cat([self.encoder(observation), action], -1))
 

@@ -86,7 +86,8 @@ class HybridQValueNetwork(nn.Module):
     ) -> torch.Tensor:
         if primitive.shape[-1] != self.mask.shape[0] or args.shape[-1] != self.mask.shape[1]:
             raise ValueError(
-                f"expected primitive (..., {self.mask.shape[0]}) and args (..., {self.mask.shape[1]}), "
+                f"expected primitive (..., {self.mask.shape[0]}) and args (..., "
+                f"{self.mask.shape[1]}), "
                 f"got shapes {tuple(primitive.shape)} and {tuple(args.shape)}"
             )
         onehot = primitive.to(args.dtype)
@@ -100,7 +101,8 @@ def _composite_library(
     layout, library = _action_layout(env, library)
     if layout != "composite" or library is None:
         raise ValueError(
-            f"{what} needs a RAPS env with the composite layout (make_env(..., layout='composite')), "
+            f"{what} needs a RAPS env with the composite layout (make_env(..., "
+            "layout='composite')), "
             f"got the {layout!r} layout"
         )
     return library
@@ -186,7 +188,8 @@ def make_hybrid_qvalue(
     Examples:
         >>> from torchrl_raps.envs import make_env
         >>> env = make_env("toy", "reach", layout="composite")
-        >>> make_hybrid_qvalue(env, hidden=32)(env.rand_action(env.reset()))["state_action_value"].shape
+        >>> qvalue = make_hybrid_qvalue(env, hidden=32)
+        >>> qvalue(env.rand_action(env.reset()))["state_action_value"].shape
         torch.Size([1])
     """
     library = _composite_library(env, library, "make_hybrid_qvalue")

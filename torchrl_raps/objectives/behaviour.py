@@ -92,9 +92,12 @@ def make_latent_actor(
     the raw action (:func:`torchrl_raps.modules.make_tanh_normal_actor`).
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=7, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
+        >>> wm = DreamerRAPSWorldModel(
+        ...     action_dim=7, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2
+        ... )
         >>> actor = make_latent_actor(wm, num_primitives=3, hidden=16, num_layers=2)
-        >>> td = actor(TensorDict(state=torch.zeros(2, 4), belief=torch.zeros(2, 8), batch_size=[2]))
+        >>> latent = TensorDict(state=torch.zeros(2, 4), belief=torch.zeros(2, 8), batch_size=[2])
+        >>> td = actor(latent)
         >>> td["action"].shape
         torch.Size([2, 7])
     """
@@ -204,11 +207,16 @@ class DreamerRAPSActorLoss(LossModule):
             ``gamma``).
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
+        >>> wm = DreamerRAPSWorldModel(
+        ...     action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2
+        ... )
         >>> actor = make_latent_actor(wm, num_primitives=2, hidden=8, num_layers=1)
         >>> value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, num_layers=1))
-        >>> loss = DreamerRAPSActorLoss(actor, wm, value_loss.target_value_network, horizon=5, gamma=0.8)
-        >>> start = TensorDict(state=torch.zeros(3, 2, 4), belief=torch.zeros(3, 2, 8), batch_size=[3, 2])
+        >>> target = value_loss.target_value_network
+        >>> loss = DreamerRAPSActorLoss(actor, wm, target, horizon=5, gamma=0.8)
+        >>> start = TensorDict(
+        ...     state=torch.zeros(3, 2, 4), belief=torch.zeros(3, 2, 8), batch_size=[3, 2]
+        ... )
         >>> losses, imagined = loss(start)
         >>> imagined.batch_size, losses["loss_actor"].requires_grad
         (torch.Size([6, 5]), True)
@@ -346,10 +354,14 @@ class DreamerRAPSValueLoss(LossModule):
         target_update_period: updates between two copies.
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
-        >>> value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, num_layers=1), target_update_period=2)
+        >>> wm = DreamerRAPSWorldModel(
+        ...     action_dim=5, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2
+        ... )
+        >>> value = make_latent_value(wm, hidden=8, num_layers=1)
+        >>> value_loss = DreamerRAPSValueLoss(value, target_update_period=2)
         >>> imagined = TensorDict(state=torch.zeros(3, 5, 4), belief=torch.zeros(3, 5, 8),
-        ...     lambda_target=torch.ones(3, 5, 1), continuation_weight=torch.ones(3, 5, 1), batch_size=[3, 5])
+        ...     lambda_target=torch.ones(3, 5, 1), continuation_weight=torch.ones(3, 5, 1),
+        ...     batch_size=[3, 5])
         >>> value_loss(imagined)["loss_value"].requires_grad
         True
     """

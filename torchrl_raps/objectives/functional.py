@@ -65,7 +65,8 @@ def lambda_return(reward: Tensor, next_value: Tensor, discount: Tensor, lmbda: f
 
     Examples:
         >>> r = torch.tensor([[1.0], [0.0]]); v = torch.tensor([[2.0], [4.0]])
-        >>> lambda_return(r, v, torch.full_like(r, 0.5), lmbda=0.5)  # G1 = 0 + .5*4; G0 = 1 + .5*(.5*2 + .5*2)
+        >>> # G1 = 0 + .5*4; G0 = 1 + .5*(.5*2 + .5*2)
+        >>> lambda_return(r, v, torch.full_like(r, 0.5), lmbda=0.5)
         tensor([[2.],
                 [2.]])
     """

@@ -148,7 +148,8 @@ class HybridSACLoss(LossModule):
         >>> from torchrl_raps.envs import make_env, primitive_transform_of
         >>> from torchrl_raps.modules import make_hybrid_qvalue, make_hybrid_sac_actor
         >>> env = make_env("toy", "reach", layout="composite")
-        >>> actor, qvalue = make_hybrid_sac_actor(env, hidden=32), make_hybrid_qvalue(env, hidden=32)
+        >>> actor = make_hybrid_sac_actor(env, hidden=32)
+        >>> qvalue = make_hybrid_qvalue(env, hidden=32)
         >>> loss = HybridSACLoss(actor, qvalue, library=primitive_transform_of(env).library)
         >>> loss.make_value_estimator(gamma=0.8)
         >>> batch = env.rollout(4, actor).reshape(-1)
@@ -270,7 +271,8 @@ class HybridSACLoss(LossModule):
             )
         else:
             raise ValueError(
-                f"target_entropy_continuous must be 'auto' or a float, got {target_entropy_continuous!r}"
+                "target_entropy_continuous must be 'auto' or a float, got "
+                f"{target_entropy_continuous!r}"
             )
         self.register_buffer(
             "target_entropy_discrete", torch.tensor(float(target_entropy_discrete), device=device)
@@ -301,7 +303,7 @@ class HybridSACLoss(LossModule):
     def make_value_estimator(
         self, value_type: ValueEstimators | None = None, **hyperparams
     ) -> None:
-        """Build the value target's estimator (TD(0) by default); ``gamma=...`` sets the discount."""
+        """Build the value target's estimator (TD(0) by default); ``gamma=`` sets the discount."""
         value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
         if value_type is None:
             return
@@ -393,8 +395,10 @@ class HybridSACLoss(LossModule):
         value = self._vmap_qvalue(td, params).get(self.tensor_keys.state_action_value, None)
         if value is None:
             raise ValueError(
-                f"the qvalue network must write {self.tensor_keys.state_action_value!r} (its out_keys are "
-                f"{self.qvalue_network.out_keys}): build it with out_keys=['state_action_value'] or "
+                f"the qvalue network must write {self.tensor_keys.state_action_value!r} (its "
+                "out_keys are "
+                f"{self.qvalue_network.out_keys}): build it with out_keys=['state_action_value'] "
+                "or "
                 "set_keys(state_action_value=...)"
             )
         return value
@@ -438,7 +442,7 @@ class HybridSACLoss(LossModule):
         return loss.mean(), (pred - target).abs().max(0).values.detach()
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict[str, Tensor]]:
-        """``-mean V(s)`` with the critics held fixed, and the policy's terms for the temperatures."""
+        """``-mean V(s)`` with the critics held fixed, and the policy's temperature terms."""
         log_probs, args, args_log_prob = self._policy(tensordict)
         q = (
             self._q_every_primitive(tensordict, args, self.qvalue_network_params.detach())

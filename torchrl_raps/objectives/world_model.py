@@ -313,13 +313,17 @@ class DreamerRAPSModelLoss(LossModule):
         image_scale: weight of the reconstruction loss.
 
     Examples:
-        >>> wm = DreamerRAPSWorldModel(action_dim=3, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2)
+        >>> wm = DreamerRAPSWorldModel(
+        ...     action_dim=3, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2
+        ... )
         >>> loss = DreamerRAPSModelLoss(wm, gamma=0.8)
         >>> B, T = 2, 5
         >>> td = TensorDict({
-        ...     "pixels": torch.zeros(B, T, 3, 64, 64, dtype=torch.uint8), "action": torch.zeros(B, T, 3),
+        ...     "pixels": torch.zeros(B, T, 3, 64, 64, dtype=torch.uint8),
+        ...     "action": torch.zeros(B, T, 3),
         ...     ("next", "pixels"): torch.zeros(B, T, 3, 64, 64, dtype=torch.uint8),
-        ...     ("next", "reward"): torch.zeros(B, T, 1), ("next", "terminated"): torch.zeros(B, T, 1, dtype=torch.bool),
+        ...     ("next", "reward"): torch.zeros(B, T, 1),
+        ...     ("next", "terminated"): torch.zeros(B, T, 1, dtype=torch.bool),
         ... }, [B, T])
         >>> out = loss(td)
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
@@ -380,7 +384,8 @@ class DreamerRAPSModelLoss(LossModule):
         keys = self.tensor_keys
         if tensordict.batch_dims != 2:
             raise ValueError(
-                f"expected a [batch, time] tensordict of episodes, got batch_size {tuple(tensordict.batch_size)}"
+                "expected a [batch, time] tensordict of episodes, got batch_size "
+                f"{tuple(tensordict.batch_size)}"
             )
         wm = self.world_model
         pixels = tensordict.get(keys.pixels)

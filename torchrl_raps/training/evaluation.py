@@ -24,7 +24,7 @@ __all__ = [
 
 
 def primitive_usage(counts: Counter | dict[str, int], prefix: str) -> dict[str, float]:
-    """``{prefix + "primitive_usage/" + name: share of the calls}`` from counts by primitive name."""
+    """``{prefix + "primitive_usage/" + name: share of the calls}`` from counts by name."""
     total = max(1, sum(counts.values()))
     return {f"{prefix}primitive_usage/{name}": count / total for name, count in counts.items()}
 

@@ -1,4 +1,4 @@
-"""Run a recipe script several times in parallel, one process per run, and collect their summaries."""
+"""Run a recipe script several times in parallel, one process per run; collect the summaries."""
 
 from __future__ import annotations
 
@@ -47,7 +47,8 @@ def launch(
                 running.remove(entry)
                 if process.returncode != 0:
                     raise RuntimeError(
-                        f"{Path(script).name} {' '.join(argv)} exited with status {process.returncode}"
+                        f"{Path(script).name} {' '.join(argv)} exited with status "
+                        f"{process.returncode}"
                     )
                 run_dir = Path(argv[argv.index("--run_dir") + 1])
                 done[index] = json.loads((run_dir / "summary.json").read_text())

@@ -40,7 +40,7 @@ def mean_ci(runs: list[dict[str, np.ndarray]], x_key: str, points: int = 50):
 
 
 def plot_groups(groups: dict[str, list[str]], out: str | Path) -> Path:
-    """One panel per x-axis (wall-clock, updates), one curve per group (e.g. ``raps`` and ``raw``)."""
+    """One panel per x-axis (wall-clock, updates), one curve per group (``raps``, ``raw``)."""
     import matplotlib
 
     matplotlib.use("Agg")
