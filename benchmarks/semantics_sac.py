@@ -22,7 +22,7 @@ import csv
 import statistics
 from pathlib import Path
 
-from torchrl_raps.training import launch
+from torchrl_raps.training import as_flags, launch
 
 SAC_RECIPE = Path(__file__).resolve().parents[1] / "examples" / "sac" / "sac.py"
 
@@ -60,29 +60,12 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     jobs = []
     for seed in args.seeds:
         for position, semantics in enumerate(SEMANTICS):
-            jobs.append(
-                [
-                    "--preset",
-                    "raps",
-                    "--suite",
-                    args.suite,
-                    "--task",
-                    args.task,
-                    "--semantics",
-                    semantics,
-                    "--seed",
-                    str(seed),
-                    "--budget_minutes",
-                    str(args.budget_minutes),
-                    "--total_frames",
-                    "100000000",
-                    "--run_dir",
-                    str(root / f"{semantics}-s{seed}"),
-                    "--progress_position",
-                    str(position),
-                    *recipe_flags,
-                ]
-            )
+            run_flags = as_flags(
+                preset="raps", suite=args.suite, task=args.task, semantics=semantics, seed=seed,
+                budget_minutes=args.budget_minutes, total_frames=100_000_000,
+                run_dir=root / f"{semantics}-s{seed}", progress_position=position,
+            )  # fmt: skip
+            jobs.append([*run_flags, *recipe_flags])
     summaries = launch(SAC_RECIPE, jobs, workers=len(SEMANTICS))  # one process per run
 
     results: dict[str, list[dict]] = {s: [] for s in SEMANTICS}

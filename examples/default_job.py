@@ -22,7 +22,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from torchrl_raps.training import launch, plot_groups
+from torchrl_raps.training import as_flags, launch, plot_groups
 
 SAC_RECIPE = Path(__file__).resolve().parent / "sac" / "sac.py"
 
@@ -79,30 +79,12 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
                 if action_space == "raps"
                 else []
             )
-            jobs.append(
-                [
-                    "--preset",
-                    f"{action_space}",
-                    "--suite",
-                    args.suite,
-                    "--task",
-                    args.task,
-                    "--action_space",
-                    action_space,
-                    "--seed",
-                    str(seed),
-                    "--budget_minutes",
-                    str(args.budget_minutes),
-                    "--total_frames",
-                    "100000000",
-                    "--run_dir",
-                    str(run_dir),
-                    "--progress_position",
-                    str(position),
-                    *raps_only,
-                    *recipe_flags,
-                ]
-            )
+            run_flags = as_flags(
+                preset=action_space, suite=args.suite, task=args.task, action_space=action_space,
+                seed=seed, budget_minutes=args.budget_minutes, total_frames=100_000_000,
+                run_dir=run_dir, progress_position=position,
+            )  # fmt: skip
+            jobs.append([*run_flags, *raps_only, *recipe_flags])
     summaries = launch(SAC_RECIPE, jobs, workers=args.workers)  # one process per run
 
     print(

@@ -1,4 +1,5 @@
 """What the recipes share: evaluation, annotated videos, logging, counters and checkpoints."""
+
 from __future__ import annotations
 
 from torchrl_raps.training.evaluation import (
@@ -11,7 +12,7 @@ from torchrl_raps.training.evaluation import (
     save_video,
 )
 from torchrl_raps.training.hooks import LossHistory
-from torchrl_raps.training.launch import launch
+from torchrl_raps.training.launch import as_flags, launch
 from torchrl_raps.training.plots import load_run, mean_ci, plot_groups
 from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
 
@@ -24,6 +25,7 @@ __all__ = [
     "RunLog",
     "Schedule",
     "annotate_frame",
+    "as_flags",
     "count_primitives",
     "describe_action",
     "evaluate",

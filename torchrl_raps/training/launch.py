@@ -9,7 +9,12 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["launch"]
+__all__ = ["as_flags", "launch"]
+
+
+def as_flags(**values: object) -> list[str]:
+    """``as_flags(seed=0, run_dir="runs/a")`` -> ``["--seed", "0", "--run_dir", "runs/a"]``."""
+    return [token for name, value in values.items() for token in (f"--{name}", str(value))]
 
 
 def launch(
