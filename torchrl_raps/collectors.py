@@ -31,7 +31,7 @@ from typing import Any, Callable, Literal, Mapping
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.collectors import BaseCollector, Collector
 from torchrl.envs import EnvBase, RewardSum
 
 __all__ = ["EnvSpec", "make_collector", "local_ray_init_config", "COLLECTOR_KINDS"]
@@ -127,8 +127,9 @@ def make_collector(
     All kinds yield TensorDicts with the same keys and specs; batches of ``frames_per_batch``
     outer steps (primitive calls for RAPS) in total over all workers (``"single"``:
     ``[frames_per_batch]``; ``"sync"`` and ``"ray"``: ``[num_workers, frames_per_batch //
-    num_workers]``; ``"async"``: one worker's ``[frames_per_batch]`` at a time). An exception in
-    a worker is raised again in this process by the collector.
+    num_workers]``; ``"async"``: one worker's ``[frames_per_batch]`` at a time). For ``"sync"`` and
+    ``"async"``, a worker whose env raises (or whose process dies) ends iteration with
+    :class:`~torchrl_raps.envs.batched.WorkerFailedError` carrying the worker's traceback.
 
     Args:
         env: an :class:`EnvSpec` or any picklable callable returning an env (each worker calls it).
@@ -181,7 +182,11 @@ def make_collector(
     if kind == "single":
         return Collector(env(), policy, **common)
     if kind in ("sync", "async"):
-        cls = MultiSyncCollector if kind == "sync" else MultiAsyncCollector
+        # stock MultiSync/MultiAsyncCollector subclasses: a failed worker raises WorkerFailedError
+        # with its traceback in this process (torchrl_raps.envs.batched)
+        from torchrl_raps.envs.batched import ReportingMultiAsyncCollector, ReportingMultiSyncCollector
+
+        cls = ReportingMultiSyncCollector if kind == "sync" else ReportingMultiAsyncCollector
         # one env per worker; worker processes run torch with one thread (num_sub_threads)
         return cls([env] * num_workers, policy, num_sub_threads=1, **common)
     try:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from torchrl_raps.contract import FastRobot, LowLevelResult, RobotSpec, RobotState
+from torchrl_raps.transforms.action_check import HybridActionCheck, decode_hybrid_action
 from torchrl_raps.transforms.primitive_transform import GRIP_COMMAND_KEY, PrimitiveTransform
 from torchrl_raps.transforms.robot_state_transform import RobotStateTransform
 from torchrl_raps.transforms.rollout import PrimitiveRollout, Stall
@@ -10,6 +11,7 @@ from torchrl_raps.transforms.subtask_reward import SubtaskReward
 __all__ = [
     "FastRobot",
     "GRIP_COMMAND_KEY",
+    "HybridActionCheck",
     "LowLevelResult",
     "PrimitiveRollout",
     "PrimitiveTransform",
@@ -18,4 +20,5 @@ __all__ = [
     "RobotStateTransform",
     "Stall",
     "SubtaskReward",
+    "decode_hybrid_action",
 ]

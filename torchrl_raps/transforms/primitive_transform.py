@@ -1,10 +1,13 @@
 """``PrimitiveTransform``: a hybrid (primitive, args) action becomes a closed-loop controller rollout."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl._utils import logger as torchrl_logger
 from torchrl.data import Bounded, Composite, OneHot, TensorSpec
 from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.transforms import Compose, Transform
@@ -19,6 +22,7 @@ from torchrl_raps.contract import (
     robot_key_problems,
 )
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
+from torchrl_raps.transforms.action_check import LAYOUTS, decode_hybrid_action
 from torchrl_raps.transforms.rollout import REWARD_MODES, PrimitiveRollout, Stall
 
 __all__ = ["PrimitiveTransform", "GRIP_COMMAND_KEY"]
@@ -72,8 +76,16 @@ class PrimitiveTransform(Transform):
         - ``"composite"``: ``Composite(primitive=OneHot(K), args=Bounded(-1, 1, (A,)))``.
 
     Args are normalised to [-1, 1] and clipped there (values beyond are accepted and clipped); a
-    wrong shape or dtype, or a NaN/inf anywhere in the action, raises ``ValueError`` before the
-    simulator is touched.
+    wrong shape, dtype or device, or a NaN/inf anywhere in the action, raises ``ValueError``
+    before the simulator is touched (:func:`~torchrl_raps.transforms.decode_hybrid_action`).
+
+    Faults. A robot state that is not finite (NaN/inf ``("robot", "ee_pos")``, ``ee_quat`` or
+    ``gripper``, written by the env or produced by the simulator) is never fed to the controller:
+    the call ends there, as ``truncated`` (and ``done``), with the warning ``"<Env>: simulator
+    unstable (robot state not finite: ...); truncating the episode."``, the same signal as a
+    :class:`~torchrl_raps.envs.RobotEnv`'s own instability check. A state already non-finite at
+    the start of a call gets one low-level step that holds the grip and does not move, then ends.
+    The next ``reset`` starts a clean episode.
 
     Args:
         library: the primitives.
@@ -111,11 +123,15 @@ class PrimitiveTransform(Transform):
         action_key: NestedKey = "action",
         robot_spec: RobotSpec | None = None,
     ) -> None:
-        if layout not in ("flat", "composite"):
+        if not isinstance(library, PrimitiveLibrary):
+            raise TypeError(f"library must be a PrimitiveLibrary, got {type(library).__name__}")
+        if layout not in LAYOUTS:
             raise ValueError(f"layout must be 'flat' or 'composite', got {layout!r}")
         if reward not in REWARD_MODES:
             raise ValueError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
-        if tolerance is not None and not (isinstance(tolerance, (int, float)) and 0 < tolerance < float("inf")):
+        if tolerance is not None and not (
+            isinstance(tolerance, (int, float)) and not isinstance(tolerance, bool) and 0 < tolerance < float("inf")
+        ):
             raise ValueError(f"tolerance must be finite and > 0 (metres / radians) or None, got {tolerance!r}")
         if stall is not None and not isinstance(stall, Stall):
             stall = Stall(*stall)
@@ -129,6 +145,7 @@ class PrimitiveTransform(Transform):
         self._robot_spec = robot_spec
         self.grip_key = GRIP_COMMAND_KEY
         self._rollouts: list[PrimitiveRollout] = []
+        self._unstable: dict[int, str] = {}  # env index -> why its robot state is not finite
         self._fast: bool | None = None
         self._robot_checked = False
 
@@ -267,29 +284,8 @@ class PrimitiveTransform(Transform):
     # ------------------------------------------------------------------ decode
     def _decode(self, tensordict: TensorDictBase) -> list[Decision]:
         """Validate and decode the hybrid action of every env in the batch (raises, no side effect)."""
-        batch = tensordict.batch_size
-        lib = self.library
-        if self.layout == "flat":
-            action = tensordict.get(self.action_key, None)
-            expected = f"flat action Bounded(-1, 1, {tuple(batch) + (lib.flat_dim,)}) float"
-            if not isinstance(action, torch.Tensor) or action.shape != batch + (lib.flat_dim,):
-                raise ValueError(f"expected {expected}, got {_describe(action)}")
-            flat = action.reshape(-1, lib.flat_dim)
-            return [lib.decode(a) for a in flat]
-        primitive = tensordict.get((*_as_tuple(self.action_key), "primitive"), None)
-        args = tensordict.get((*_as_tuple(self.action_key), "args"), None)
-        k, a = lib.num_primitives, lib.num_args
-        expected = (
-            f"composite action {{primitive: OneHot {tuple(batch) + (k,)} int64, "
-            f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
-        )
-        if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
-            raise ValueError(f"expected {expected}; 'primitive' is {_describe(primitive)}")
-        if not isinstance(args, torch.Tensor) or args.shape != batch + (a,):
-            raise ValueError(f"expected {expected}; 'args' is {_describe(args)}")
-        if primitive.is_floating_point() and not torch.isfinite(primitive).all():
-            raise ValueError(f"expected {expected}; 'primitive' has NaN/inf: {primitive}")
-        return [lib.decode_composite(p, q) for p, q in zip(primitive.reshape(-1, k), args.reshape(-1, a))]
+        device = None if self.parent is None else self.parent.device
+        return decode_hybrid_action(self.library, self.layout, tensordict, self.action_key, device)
 
     # ------------------------------------------------------------------ inverse: first action
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -302,18 +298,56 @@ class PrimitiveTransform(Transform):
         grip = tensordict.get(self.grip_key, None)
         grips = [_GRIP_AT_RESET] * len(decisions) if grip is None else grip.reshape(-1).tolist()
         spec = self.robot_spec
-        lib = self.library
+        self._unstable = {}
         self._rollouts = [
-            PrimitiveRollout(
-                d, s, spec, float(g), self.tolerance, self.stall, lib.position_gain, lib.rotation_gain
-            )
-            for d, s, g in zip(decisions, states, grips)
+            self._start_rollout(i, d, s, float(g))
+            for i, (d, s, g) in enumerate(zip(decisions, states, grips))
         ]
         first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
         raw = torch.as_tensor(first, dtype=torch.float32, device=tensordict.device)
         tensordict = tensordict.exclude(self.action_key)
         tensordict.set(self.action_key, raw.reshape(batch + (spec.action_dim,)))
         return tensordict
+
+    def _start_rollout(self, i: int, decision: Decision, state: RobotState, grip: float):
+        """The rollout of env ``i``; a held one (one still step) when its state is not finite."""
+        if not _finite(state):
+            self._halt(i, state)
+            return _HeldRollout(decision, grip, self.robot_spec.action_dim)
+        lib = self.library
+        return PrimitiveRollout(
+            decision, state, self.robot_spec, grip, self.tolerance, self.stall,
+            lib.position_gain, lib.rotation_gain,
+        )
+
+    def _halt(self, i: int, state: RobotState) -> bool:
+        """Whether env ``i``'s robot state is not finite; the first time, warn and mark it truncated."""
+        if i in self._unstable:
+            return True
+        if _finite(state):
+            return False
+        problem = (
+            f"robot state not finite: ee_pos={state.ee_pos}, ee_quat={state.ee_quat}, "
+            f"gripper={state.gripper}"
+        )
+        self._unstable[i] = problem
+        base = self.parent.base_env
+        where = f" env {i}" if base.batch_size.numel() > 1 else ""
+        torchrl_logger.warning(
+            f"{type(base).__name__}{where}: simulator unstable ({problem}); truncating the episode."
+        )
+        return True
+
+    def _truncate_unstable(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """Mark the envs whose robot state went non-finite as truncated and done."""
+        batch = next_tensordict.batch_size
+        mask = torch.zeros(batch.numel(), dtype=torch.bool)
+        mask[list(self._unstable)] = True
+        mask = mask.reshape(batch + (1,)).to(next_tensordict.device)
+        for key in ("truncated", "done"):
+            value = next_tensordict.get(key, None)
+            next_tensordict.set(key, mask if value is None else value | mask.reshape(value.shape))
+        return next_tensordict
 
     # ------------------------------------------------------------------ forward: the rest of the loop
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -324,6 +358,8 @@ class PrimitiveTransform(Transform):
             next_tensordict = self._run_fast(robot, next_tensordict)
         else:
             next_tensordict = self._run_generic(tensordict, next_tensordict)
+        if self._unstable:
+            next_tensordict = self._truncate_unstable(next_tensordict)
         rollouts = self._rollouts
         batch = next_tensordict.batch_size
         shape = batch + (1,)
@@ -341,6 +377,7 @@ class PrimitiveTransform(Transform):
         grip = torch.tensor([r.grip_command for r in rollouts], dtype=torch.float32).reshape(shape)
         next_tensordict.set(self.grip_key, grip.to(device))
         self._rollouts = []
+        self._unstable = {}
         return next_tensordict
 
     def _run_fast(self, robot: FastRobot, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -350,14 +387,14 @@ class PrimitiveTransform(Transform):
             state,
             float(next_tensordict.get(self.parent.reward_key)),
             bool(next_tensordict.get("success", torch.zeros(1, dtype=torch.bool))),
-            bool(next_tensordict.get("done")),
+            bool(next_tensordict.get("done")) or self._halt(0, state),
         )
         if rollout.finished:
             return next_tensordict
         while not rollout.finished:
             result = robot.step_low_level(rollout.next_action(state))
             state = robot.robot_state()
-            rollout.record(state, result.reward, result.success, result.done)
+            rollout.record(state, result.reward, result.success, result.done or self._halt(0, state))
         next_tensordict.update(robot.robot_output())
         next_tensordict.set("terminated", torch.tensor([result.terminated], device=next_tensordict.device))
         next_tensordict.set("truncated", torch.tensor([result.truncated], device=next_tensordict.device))
@@ -378,7 +415,7 @@ class PrimitiveTransform(Transform):
             done = out.get("done").reshape(-1).tolist()
             success = out.get("success", torch.zeros(len(rollouts), dtype=torch.bool)).reshape(-1).tolist()
             for i in np.flatnonzero(mask):
-                rollouts[i].record(states[i], rewards[i], bool(success[i]), bool(done[i]))
+                rollouts[i].record(states[i], rewards[i], bool(success[i]), bool(done[i]) or self._halt(i, states[i]))
             return states
 
         states = record(next_tensordict, np.ones(len(rollouts), dtype=bool))
@@ -421,19 +458,41 @@ class PrimitiveTransform(Transform):
         tensordict_reset.set("low_level_steps", torch.zeros(batch + (1,), dtype=torch.int64, device=device))
         tensordict_reset.set("primitive", torch.full(batch + (1,), -1, dtype=torch.int64, device=device))
         self._rollouts = []
+        self._unstable = {}
         return tensordict_reset
 
 
-def _as_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
+def _finite(state: RobotState) -> bool:
+    """Whether every robot-state entry is finite (a sum: one check, NaN and inf propagate)."""
+    return math.isfinite(state.ee_pos.sum() + state.ee_quat.sum() + state.gripper)
 
 
-def _describe(value) -> str:
-    if isinstance(value, torch.Tensor):
-        return f"tensor of shape {tuple(value.shape)} dtype {value.dtype}"
-    if value is None:
-        return "nothing"
-    return type(value).__name__
+class _HeldRollout:
+    """The call of an env whose robot state is not finite: one step that holds the grip, then over.
+
+    The controller is never given the state (it would compute a NaN action); the env still takes
+    the one low-level step the ``TransformedEnv`` makes, with no motion and the grip in force.
+    """
+
+    def __init__(self, decision: Decision, grip_command: float, action_dim: int) -> None:
+        self.decision = decision
+        self.grip_command = grip_command
+        self.steps = 0
+        self.rewards: list[float] = []
+        self.success = False
+        self.finished = False
+        self._hold = np.zeros(action_dim)
+        self._hold[-1] = grip_command
+
+    def next_action(self, state: RobotState) -> np.ndarray:
+        return self._hold.copy()
+
+    def record(self, state: RobotState, reward: float, success: bool, done: bool) -> None:
+        self.steps += 1
+        self.rewards.append(0.0)  # no reward from a state that is not a state
+        self.finished = True
+
+    reward = PrimitiveRollout.reward
 
 
 def _states_from(tensordict: TensorDictBase) -> list[RobotState]:
