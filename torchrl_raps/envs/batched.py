@@ -474,14 +474,15 @@ def make_batched_env(
 
     if not (isinstance(num_envs, int) and not isinstance(num_envs, bool) and num_envs >= 1):
         raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+    check = None
+    if check_actions:  # built first: a wrong library or layout starts no worker
+        if library is None or layout is None:
+            spec_library, spec_layout = _library_of(env)
+            library = spec_library if library is None else library
+            layout = spec_layout if layout is None else layout
+        check = HybridActionCheck(library, layout=layout)
     batched = (CheckedParallelEnv if parallel else SerialEnv)(num_envs, env, **batched_kwargs)
-    if not check_actions:
-        return batched
-    if library is None or layout is None:
-        spec_library, spec_layout = _library_of(env)
-        library = spec_library if library is None else library
-        layout = spec_layout if layout is None else layout
-    return TransformedEnv(batched, HybridActionCheck(library, layout=layout))
+    return batched if check is None else TransformedEnv(batched, check)
 
 
 def _library_of(env) -> tuple[Any, str]:
