@@ -289,6 +289,8 @@ def _surfacing(during: str):
                 raise RuntimeError(f"this {type(self).__name__} stopped after a worker failure: {failure}")
             try:
                 return method(self, *args, **kwargs)
+            except WorkerFailedError:
+                raise  # already surfaced by an inner call (start-up inside reset)
             except Exception as err:
                 error = self._raps_failure_of(during, err)
                 if error is None:
@@ -330,12 +332,17 @@ class CheckedParallelEnv(ParallelEnv):
 
     @_surfacing("start-up")
     def _start_workers(self) -> None:
-        try:
-            super()._start_workers()
-        finally:
-            processes = list(getattr(self, "_workers", []))
-            self.__dict__["_raps_procs"] = processes
-            self.__dict__["_raps_pids"] = [_pid(p) for p in processes]
+        super()._start_workers()
+        self._raps_remember_workers()
+
+    def _cleanup_failed_worker_startup(self) -> None:
+        self._raps_remember_workers()  # TorchRL forgets its workers here
+        super()._cleanup_failed_worker_startup()
+
+    def _raps_remember_workers(self) -> None:
+        processes = list(getattr(self, "_workers", []))
+        self.__dict__["_raps_procs"] = processes
+        self.__dict__["_raps_pids"] = [_pid(p) for p in processes]
 
     def _raps_failure_of(self, during: str, cause: BaseException | None = None) -> WorkerFailedError | None:
         processes = self.__dict__.get("_raps_procs") or []
@@ -408,6 +415,8 @@ class _ReportingCollectorMixin:
     def iterator(self) -> Iterator:
         try:
             yield from super().iterator()
+        except WorkerFailedError:
+            raise
         except Exception as err:
             error = self._raps_failure_of("collection", err)
             if error is None:
