@@ -164,8 +164,8 @@ def make_env(
         raise ValueError(f"image_size must be an int >= 8 (pixels a side), got {image_size!r}")
     if video_size is not None and not (_is_int(video_size) and video_size >= 8):
         raise ValueError(f"video_size must be an int >= 8 or None, got {video_size!r}")
-    if seed is not None and not _is_int(seed):
-        raise ValueError(f"seed must be an int or None, got {seed!r}")
+    if seed is not None and not (_is_int(seed) and seed >= 0):
+        raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
     if semantics is None:
         semantics = spec.default_semantics
     if semantics not in SEMANTICS:

@@ -73,8 +73,12 @@ class RobotEnv(EnvBase):
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
-        if max_episode_steps is not None and max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+        if max_episode_steps is not None and not (
+            isinstance(max_episode_steps, (int, np.integer))
+            and not isinstance(max_episode_steps, bool)
+            and max_episode_steps >= 1
+        ):
+            raise ValueError(f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}")
         self.robot_spec = robot_spec
         self.max_episode_steps = max_episode_steps
         self.terminate_on_success = terminate_on_success

@@ -76,6 +76,15 @@ PRIMITIVE_NAMES = (
 _ROTATING = frozenset({"x_twist", "y_twist", "angled_forward_grasp"})
 
 
+def _positive_finite(value) -> bool:
+    return (
+        isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, (bool, np.bool_))
+        and math.isfinite(value)
+        and value > 0
+    )
+
+
 def _check_semantics(semantics: str) -> None:
     if semantics not in SEMANTICS:
         raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
@@ -203,8 +212,10 @@ def make_primitive(name: str, horizon: float, max_translation: float = 0.3) -> P
     }
     if name not in table:
         raise ValueError(f"unknown primitive {name!r}; valid names: {list(PRIMITIVE_NAMES)}")
-    if not (isinstance(horizon, (int, float)) and not isinstance(horizon, bool) and horizon > 0):
+    if not _positive_finite(horizon):
         raise ValueError(f"{name}: horizon must be positive simulated seconds, got {horizon!r}")
+    if not _positive_finite(max_translation):
+        raise ValueError(f"max_translation must be a finite number > 0 (metres), got {max_translation!r}")
     arg_names, low, high, plan, drives = table[name]
     durations = tuple(horizon * f for f in _TUNED_SPLITS.get(name, (1.0,)))
     return Primitive(name, arg_names, low, high, durations, plan, drives, rotates=name in _ROTATING)
@@ -234,6 +245,9 @@ def _tuned_library(
 
 def _apply_overrides(horizons: dict[str, float], overrides: dict[str, float] | None) -> dict:
     unknown = set(overrides or {}) - set(horizons)
+    for name, seconds in (overrides or {}).items():
+        if name in horizons and not _positive_finite(seconds):
+            raise ValueError(f"horizons[{name!r}] must be positive finite simulated seconds, got {seconds!r}")
     if unknown:
         raise ValueError(
             f"horizons given for primitives not in this library: {sorted(unknown)}; "
@@ -439,9 +453,10 @@ def robosuite_library(
         horizons: override H_k (simulated seconds) of some primitives by name.
     """
     _check_semantics(semantics)
+    given = task
     task = {t.lower(): t for t in _ROBOSUITE_PERIOD}.get(str(task).lower())
     if task is None:
-        raise ValueError(f"unknown robosuite task; valid: {list(_ROBOSUITE_PERIOD)}")
+        raise ValueError(f"unknown robosuite task {given!r}; valid: {list(_ROBOSUITE_PERIOD)}")
     period = _ROBOSUITE_PERIOD[task]
     if semantics == "tuned":
         return _tuned_library(_ROBOSUITE_ORDER, period, max_translation, horizons)

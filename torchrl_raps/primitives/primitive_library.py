@@ -1,7 +1,10 @@
 """``PrimitiveLibrary``: an ordered set of primitives and the hybrid action layouts over it."""
 from __future__ import annotations
 
+import math
+from collections import Counter
 from dataclasses import dataclass
+from numbers import Real
 from typing import Sequence
 
 import numpy as np
@@ -62,8 +65,11 @@ class PrimitiveLibrary:
         rotation_gain: float | None = None,
     ) -> None:
         primitives = tuple(primitives)
+        for p in primitives:
+            if not isinstance(p, Primitive):
+                raise TypeError(f"a PrimitiveLibrary takes Primitive objects, got {type(p).__name__}: {p!r}")
         for name, gain in (("position_gain", position_gain), ("rotation_gain", rotation_gain)):
-            if gain is not None and not (isinstance(gain, (int, float)) and 0 < gain <= 10):
+            if gain is not None and not (_is_real(gain) and 0 < gain <= 10):
                 raise ValueError(f"{name} must be in (0, 10] or None, got {gain!r}")
         self.semantics = semantics
         self.position_gain = position_gain
@@ -72,7 +78,8 @@ class PrimitiveLibrary:
             raise ValueError("a PrimitiveLibrary needs at least one primitive")
         names = [p.name for p in primitives]
         if len(set(names)) != len(names):
-            raise ValueError(f"primitive names must be unique, got {names}")
+            twice = [n for n, count in Counter(names).items() if count > 1]
+            raise ValueError(f"primitive names must be unique, got {names} (twice: {twice})")
         self.primitives = primitives
         self.names: tuple[str, ...] = tuple(names)
         self._index = {name: i for i, name in enumerate(names)}
@@ -102,6 +109,10 @@ class PrimitiveLibrary:
 
     def max_steps(self, control_period: float) -> int:
         """The longest fixed-horizon call, in low-level steps of a robot with this period."""
+        if not (_is_real(control_period) and math.isfinite(control_period) and control_period > 0):
+            raise ValueError(
+                f"control_period must be a finite number of seconds > 0, got {control_period!r}"
+            )
         return max(p.steps(control_period) for p in self.primitives)
 
     @property
@@ -117,13 +128,22 @@ class PrimitiveLibrary:
             raise ValueError(f"unknown primitive {name!r}; this library has {list(self.names)}") from None
 
     def primitive(self, name_or_index: str | int) -> Primitive:
+        """A primitive by name or by position (``0`` to ``K - 1``)."""
         if isinstance(name_or_index, str):
             return self.primitives[self.index(name_or_index)]
-        return self.primitives[name_or_index]
+        return self.primitives[self._position(name_or_index)]
+
+    def _position(self, index: int) -> int:
+        k = self.num_primitives
+        if not (isinstance(index, (int, np.integer)) and not isinstance(index, bool) and 0 <= index < k):
+            raise ValueError(
+                f"primitive index {index!r} out of range: this library has {k} primitives (0 to {k - 1})"
+            )
+        return int(index)
 
     def arg_slice(self, name_or_index: str | int) -> slice:
         """Where a primitive's args sit inside the A args (add K for the flat layout)."""
-        index = self.index(name_or_index) if isinstance(name_or_index, str) else name_or_index
+        index = self.index(name_or_index) if isinstance(name_or_index, str) else self._position(name_or_index)
         return self._arg_slices[index]
 
     # ------------------------------------------------------------------ encode / decode
@@ -135,6 +155,10 @@ class PrimitiveLibrary:
         """
         index = self.index(name)
         primitive = self.primitives[index]
+        if not all(_is_arg(a) for a in physical_args):
+            raise TypeError(
+                f"{primitive.name} takes real numbers {primitive.arg_names}, got {list(physical_args)}"
+            )
         if len(physical_args) != primitive.num_args:
             raise ValueError(
                 f"{primitive.signature()} takes {primitive.num_args} args "
@@ -194,6 +218,20 @@ class PrimitiveLibrary:
             f"{type(self).__name__}(K={self.num_primitives}, A={self.num_args}, "
             f"semantics={self.semantics!r}, names={self.names})"
         )
+
+
+def _is_real(value) -> bool:
+    """A real number that is not a bool (``True`` is an int to Python, never a gain or a metre)."""
+    return isinstance(value, Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_arg(value) -> bool:
+    """A physical arg: a real number, or a 0-d real array/tensor (not a bool, not a string)."""
+    if isinstance(value, torch.Tensor):
+        return value.ndim == 0 and not value.is_complex() and value.dtype != torch.bool
+    if isinstance(value, np.ndarray):
+        return value.ndim == 0 and np.issubdtype(value.dtype, np.number) and not np.iscomplexobj(value)
+    return _is_real(value)
 
 
 def _as_float_array(value: np.ndarray | torch.Tensor, shape: tuple[int, ...], what: str) -> np.ndarray:

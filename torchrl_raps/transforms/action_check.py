@@ -56,13 +56,16 @@ def decode_hybrid_action(
         _check_device(action, device, expected)
         flat = action.reshape(-1, library.flat_dim)
         return [library.decode(a) for a in flat]
-    primitive = tensordict.get((*_as_tuple(action_key), "primitive"), None)
-    args = tensordict.get((*_as_tuple(action_key), "args"), None)
     k, a = library.num_primitives, library.num_args
     expected = (
         f"composite action {{primitive: OneHot {tuple(batch) + (k,)} int64, "
         f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
     )
+    action = tensordict.get(action_key, None)
+    if not isinstance(action, TensorDictBase):
+        raise ValueError(f"expected {expected}, got {_describe(action)}")
+    primitive = action.get("primitive", None)
+    args = action.get("args", None)
     if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
         raise ValueError(f"expected {expected}; 'primitive' is {_describe(primitive)}")
     if not isinstance(args, torch.Tensor) or args.shape != batch + (a,):
@@ -133,10 +136,6 @@ class HybridActionCheck(Transform):
 def _check_device(value: torch.Tensor, device: torch.device | str | None, expected: str) -> None:
     if device is not None and value.device != torch.device(device):
         raise ValueError(f"expected {expected} on device {torch.device(device)}, got it on {value.device}")
-
-
-def _as_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
 
 
 def _describe(value) -> str:

@@ -134,6 +134,8 @@ class PrimitiveTransform(Transform):
         ):
             raise ValueError(f"tolerance must be finite and > 0 (metres / radians) or None, got {tolerance!r}")
         if stall is not None and not isinstance(stall, Stall):
+            if not (isinstance(stall, (tuple, list)) and len(stall) == 2):
+                raise ValueError(f"stall must be a Stall or (window, distance), got {stall!r}")
             stall = Stall(*stall)
         super().__init__(in_keys=[], out_keys=["low_level_steps", "primitive", GRIP_COMMAND_KEY])
         self.library = library

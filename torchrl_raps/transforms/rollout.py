@@ -28,10 +28,16 @@ class Stall:
     distance: float = 1e-3
 
     def __post_init__(self) -> None:
-        if self.window < 1 or not self.distance > 0:
+        window_ok = isinstance(self.window, (int, np.integer)) and not isinstance(self.window, bool)
+        distance_ok = (
+            isinstance(self.distance, (int, float, np.integer, np.floating))
+            and not isinstance(self.distance, bool)
+            and 0 < self.distance < float("inf")
+        )
+        if not (window_ok and self.window >= 1 and distance_ok):
             raise ValueError(
-                f"Stall needs window >= 1 and distance > 0, got window={self.window}, "
-                f"distance={self.distance}"
+                f"Stall needs an int window >= 1 (steps) and a finite distance > 0, got "
+                f"window={self.window!r}, distance={self.distance!r}"
             )
 
 
