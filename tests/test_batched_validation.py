@@ -46,6 +46,7 @@ def _bad_flat(kind: str) -> torch.Tensor:
 
 
 def _composite(primitive_1: torch.Tensor) -> TensorDict:
+    """Env 0 lifts; env 1 gets ``primitive_1``."""
     onehot = torch.zeros(2, K, dtype=torch.int64)
     onehot[0, LIB.index("lift")] = 1
     onehot[1] = primitive_1
@@ -157,3 +158,23 @@ def test_make_batched_env_rejects_what_it_cannot_check():
         HybridActionCheck("full")
     with pytest.raises(ValueError, match=r"layout must be one of \('flat', 'composite'\), got 'dense'"):
         HybridActionCheck(LIB, layout="dense")
+
+
+def test_stock_parallel_env_with_the_check_rejects_a_non_one_hot_primitive_in_env_1():
+    """The check is a plain transform: it works on TorchRL's own ParallelEnv too (composite layout)."""
+    env = TransformedEnv(ParallelEnv(2, _spec("composite")), HybridActionCheck(LIB, layout="composite"))
+    try:
+        td = env.reset()
+        td["action"] = _composite(torch.zeros(K, dtype=torch.int64))
+        _assert_rejected_without_stepping(env, td, r"one-hot of shape \(14,\)")
+        td["action"] = _composite(_onehot_lift())
+        out = env.step(td)["next"]
+        assert out["low_level_steps"].reshape(-1).tolist() == [100, 100]
+    finally:
+        env.close()
+
+
+def _onehot_lift() -> torch.Tensor:
+    onehot = torch.zeros(K, dtype=torch.int64)
+    onehot[LIB.index("lift")] = 1
+    return onehot
