@@ -6,7 +6,6 @@ the env still works afterwards). Recipe config fields (SAC/PPO/Dreamer CLIs) are
 """
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import torch

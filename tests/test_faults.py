@@ -24,7 +24,13 @@ from torchrl.envs import Compose, SerialEnv, Transform, TransformedEnv
 
 from torchrl_raps.collectors import EnvSpec, make_collector
 from torchrl_raps.contract import RobotState
-from torchrl_raps.envs import CheckedParallelEnv, ToyRobotEnv, WorkerFailedError, make_env, primitive_transform_of
+from torchrl_raps.envs import (
+    CheckedParallelEnv,
+    ToyRobotEnv,
+    WorkerFailedError,
+    make_env,
+    primitive_transform_of,
+)
 from torchrl_raps.primitives import full_library
 from torchrl_raps.transforms import PrimitiveTransform
 
@@ -251,8 +257,8 @@ def _failing_env(mode: str | None, seed: int = 0):
 @pytest.mark.parametrize(
     "mode, expected",
     [
-        ("raise", r"worker 1 \(pid \d+\) failed during step \(exit code 1\); its traceback:(.|\n)*"
-                  r"RuntimeError: a worker's env broke \(test\)"),
+        ("raise", (r"worker 1 \(pid \d+\) failed during step \(exit code 1\); its traceback:(.|\n)*"
+                   r"RuntimeError: a worker's env broke \(test\)")),
         ("exit", r"worker 1 \(pid \d+\) died during step \(exit code 3\) and left no Python traceback"),
         ("kill", r"worker 1 \(pid \d+\) died during step \(killed by SIGKILL\) and left no Python traceback"),
     ],

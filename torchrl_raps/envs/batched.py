@@ -31,8 +31,9 @@ import tempfile
 import time
 import traceback
 import weakref
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 from torchrl.collectors import MultiAsyncCollector, MultiSyncCollector
 from torchrl.envs import EnvBase, EnvCreator, ParallelEnv, SerialEnv, TransformedEnv
@@ -133,8 +134,8 @@ def _report(report_dir: str, what: str, err: BaseException) -> None:
         os.replace(tmp, path)  # the main process never reads a half-written report
         try:
             payload = pickle.dumps(err)
-        except Exception:
-            return
+        except (pickle.PicklingError, TypeError, AttributeError, RecursionError):
+            return  # the text report is enough
         with open(f"{tmp}.pkl", "wb") as file:
             file.write(payload)
         os.replace(f"{tmp}.pkl", f"{path[:-4]}.pkl")
@@ -209,8 +210,8 @@ def _worker_failure(
         try:
             with open(os.path.join(report_dir, f"{pid}.pkl"), "rb") as file:
                 exception = pickle.load(file)
-        except Exception:
-            exception = None
+        except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, TypeError):
+            exception = None  # not picklable in the worker, or not importable here
         message = (
             f"{owner} worker {i} (pid {pid}) failed during {during} ({_how(exitcode)}); its traceback:\n"
             f"{text}"

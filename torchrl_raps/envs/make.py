@@ -128,7 +128,8 @@ def make_env(
         image_size: side of the square image.
         video_size: add ``"video_frame"`` uint8 ``(3, video_size, video_size)``, rendered once per
             outer step apart from the policy's ``"pixels"``, for evaluation videos at a viewing size.
-        seed: seeds the simulator (and, for Metaworld, picks the fixed task configuration).
+        seed: a non-negative int; seeds the simulator (and, for Metaworld, picks the fixed task
+            configuration).
         horizon: outer steps per episode; default 5 primitive calls (15 for Kitchen multitask) for
             RAPS, the suite's raw path length (e.g. 500) for raw actions.
         layout: ``"flat"`` or ``"composite"`` hybrid action (RAPS only).

@@ -15,7 +15,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
 
-__all__ = ["HybridActionCheck", "decode_hybrid_action", "LAYOUTS"]
+__all__ = ["LAYOUTS", "HybridActionCheck", "decode_hybrid_action"]
 
 #: The hybrid action layouts (see :class:`~torchrl_raps.transforms.PrimitiveTransform`).
 LAYOUTS = ("flat", "composite")
@@ -62,8 +62,8 @@ def decode_hybrid_action(
         f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
     )
     action = tensordict.get(action_key, None)
-    if not isinstance(action, TensorDictBase):
-        raise ValueError(f"expected {expected}, got {_describe(action)}")
+    if not isinstance(action, TensorDictBase):  # a flat action given to a composite env
+        raise ValueError(f"expected {expected}, got {_describe(action)}")  # noqa: TRY004 (as the other layout errors)
     primitive = action.get("primitive", None)
     args = action.get("args", None)
     if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
