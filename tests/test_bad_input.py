@@ -220,3 +220,33 @@ def test_the_table_is_all_of_it():
     ids = [c[0] for c in STEP_CASES + CALL_CASES]
     assert len(ids) == len(set(ids))
     assert {c[-2] for c in STEP_CASES + CALL_CASES} <= {ValueError, TypeError}
+
+
+def test_bad_actions_on_metaworld_leave_its_simulator_unchanged(monkeypatch, tmp_path):
+    """The same checks on a real suite: nothing reaches MuJoCo."""
+    pytest.importorskip("metaworld")
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
+    env = make_env("metaworld", "drawer-close", seed=0)
+    try:
+        lib = primitive_transform_of(env).library
+        k = lib.num_primitives
+        nan_score, inf_arg = lib.encode("lift", 0.1), lib.encode("lift", 0.1)
+        nan_score[0], inf_arg[k] = NAN, INF
+        cases = [
+            (nan_score, r"must be finite \(no NaN/inf\)"),
+            (inf_arg, r"must be finite \(no NaN/inf\)"),
+            (torch.zeros(lib.flat_dim + 1), rf"flat action Bounded\(-1, 1, \({lib.flat_dim},\)\)"),
+            (lib.encode("lift", 0.1).to(torch.int32), "must be floating point, got dtype torch.int32"),
+        ]
+        td = env.reset()
+        for action, match in cases:
+            before = _sim(env)
+            td["action"] = action
+            with pytest.raises(ValueError, match=match):
+                env.step(td)
+            for was, now in zip(before, _sim(env)):
+                np.testing.assert_array_equal(now, was)
+        td["action"] = lib.encode("lift", 0.1)
+        assert env.step(td)["next", "low_level_steps"].item() > 0
+    finally:
+        env.close()
