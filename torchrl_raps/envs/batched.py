@@ -267,7 +267,7 @@ def _new_report_dir(owner: object) -> str:
     return path
 
 
-def _wrap_fns(create_env_fn, num_workers: int, report_dir: str):
+def _wrap_fns(create_env_fn, report_dir: str):
     def wrap(fn):
         if _is_unpicklable_lambda(fn):
             fn = EnvCreator(fn)  # what ParallelEnv itself does with a lambda
@@ -325,7 +325,11 @@ class CheckedParallelEnv(ParallelEnv):
 
     def __init__(self, num_workers: int, create_env_fn, *args, **kwargs) -> None:
         report_dir = tempfile.mkdtemp(prefix="torchrl_raps-workers-")
-        super().__init__(num_workers, _wrap_fns(create_env_fn, num_workers, report_dir), *args, **kwargs)
+        try:
+            super().__init__(num_workers, _wrap_fns(create_env_fn, report_dir), *args, **kwargs)
+        except BaseException:
+            shutil.rmtree(report_dir, ignore_errors=True)
+            raise
         self.__dict__["_raps_report_dir"] = report_dir
         self.__dict__["_raps_failure"] = None
         self.__dict__["_raps_procs"] = []
@@ -394,19 +398,14 @@ class _ReportingCollectorMixin:
 
     def __init__(self, create_env_fn, *args, **kwargs) -> None:
         report_dir = _new_report_dir(self)
-        if not callable(create_env_fn):
-            create_env_fn = _wrap_fns(list(create_env_fn), len(create_env_fn), report_dir)
-        else:
-            create_env_fn = _wrap_fns(create_env_fn, 1, report_dir)
         self._raps_report_dir = report_dir
         self._raps_failed = False
-        super().__init__(create_env_fn, *args, **kwargs)
+        super().__init__(_wrap_fns(create_env_fn, report_dir), *args, **kwargs)
+        self._raps_pids = [_pid(p) for p in getattr(self, "procs", [])]  # started by __init__
 
     def _raps_failure_of(self, during: str, cause: BaseException | None = None) -> WorkerFailedError | None:
         processes = list(getattr(self, "procs", []))
-        if len(getattr(self, "_raps_pids", ())) != len(processes):
-            self._raps_pids = [_pid(p) for p in processes]  # read while the processes are open
-        pids = self._raps_pids
+        pids = getattr(self, "_raps_pids", [])
         error = _worker_failure(type(self).__name__, self._raps_report_dir, pids, processes, during, cause)
         if error is not None:
             self._raps_failed = True
