@@ -314,3 +314,13 @@ def test_collector_worker_exception_surfaces_with_its_traceback(kind):
             for _ in collector:
                 pass
         collector.shutdown()
+
+
+def test_collector_worker_that_cannot_build_its_env_surfaces_with_its_traceback():
+    expected = r"failed during start-up(.|\n)*cannot be built in a worker \(test\)"
+    with _deadline(BOUND_S), pytest.raises(WorkerFailedError, match=expected):
+        collector = make_collector(
+            _env_that_fails_in_workers, kind="sync", num_workers=2, frames_per_batch=4, total_frames=8
+        )
+        for _ in collector:
+            pass

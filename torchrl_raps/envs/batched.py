@@ -227,6 +227,21 @@ def _worker_failure(
     )
 
 
+def _start_up_failure(owner: str, report_dir: str) -> WorkerFailedError | None:
+    """The first report a worker of unknown index left in ``report_dir`` (failures at start-up)."""
+    mine = f"{os.getpid()}.txt"
+    reports = sorted(n for n in os.listdir(report_dir) if n.endswith(".txt") and n != mine)
+    if not reports:
+        return None
+    pid = int(reports[0][:-4])
+    with open(os.path.join(report_dir, reports[0])) as file:
+        text = file.read()
+    return WorkerFailedError(
+        f"{owner} worker (pid {pid}) failed during start-up; its traceback:\n{text}",
+        worker=None, pid=pid, exitcode=None, worker_traceback=text, worker_exception=None,
+    )
+
+
 def _named_worker(error: BaseException | None) -> int | None:
     """The worker index TorchRL's error (or one it was raised from) names, if any."""
     seen = 0
@@ -400,7 +415,14 @@ class _ReportingCollectorMixin:
         report_dir = _new_report_dir(self)
         self._raps_report_dir = report_dir
         self._raps_failed = False
-        super().__init__(_wrap_fns(create_env_fn, report_dir), *args, **kwargs)
+        try:
+            super().__init__(_wrap_fns(create_env_fn, report_dir), *args, **kwargs)
+        except Exception as err:  # a worker that could not build its env: TorchRL has shut all down
+            error = _start_up_failure(type(self).__name__, report_dir)
+            if error is None:
+                raise
+            self._raps_failed = True
+            raise error from err
         self._raps_pids = [_pid(p) for p in getattr(self, "procs", [])]  # started by __init__
 
     def _raps_failure_of(self, during: str, cause: BaseException | None = None) -> WorkerFailedError | None:
