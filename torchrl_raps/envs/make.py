@@ -128,7 +128,8 @@ def make_env(
         image_size: side of the square image.
         video_size: add ``"video_frame"`` uint8 ``(3, video_size, video_size)``, rendered once per
             outer step apart from the policy's ``"pixels"``, for evaluation videos at a viewing size.
-        seed: seeds the simulator (and, for Metaworld, picks the fixed task configuration).
+        seed: a non-negative int; seeds the simulator (and, for Metaworld, picks the fixed task
+            configuration).
         horizon: outer steps per episode; default 5 primitive calls (15 for Kitchen multitask) for
             RAPS, the suite's raw path length (e.g. 500) for raw actions.
         layout: ``"flat"`` or ``"composite"`` hybrid action (RAPS only).
@@ -164,8 +165,8 @@ def make_env(
         raise ValueError(f"image_size must be an int >= 8 (pixels a side), got {image_size!r}")
     if video_size is not None and not (_is_int(video_size) and video_size >= 8):
         raise ValueError(f"video_size must be an int >= 8 or None, got {video_size!r}")
-    if seed is not None and not _is_int(seed):
-        raise ValueError(f"seed must be an int or None, got {seed!r}")
+    if seed is not None and not (_is_int(seed) and seed >= 0):
+        raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
     if semantics is None:
         semantics = spec.default_semantics
     if semantics not in SEMANTICS:
