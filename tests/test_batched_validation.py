@@ -3,6 +3,7 @@
 A bad action in env 1 of a ``SerialEnv(2)``/``ParallelEnv(2)`` must raise before env 0 runs its
 primitive: env 0's simulator state (qpos, qvel) is compared before and after.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -145,7 +146,9 @@ def test_the_check_is_the_transforms_own_validation():
     finally:
         env.close()
     assert str(from_env.value) == str(from_function.value)
-    decisions = decode_hybrid_action(LIB, "flat", TensorDict({"action": _good_flat()}, batch_size=[2]))
+    decisions = decode_hybrid_action(
+        LIB, "flat", TensorDict({"action": _good_flat()}, batch_size=[2])
+    )
     assert [d.name for d in decisions] == ["lift", "lift"]
 
 
@@ -156,13 +159,18 @@ def test_make_batched_env_rejects_what_it_cannot_check():
         make_batched_env(lambda: None, 2, parallel=False)
     with pytest.raises(TypeError, match="library must be a PrimitiveLibrary, got str"):
         HybridActionCheck("full")
-    with pytest.raises(ValueError, match=r"layout must be one of \('flat', 'composite'\), got 'dense'"):
+    with pytest.raises(
+        ValueError, match=r"layout must be one of \('flat', 'composite'\), got 'dense'"
+    ):
         HybridActionCheck(LIB, layout="dense")
 
 
 def test_stock_parallel_env_with_the_check_rejects_a_non_one_hot_primitive_in_env_1():
-    """The check is a plain transform: it works on TorchRL's own ParallelEnv too (composite layout)."""
-    env = TransformedEnv(ParallelEnv(2, _spec("composite")), HybridActionCheck(LIB, layout="composite"))
+    """The check is a plain transform: it works on TorchRL's own ParallelEnv too (composite
+    layout)."""
+    env = TransformedEnv(
+        ParallelEnv(2, _spec("composite")), HybridActionCheck(LIB, layout="composite")
+    )
     try:
         td = env.reset()
         td["action"] = _composite(torch.zeros(K, dtype=torch.int64))

@@ -8,6 +8,7 @@
   SIGKILLed surfaces in this process as ``WorkerFailedError`` (with its traceback), within a
   bounded time.
 """
+
 from __future__ import annotations
 
 import functools
@@ -92,7 +93,8 @@ def _mid_args(lib, name):
     return [0.5 * (lo + hi) for lo, hi in zip(primitive.low, primitive.high)]
 
 
-# ---------------------------------------------------------------------------- (a) NaN qpos mid-primitive
+# ---------------------------------------------------------------------------- (a) NaN qpos
+# mid-primitive
 def _check_instability_mid_primitive(suite: str, task: str, name: str) -> None:
     env = make_env(suite, task, seed=0)
     fresh = make_env(suite, task, seed=0)
@@ -107,7 +109,9 @@ def _check_instability_mid_primitive(suite: str, task: str, name: str) -> None:
         assert out["low_level_steps"].item() == 5  # the call ended at the blow-up, not at H_k
         assert not out["success"].item() and out["reward"].item() == 0.0
         assert torch.isfinite(out["observation"]).all()
-        assert sum("simulator unstable" in m and "truncating the episode" in m for m in messages) == 1
+        assert (
+            sum("simulator unstable" in m and "truncating the episode" in m for m in messages) == 1
+        )
         # nothing after it is corrupted: the next episode is a fresh env's second episode
         fresh_td = fresh.reset()
         fresh.step(fresh_td.set("action", action))
@@ -130,7 +134,9 @@ def test_toy_instability_mid_primitive_truncates_and_the_next_episode_is_clean()
     _check_instability_mid_primitive("toy", "lift", "lift")
 
 
-def test_metaworld_instability_mid_primitive_truncates_and_the_next_episode_is_clean(monkeypatch, tmp_path):
+def test_metaworld_instability_mid_primitive_truncates_and_the_next_episode_is_clean(
+    monkeypatch, tmp_path
+):
     pytest.importorskip("metaworld")
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
     _check_instability_mid_primitive("metaworld", "drawer-close", "lift")
@@ -164,8 +170,13 @@ def test_nan_robot_state_on_the_fast_path_truncates_instead_of_raising(call, ste
         out = env.step(td.set("action", env.transform.library.encode("lift", 0.1)))["next"]
     assert out["truncated"].item() and out["done"].item() and not out["terminated"].item()
     assert out["low_level_steps"].item() == steps
-    assert [m for m in messages if "simulator unstable (robot state not finite" in m
-            and "truncating the episode" in m and m.startswith("ToyRobotEnv")], messages
+    assert [
+        m
+        for m in messages
+        if "simulator unstable (robot state not finite" in m
+        and "truncating the episode" in m
+        and m.startswith("ToyRobotEnv")
+    ], messages
     assert len(messages) == 1
     if call == 1:  # the held step: the hand did not move
         np.testing.assert_allclose(robot.data.qpos[:3], qpos[:3], atol=1e-3)
@@ -177,9 +188,11 @@ def test_nan_robot_state_on_the_fast_path_truncates_instead_of_raising(call, ste
 
 
 class _NaNEePos(Transform):
-    """Writes NaN ``("robot", "ee_pos")`` from the robot's ``after``-th low-level step on (an env that breaks).
+    """Writes NaN ``("robot", "ee_pos")`` from the robot's ``after``-th low-level step on (an env
+    that breaks).
 
-    Counts the base robot's own steps: the PrimitiveTransform's parent holds a copy of this transform.
+    Counts the base robot's own steps: the PrimitiveTransform's parent holds a copy of this
+    transform.
     """
 
     def __init__(self, after: int):
@@ -227,7 +240,8 @@ def test_nan_state_in_one_env_of_a_serial_env_truncates_only_that_env():
 
 # ---------------------------------------------------------------------------- (c) dying workers
 class _Fail(Transform):
-    """Fails the worker at its ``at``-th step: ``raise``, ``exit`` (os._exit) or ``kill`` (SIGKILL)."""
+    """Fails the worker at its ``at``-th step: ``raise``, ``exit`` (os._exit) or ``kill``
+    (SIGKILL)."""
 
     def __init__(self, mode: str, at: int = 2):
         super().__init__()
@@ -257,14 +271,28 @@ def _failing_env(mode: str | None, seed: int = 0):
 @pytest.mark.parametrize(
     "mode, expected",
     [
-        ("raise", (r"worker 1 \(pid \d+\) failed during step \(exit code 1\); its traceback:(.|\n)*"
-                   r"RuntimeError: a worker's env broke \(test\)")),
-        ("exit", r"worker 1 \(pid \d+\) died during step \(exit code 3\) and left no Python traceback"),
-        ("kill", r"worker 1 \(pid \d+\) died during step \(killed by SIGKILL\) and left no Python traceback"),
+        (
+            "raise",
+            (
+                r"worker 1 \(pid \d+\) failed during step \(exit code 1\); its traceback:(.|\n)*"
+                r"RuntimeError: a worker's env broke \(test\)"
+            ),
+        ),
+        (
+            "exit",
+            r"worker 1 \(pid \d+\) died during step \(exit code 3\) and left no Python traceback",
+        ),
+        (
+            "kill",
+            r"worker 1 \(pid \d+\) died during step \(killed by SIGKILL\) and left no Python "
+            r"traceback",
+        ),
     ],
 )
 def test_parallel_env_worker_failure_surfaces_with_its_traceback(mode, expected):
-    env = CheckedParallelEnv(2, [functools.partial(_failing_env, None, 0), functools.partial(_failing_env, mode, 1)])
+    env = CheckedParallelEnv(
+        2, [functools.partial(_failing_env, None, 0), functools.partial(_failing_env, mode, 1)]
+    )
     with _deadline(BOUND_S):
         td = env.reset()
         start = time.monotonic()
@@ -297,7 +325,8 @@ def test_parallel_env_failure_while_building_a_worker_env_surfaces():
         env = CheckedParallelEnv(2, _env_that_fails_in_workers)  # the metadata env builds here
         with pytest.raises(
             WorkerFailedError,
-            match=r"failed during start-up(.|\n)*while building the env(.|\n)*cannot be built in a worker",
+            match=r"failed during start-up(.|\n)*while building the env(.|\n)*"
+            r"cannot be built in a worker",
         ):
             env.reset()
         env.close()
@@ -307,10 +336,15 @@ def test_parallel_env_failure_while_building_a_worker_env_surfaces():
 def test_collector_worker_exception_surfaces_with_its_traceback(kind):
     with _deadline(BOUND_S):
         collector = make_collector(
-            functools.partial(_failing_env, "raise"), kind=kind, num_workers=2, frames_per_batch=4,
+            functools.partial(_failing_env, "raise"),
+            kind=kind,
+            num_workers=2,
+            frames_per_batch=4,
             total_frames=40,
         )
-        with pytest.raises(WorkerFailedError, match=r"failed during collection(.|\n)*a worker's env broke"):
+        with pytest.raises(
+            WorkerFailedError, match=r"failed during collection(.|\n)*a worker's env broke"
+        ):
             for _ in collector:
                 pass
         collector.shutdown()
@@ -320,7 +354,11 @@ def test_collector_worker_that_cannot_build_its_env_surfaces_with_its_traceback(
     expected = r"failed during start-up(.|\n)*cannot be built in a worker \(test\)"
     with _deadline(BOUND_S), pytest.raises(WorkerFailedError, match=expected):
         collector = make_collector(
-            _env_that_fails_in_workers, kind="sync", num_workers=2, frames_per_batch=4, total_frames=8
+            _env_that_fails_in_workers,
+            kind="sync",
+            num_workers=2,
+            frames_per_batch=4,
+            total_frames=8,
         )
         for _ in collector:
             pass

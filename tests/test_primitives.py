@@ -1,4 +1,5 @@
 """The primitive library: layout, encode/decode, ranges, presets (no simulator)."""
+
 from __future__ import annotations
 
 import math
@@ -18,7 +19,6 @@ from torchrl_raps.primitives import (
 )
 from torchrl_raps.primitives.quaternion import quat_angle_between
 
-
 TUNED = {"semantics": "tuned"}  # the layout tests below were written against the tuned ranges
 
 
@@ -32,7 +32,9 @@ def test_the_papers_fourteen_primitives():
     assert lib.names == PRIMITIVE_NAMES
     assert lib.primitive("top_grasp").arg_names == ("x", "y", "z", "d")
     assert lib.primitive("angled_forward_grasp").arg_names == ("theta", "x", "y", "d")
-    assert lib.primitive("x_twist").low == (-math.pi,) and lib.primitive("x_twist").high == (math.pi,)
+    assert lib.primitive("x_twist").low == (-math.pi,) and lib.primitive("x_twist").high == (
+        math.pi,
+    )
 
 
 @pytest.mark.parametrize(
@@ -40,7 +42,12 @@ def test_the_papers_fourteen_primitives():
     [
         (metaworld_library, 10, {"top_grasp", "go_to_pose"}, {"x_twist", "y_twist", "top_z_grasp"}),
         (robosuite_library, 10, {"top_z_grasp"}, {"x_twist", "top_grasp", "angled_forward_grasp"}),
-        (kitchen_library, 12, {"x_twist", "y_twist", "angled_forward_grasp"}, {"top_grasp", "top_z_grasp"}),
+        (
+            kitchen_library,
+            12,
+            {"x_twist", "y_twist", "angled_forward_grasp"},
+            {"top_grasp", "top_z_grasp"},
+        ),
     ],
 )
 def test_suite_presets_follow_the_paper(factory, k, has, lacks):
@@ -135,6 +142,9 @@ def test_multi_phase_primitives_split_the_horizon():
 def test_horizon_overrides_and_unknown_names():
     lib = metaworld_library(horizons={"lift": 0.4})
     assert lib.primitive("lift").horizon == 0.4
-    assert metaworld_library(semantics="tuned", horizons={"lift": 0.5}).primitive("lift").horizon == 0.5
+    assert (
+        metaworld_library(semantics="tuned", horizons={"lift": 0.5}).primitive("lift").horizon
+        == 0.5
+    )
     with pytest.raises(ValueError, match="not in this library"):
         metaworld_library(horizons={"x_twist": 10})

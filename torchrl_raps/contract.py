@@ -23,6 +23,7 @@ contract (``torchrl_raps.envs.check_robot_env`` tests one):
 This module is the lowest floor of the package: primitives, transforms and envs import it; it
 imports none of them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -137,11 +138,9 @@ class FastRobot(Protocol):
 
     robot_spec: RobotSpec
 
-    def robot_state(self) -> RobotState:
-        ...
+    def robot_state(self) -> RobotState: ...
 
-    def step_low_level(self, action: np.ndarray) -> LowLevelResult:
-        ...
+    def step_low_level(self, action: np.ndarray) -> LowLevelResult: ...
 
     def robot_output(self) -> dict:
         """The step output of the current simulator state (observation, robot keys), as tensors."""
@@ -185,7 +184,7 @@ def robot_key_problems(observation_spec: Composite) -> list[str]:
             problems.append(f"{key} {shape} is missing")
             continue
         spec: TensorSpec = observation_spec[key]
-        if tuple(spec.shape[-len(shape):]) != shape:
+        if tuple(spec.shape[-len(shape) :]) != shape:
             problems.append(f"{key} has shape {tuple(spec.shape)}, expected trailing {shape}")
         elif not spec.dtype.is_floating_point:
             problems.append(f"{key} has dtype {spec.dtype}, expected a float dtype")

@@ -1,4 +1,5 @@
-"""Batched RAPS envs and multi-process collectors whose worker failures surface with their traceback.
+"""Batched RAPS envs and multi-process collectors whose worker failures surface with their
+traceback.
 
 TorchRL 0.14.1 runs each ``ParallelEnv`` (and ``MultiSyncCollector``/``MultiAsyncCollector``)
 worker in its own process. When one dies (an exception in its env's ``step``, ``os._exit``, a
@@ -9,8 +10,10 @@ by ``ValueError: Cannot close a process while it is still running`` (its ``close
 
 Here each worker's env factory is wrapped (:class:`ReportingEnvFn`): an exception raised while the
 worker builds, resets, seeds or steps its env is written, traceback and all, to a file the main
-process reads. The main-process side (:class:`CheckedParallelEnv`, :class:`ReportingMultiSyncCollector`,
-:class:`ReportingMultiAsyncCollector`) catches whatever TorchRL raises, stops every worker (terminate,
+process reads. The main-process side (:class:`CheckedParallelEnv`,
+:class:`ReportingMultiSyncCollector`,
+:class:`ReportingMultiAsyncCollector`) catches whatever TorchRL raises, stops every worker
+(terminate,
 then kill, within a few seconds) and raises :class:`WorkerFailedError`: which worker, its exit code,
 and its traceback (or, when it left none, how it died), chained to TorchRL's own error.
 
@@ -19,6 +22,7 @@ and its traceback (or, when it left none, how it died), chained to TorchRL's own
 :class:`~torchrl_raps.transforms.HybridActionCheck` on the outside that checks every env's action
 before any env steps.
 """
+
 from __future__ import annotations
 
 import functools
@@ -104,7 +108,8 @@ class ReportingEnvFn:
         for name in _REPORTED_METHODS:
             method = getattr(env, name, None)
             if method is not None:
-                # an instance attribute: found before the class's method, and past EnvBase.__setattr__
+                # an instance attribute: found before the class's method, and past
+                # EnvBase.__setattr__
                 object.__setattr__(env, name, _reporting(method, self.report_dir, name))
         return env
 
@@ -176,15 +181,24 @@ def _how(exitcode: int | None) -> str:
 
 
 def _worker_failure(
-    owner: str, report_dir: str, pids: Sequence[int | None], processes: Sequence, during: str,
-    cause: BaseException | None = None, wait_s: float = 1.0,
+    owner: str,
+    report_dir: str,
+    pids: Sequence[int | None],
+    processes: Sequence,
+    during: str,
+    cause: BaseException | None = None,
+    wait_s: float = 1.0,
 ) -> WorkerFailedError | None:
-    """The error to raise for the first worker that failed, or ``None`` when all are alive and quiet."""
+    """The error to raise for the first worker that failed, or ``None`` when all are alive and
+    quiet.
+    """
     deadline = time.monotonic() + wait_s
     while True:
-        reported = [i for i, pid in enumerate(pids) if pid is not None and os.path.exists(
-            os.path.join(report_dir, f"{pid}.txt")
-        )]
+        reported = [
+            i
+            for i, pid in enumerate(pids)
+            if pid is not None and os.path.exists(os.path.join(report_dir, f"{pid}.txt"))
+        ]
         dead = [i for i, p in enumerate(processes) if not _alive(p)]
         # a dead worker that wrote nothing yet may still be flushing its report: wait a moment
         if reported or not dead or time.monotonic() > deadline:
@@ -213,17 +227,25 @@ def _worker_failure(
         except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, TypeError):
             exception = None  # not picklable in the worker, or not importable here
         message = (
-            f"{owner} worker {i} (pid {pid}) failed during {during} ({_how(exitcode)}); its traceback:\n"
+            f"{owner} worker {i} (pid {pid}) failed during {during} ({_how(exitcode)}); its "
+            "traceback:\n"
             f"{text}"
         )
     else:
         message = (
-            f"{owner} worker {i} (pid {pid}) died during {during} ({_how(exitcode)}) and left no Python "
-            "traceback: it was killed (SIGKILL, the out-of-memory killer), called os._exit, or crashed "
+            f"{owner} worker {i} (pid {pid}) died during {during} ({_how(exitcode)}) and left no "
+            "Python "
+            "traceback: it was killed (SIGKILL, the out-of-memory killer), called os._exit, or "
+            "crashed "
             "in native code (MuJoCo, a renderer). Its stderr may say more."
         )
     return WorkerFailedError(
-        message, worker=i, pid=pid, exitcode=exitcode, worker_traceback=text, worker_exception=exception
+        message,
+        worker=i,
+        pid=pid,
+        exitcode=exitcode,
+        worker_traceback=text,
+        worker_exception=exception,
     )
 
 
@@ -238,7 +260,11 @@ def _start_up_failure(owner: str, report_dir: str) -> WorkerFailedError | None:
         text = file.read()
     return WorkerFailedError(
         f"{owner} worker (pid {pid}) failed during start-up; its traceback:\n{text}",
-        worker=None, pid=pid, exitcode=None, worker_traceback=text, worker_exception=None,
+        worker=None,
+        pid=pid,
+        exitcode=None,
+        worker_traceback=text,
+        worker_exception=None,
     )
 
 
@@ -290,19 +316,24 @@ def _wrap_fns(create_env_fn, report_dir: str):
 
     if callable(create_env_fn):
         return wrap(create_env_fn)
-    wrapped: dict[int, ReportingEnvFn] = {}  # the same callable twice stays one object (single task)
+    wrapped: dict[
+        int, ReportingEnvFn
+    ] = {}  # the same callable twice stays one object (single task)
     return [wrapped.setdefault(id(fn), wrap(fn)) for fn in create_env_fn]
 
 
 def _surfacing(during: str):
-    """Decorate a ``CheckedParallelEnv`` method: a worker failure raises :class:`WorkerFailedError`."""
+    """Decorate a ``CheckedParallelEnv`` method: a worker failure raises
+    :class:`WorkerFailedError`."""
 
     def decorator(method):
         @functools.wraps(method)
         def wrapped(self, *args, **kwargs):
             failure = self.__dict__.get("_raps_failure")
             if failure is not None:
-                raise RuntimeError(f"this {type(self).__name__} stopped after a worker failure: {failure}")
+                raise RuntimeError(
+                    f"this {type(self).__name__} stopped after a worker failure: {failure}"
+                )
             try:
                 return method(self, *args, **kwargs)
             except WorkerFailedError:
@@ -364,10 +395,14 @@ class CheckedParallelEnv(ParallelEnv):
         self.__dict__["_raps_procs"] = processes
         self.__dict__["_raps_pids"] = [_pid(p) for p in processes]
 
-    def _raps_failure_of(self, during: str, cause: BaseException | None = None) -> WorkerFailedError | None:
+    def _raps_failure_of(
+        self, during: str, cause: BaseException | None = None
+    ) -> WorkerFailedError | None:
         processes = self.__dict__.get("_raps_procs") or []
         pids = self.__dict__.get("_raps_pids") or []
-        error = _worker_failure(type(self).__name__, self._raps_report_dir, pids, processes, during, cause)
+        error = _worker_failure(
+            type(self).__name__, self._raps_report_dir, pids, processes, during, cause
+        )
         if error is None:
             return None
         _stop(processes)
@@ -425,10 +460,14 @@ class _ReportingCollectorMixin:
             raise error from err
         self._raps_pids = [_pid(p) for p in getattr(self, "procs", [])]  # started by __init__
 
-    def _raps_failure_of(self, during: str, cause: BaseException | None = None) -> WorkerFailedError | None:
+    def _raps_failure_of(
+        self, during: str, cause: BaseException | None = None
+    ) -> WorkerFailedError | None:
         processes = list(getattr(self, "procs", []))
         pids = getattr(self, "_raps_pids", [])
-        error = _worker_failure(type(self).__name__, self._raps_report_dir, pids, processes, during, cause)
+        error = _worker_failure(
+            type(self).__name__, self._raps_report_dir, pids, processes, during, cause
+        )
         if error is not None:
             self._raps_failed = True
             _stop(processes)
@@ -454,7 +493,8 @@ class _ReportingCollectorMixin:
 
 
 class ReportingMultiSyncCollector(_ReportingCollectorMixin, MultiSyncCollector):
-    """``torchrl.collectors.MultiSyncCollector`` raising :class:`WorkerFailedError` when a worker fails.
+    """``torchrl.collectors.MultiSyncCollector`` raising :class:`WorkerFailedError` when a worker
+    fails.
 
     Same arguments. An exception in a worker's env (or a worker that dies) ends iteration with
     ``WorkerFailedError`` carrying the worker's traceback; ``shutdown()`` afterwards does not raise.
@@ -462,7 +502,9 @@ class ReportingMultiSyncCollector(_ReportingCollectorMixin, MultiSyncCollector):
 
 
 class ReportingMultiAsyncCollector(_ReportingCollectorMixin, MultiAsyncCollector):
-    """``torchrl.collectors.MultiAsyncCollector`` raising :class:`WorkerFailedError` when a worker fails."""
+    """``torchrl.collectors.MultiAsyncCollector`` raising :class:`WorkerFailedError` when a worker
+    fails.
+    """
 
 
 def make_batched_env(
@@ -497,7 +539,8 @@ def make_batched_env(
 
     Examples:
         >>> from torchrl_raps.collectors import EnvSpec
-        >>> env = make_batched_env(EnvSpec("toy", "lift", make_env_kwargs={"seed": 0}), 2, parallel=False)
+        >>> factory = EnvSpec("toy", "lift", make_env_kwargs={"seed": 0})
+        >>> env = make_batched_env(factory, 2, parallel=False)
         >>> env.reset().batch_size
         torch.Size([2])
     """
@@ -523,11 +566,14 @@ def _library_of(env) -> tuple[Any, str]:
 
     if not isinstance(env, EnvSpec):
         raise TypeError(
-            f"make_batched_env reads the library and layout from an EnvSpec; got {type(env).__name__}: "
+            "make_batched_env reads the library and layout from an EnvSpec; got "
+            f"{type(env).__name__}: "
             "pass library= and layout=, or check_actions=False"
         )
     if env.action_space != "raps":
-        raise ValueError(f"check_actions needs a RAPS env (action_space='raps'), got {env.action_space!r}")
+        raise ValueError(
+            f"check_actions needs a RAPS env (action_space='raps'), got {env.action_space!r}"
+        )
     kwargs = dict(env.make_env_kwargs)
     suite = _suite(env.suite)
     library = kwargs.get("library")

@@ -2,9 +2,10 @@
 
 Knows robot state and targets only; no suite, no TorchRL env.
 """
+
 from __future__ import annotations
 
-from torchrl_raps.primitives.controller import controller_action, phase_error
+from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.primitives.catalog import (
     PRIMITIVE_NAMES,
     SEMANTICS,
@@ -14,9 +15,9 @@ from torchrl_raps.primitives.catalog import (
     metaworld_library,
     robosuite_library,
 )
+from torchrl_raps.primitives.controller import controller_action, phase_error
 from torchrl_raps.primitives.primitive import GRIP_HOLD, Phase, Primitive
 from torchrl_raps.primitives.primitive_library import Decision, PrimitiveLibrary
-from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = [
     "Decision",

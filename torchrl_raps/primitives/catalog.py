@@ -24,10 +24,11 @@ Directions (paper and tuned alike, Metaworld and Kitchen world axes): ``push`` +
 the authors' robosuite frame: ``push`` (move_forward) +x, ``pull`` −x, ``shift_left`` −y,
 ``shift_right`` +y.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -215,7 +216,9 @@ def make_primitive(name: str, horizon: float, max_translation: float = 0.3) -> P
     if not _positive_finite(horizon):
         raise ValueError(f"{name}: horizon must be positive simulated seconds, got {horizon!r}")
     if not _positive_finite(max_translation):
-        raise ValueError(f"max_translation must be a finite number > 0 (metres), got {max_translation!r}")
+        raise ValueError(
+            f"max_translation must be a finite number > 0 (metres), got {max_translation!r}"
+        )
     arg_names, low, high, plan, drives = table[name]
     durations = tuple(horizon * f for f in _TUNED_SPLITS.get(name, (1.0,)))
     return Primitive(name, arg_names, low, high, durations, plan, drives, rotates=name in _ROTATING)
@@ -247,7 +250,9 @@ def _apply_overrides(horizons: dict[str, float], overrides: dict[str, float] | N
     unknown = set(overrides or {}) - set(horizons)
     for name, seconds in (overrides or {}).items():
         if name in horizons and not _positive_finite(seconds):
-            raise ValueError(f"horizons[{name!r}] must be positive finite simulated seconds, got {seconds!r}")
+            raise ValueError(
+                f"horizons[{name!r}] must be positive finite simulated seconds, got {seconds!r}"
+            )
     if unknown:
         raise ValueError(
             f"horizons given for primitives not in this library: {sorted(unknown)}; "
@@ -346,14 +351,27 @@ def _paper_top_grasp_z(state: RobotState, args: np.ndarray, durations) -> tuple[
 def _primitive(name, arg_names, scale, durations, plan, drives) -> Primitive:
     n = len(arg_names)
     return Primitive(
-        name, tuple(arg_names), (-scale,) * n, (scale,) * n, tuple(durations), plan, drives,
+        name,
+        tuple(arg_names),
+        (-scale,) * n,
+        (scale,) * n,
+        tuple(durations),
+        plan,
+        drives,
         rotates=name in _ROTATING,
     )
 
 
 def _paper_moves(scale: float, duration: float, grip, axes: dict[str, np.ndarray]) -> dict:
     """lift, drop and the four planar moves: one-sided ``goto_pose`` along a world axis."""
-    arg = {"lift": "z", "drop": "z", "push": "y", "pull": "y", "shift_right": "x", "shift_left": "x"}
+    arg = {
+        "lift": "z",
+        "drop": "z",
+        "push": "y",
+        "pull": "y",
+        "shift_right": "x",
+        "shift_left": "x",
+    }
     return {
         name: _primitive(name, (arg[name],), scale, (duration,), _paper_move(axis, grip), _POSITION)
         for name, axis in axes.items()
@@ -376,8 +394,14 @@ def _ordered(primitives: dict[str, Primitive], order: tuple[str, ...], overrides
         p = primitives[name]
         scale = horizons[name] / p.horizon
         primitives[name] = Primitive(
-            p.name, p.arg_names, p.low, p.high, tuple(d * scale for d in p.phase_durations),
-            p.plan, p.drives, p.rotates,
+            p.name,
+            p.arg_names,
+            p.low,
+            p.high,
+            tuple(d * scale for d in p.phase_durations),
+            p.plan,
+            p.drives,
+            p.rotates,
         )
     return PrimitiveLibrary([primitives[n] for n in order], semantics="paper", **kwargs)
 
@@ -416,12 +440,20 @@ def metaworld_library(
             "go_to_pose", "xyz", s, (_MW_MOVE,), _paper_go_to_pose(GRIP_HOLD), _POSITION
         ),
         "top_grasp": _primitive(
-            "top_grasp", "xyz", s, (_MW_OPEN, _MW_MOVE, _MW_MOVE, _MW_MOVE, _MW_CLOSE),
-            _paper_top_x_y_grasp, _POSITION + _GRIPPER,
+            "top_grasp",
+            "xyz",
+            s,
+            (_MW_OPEN, _MW_MOVE, _MW_MOVE, _MW_MOVE, _MW_CLOSE),
+            _paper_top_x_y_grasp,
+            _POSITION + _GRIPPER,
         ),
         **_paper_moves(s, _MW_MOVE, GRIP_CLOSED, _WORLD_AXES),
-        "release": _primitive("release", (), s, (_MW_OPEN,), _paper_gripper(lambda a: GRIP_OPEN), _GRIPPER),
-        "grasp": _primitive("grasp", (), s, (_MW_CLOSE,), _paper_gripper(lambda a: GRIP_CLOSED), _GRIPPER),
+        "release": _primitive(
+            "release", (), s, (_MW_OPEN,), _paper_gripper(lambda a: GRIP_OPEN), _GRIPPER
+        ),
+        "grasp": _primitive(
+            "grasp", (), s, (_MW_CLOSE,), _paper_gripper(lambda a: GRIP_CLOSED), _GRIPPER
+        ),
     }
     return _ordered(primitives, _METAWORLD_ORDER, horizons, position_gain=_MW_GAIN)
 
@@ -469,8 +501,12 @@ def robosuite_library(
             "top_z_grasp", "z", s, (goto, _RS_CLOSE), _paper_top_grasp_z, _POSITION + _GRIPPER
         ),
         **_paper_moves(s, goto, GRIP_CLOSED, _ROBOSUITE_AXES),
-        "release": _primitive("release", (), s, (_RS_OPEN,), _paper_gripper(lambda a: GRIP_OPEN), _GRIPPER),
-        "grasp": _primitive("grasp", (), s, (_RS_CLOSE,), _paper_gripper(lambda a: GRIP_CLOSED), _GRIPPER),
+        "release": _primitive(
+            "release", (), s, (_RS_OPEN,), _paper_gripper(lambda a: GRIP_OPEN), _GRIPPER
+        ),
+        "grasp": _primitive(
+            "grasp", (), s, (_RS_CLOSE,), _paper_gripper(lambda a: GRIP_CLOSED), _GRIPPER
+        ),
     }
     return _ordered(primitives, _ROBOSUITE_ORDER, horizons, position_gain=_ROBOSUITE_GAIN[task])
 
@@ -495,18 +531,30 @@ def _kitchen_open(args: np.ndarray) -> float:
 def _kitchen_paper_primitives(scale: float) -> dict[str, Primitive]:
     return {
         "angled_forward_grasp": _primitive(
-            "angled_forward_grasp", ("theta", "x", "y", "d"), scale,
-            (_K_TURN, _K_MOVE, _K_MOVE, _K_GRIP), _paper_angled_x_y_grasp, _POSE + _GRIPPER,
+            "angled_forward_grasp",
+            ("theta", "x", "y", "d"),
+            scale,
+            (_K_TURN, _K_MOVE, _K_MOVE, _K_GRIP),
+            _paper_angled_x_y_grasp,
+            _POSE + _GRIPPER,
         ),
         "go_to_pose": _primitive(
             "go_to_pose", "xyz", scale, (_K_MOVE,), _paper_go_to_pose(GRIP_HOLD), _POSITION
         ),
-        "y_twist": _primitive("y_twist", ("theta",), scale, (_K_TURN,), _paper_kitchen_twist("y"), _ORIENTATION),
+        "y_twist": _primitive(
+            "y_twist", ("theta",), scale, (_K_TURN,), _paper_kitchen_twist("y"), _ORIENTATION
+        ),
         **_paper_moves(scale, _K_MOVE, GRIP_HOLD, _WORLD_AXES),
-        "x_twist": _primitive("x_twist", ("theta",), scale, (_K_TURN,), _paper_kitchen_twist("x"), _ORIENTATION),
-        "release": _primitive("release", ("d",), scale, (_K_GRIP,), _paper_gripper(_kitchen_open), _GRIPPER),
+        "x_twist": _primitive(
+            "x_twist", ("theta",), scale, (_K_TURN,), _paper_kitchen_twist("x"), _ORIENTATION
+        ),
+        "release": _primitive(
+            "release", ("d",), scale, (_K_GRIP,), _paper_gripper(_kitchen_open), _GRIPPER
+        ),
         # close_gripper(d): targets -|d| * 0.04, clipped to the closed end whatever d is
-        "grasp": _primitive("grasp", ("d",), scale, (_K_GRIP,), _paper_gripper(lambda a: GRIP_CLOSED), _GRIPPER),
+        "grasp": _primitive(
+            "grasp", ("d",), scale, (_K_GRIP,), _paper_gripper(lambda a: GRIP_CLOSED), _GRIPPER
+        ),
     }
 
 
@@ -552,8 +600,12 @@ def full_library(
         return _tuned_library(order, 0.02, max_translation, horizons)
     primitives = _kitchen_paper_primitives(1.0)
     primitives["top_grasp"] = _primitive(
-        "top_grasp", "xyz", 1.0, (_K_GRIP, _K_MOVE, _K_MOVE, _K_MOVE, _K_GRIP),
-        _paper_top_x_y_grasp, _POSITION + _GRIPPER,
+        "top_grasp",
+        "xyz",
+        1.0,
+        (_K_GRIP, _K_MOVE, _K_MOVE, _K_MOVE, _K_GRIP),
+        _paper_top_x_y_grasp,
+        _POSITION + _GRIPPER,
     )
     primitives["top_z_grasp"] = _primitive(
         "top_z_grasp", "z", 1.0, (_K_MOVE, _K_GRIP), _paper_top_grasp_z, _POSITION + _GRIPPER

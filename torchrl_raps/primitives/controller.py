@@ -1,9 +1,11 @@
 """The end-effector controller C_k shared by every primitive: P-control on position, orientation
 (quaternion error) and a held gripper command, emitted as the robot's raw ee-delta action."""
+
 from __future__ import annotations
 
 import numpy as np
 
+from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.primitives.primitive import Phase
 from torchrl_raps.primitives.quaternion import (
     quat_angle_between,
@@ -11,7 +13,6 @@ from torchrl_raps.primitives.quaternion import (
     quat_multiply,
     quat_to_rotation_vector,
 )
-from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["controller_action", "phase_error"]
 
@@ -39,7 +40,9 @@ def controller_action(
         action[:3] = _fit_unit_box(gain * (phase.position - state.ee_pos) / spec.metres_per_unit)
     if spec.has_rotation and phase.orientation is not None:
         gain = spec.rotation_gain if rotation_gain is None else rotation_gain
-        error = quat_to_rotation_vector(quat_multiply(phase.orientation, quat_conjugate(state.ee_quat)))
+        error = quat_to_rotation_vector(
+            quat_multiply(phase.orientation, quat_conjugate(state.ee_quat))
+        )
         action[3:6] = _fit_unit_box(gain * error / spec.radians_per_unit)
     action[-1] = grip_command
     return action

@@ -1,9 +1,10 @@
 """``Primitive`` and ``Phase``: what one parameterized action primitive is."""
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable
 
 import numpy as np
 
@@ -104,7 +105,9 @@ class Primitive:
         if not (len(self.arg_names) == len(self.low) == len(self.high)):
             raise ValueError(f"{self.name}: arg_names, low and high must have the same length")
         if any(lo >= hi for lo, hi in zip(self.low, self.high)):
-            raise ValueError(f"{self.name}: each low must be below its high, got {self.low}, {self.high}")
+            raise ValueError(
+                f"{self.name}: each low must be below its high, got {self.low}, {self.high}"
+            )
         durations = self.phase_durations
         if not durations or not all(
             isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d) and d > 0

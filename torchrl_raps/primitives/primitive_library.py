@@ -1,11 +1,12 @@
 """``PrimitiveLibrary``: an ordered set of primitives and the hybrid action layouts over it."""
+
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Real
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -67,7 +68,9 @@ class PrimitiveLibrary:
         primitives = tuple(primitives)
         for p in primitives:
             if not isinstance(p, Primitive):
-                raise TypeError(f"a PrimitiveLibrary takes Primitive objects, got {type(p).__name__}: {p!r}")
+                raise TypeError(
+                    f"a PrimitiveLibrary takes Primitive objects, got {type(p).__name__}: {p!r}"
+                )
         for name, gain in (("position_gain", position_gain), ("rotation_gain", rotation_gain)):
             if gain is not None and not (_is_real(gain) and 0 < gain <= 10):
                 raise ValueError(f"{name} must be in (0, 10] or None, got {gain!r}")
@@ -117,7 +120,7 @@ class PrimitiveLibrary:
 
     @property
     def requires_rotation(self) -> bool:
-        """Whether some primitive turns the end effector (the robot's action must carry rotation)."""
+        """Whether some primitive turns the end effector (the robot action must carry rotation)."""
         return any(p.rotates for p in self.primitives)
 
     def index(self, name: str) -> int:
@@ -125,7 +128,9 @@ class PrimitiveLibrary:
         try:
             return self._index[name]
         except KeyError:
-            raise ValueError(f"unknown primitive {name!r}; this library has {list(self.names)}") from None
+            raise ValueError(
+                f"unknown primitive {name!r}; this library has {list(self.names)}"
+            ) from None
 
     def primitive(self, name_or_index: str | int) -> Primitive:
         """A primitive by name or by position (``0`` to ``K - 1``)."""
@@ -135,15 +140,22 @@ class PrimitiveLibrary:
 
     def _position(self, index: int) -> int:
         k = self.num_primitives
-        if not (isinstance(index, (int, np.integer)) and not isinstance(index, bool) and 0 <= index < k):
+        if not (
+            isinstance(index, (int, np.integer)) and not isinstance(index, bool) and 0 <= index < k
+        ):
             raise ValueError(
-                f"primitive index {index!r} out of range: this library has {k} primitives (0 to {k - 1})"
+                f"primitive index {index!r} out of range: this library has {k} primitives (0 to "
+                f"{k - 1})"
             )
         return int(index)
 
     def arg_slice(self, name_or_index: str | int) -> slice:
         """Where a primitive's args sit inside the A args (add K for the flat layout)."""
-        index = self.index(name_or_index) if isinstance(name_or_index, str) else self._position(name_or_index)
+        index = (
+            self.index(name_or_index)
+            if isinstance(name_or_index, str)
+            else self._position(name_or_index)
+        )
         return self._arg_slices[index]
 
     # ------------------------------------------------------------------ encode / decode
@@ -157,7 +169,8 @@ class PrimitiveLibrary:
         primitive = self.primitives[index]
         if not all(_is_arg(a) for a in physical_args):
             raise TypeError(
-                f"{primitive.name} takes real numbers {primitive.arg_names}, got {list(physical_args)}"
+                f"{primitive.name} takes real numbers {primitive.arg_names}, got "
+                f"{list(physical_args)}"
             )
         if len(physical_args) != primitive.num_args:
             raise ValueError(
@@ -188,7 +201,9 @@ class PrimitiveLibrary:
 
     def decode(self, action: np.ndarray | torch.Tensor) -> Decision:
         """Decode one flat action (``K + A``): argmax of the scores, that primitive's args."""
-        action = _as_float_array(action, (self.flat_dim,), f"flat action (K + A = {self.flat_dim},)")
+        action = _as_float_array(
+            action, (self.flat_dim,), f"flat action (K + A = {self.flat_dim},)"
+        )
         k = self.num_primitives
         return self._decision(int(np.argmax(action[:k])), action[k:])
 
@@ -197,11 +212,17 @@ class PrimitiveLibrary:
     ) -> Decision:
         """Decode a one-hot ``primitive`` (K,) and ``args`` (A,)."""
         k = self.num_primitives
-        onehot = np.asarray(primitive.detach().cpu() if isinstance(primitive, torch.Tensor) else primitive)
+        onehot = np.asarray(
+            primitive.detach().cpu() if isinstance(primitive, torch.Tensor) else primitive
+        )
         if onehot.shape != (k,):
-            raise ValueError(f"'primitive' must be a one-hot of shape ({k},), got shape {onehot.shape}")
+            raise ValueError(
+                f"'primitive' must be a one-hot of shape ({k},), got shape {onehot.shape}"
+            )
         if not ((onehot == 0) | (onehot == 1)).all() or onehot.sum() != 1:
-            raise ValueError(f"'primitive' must be a one-hot of shape ({k},) (one 1, zeros), got {onehot}")
+            raise ValueError(
+                f"'primitive' must be a one-hot of shape ({k},) (one 1, zeros), got {onehot}"
+            )
         args = _as_float_array(args, (self.num_args,), f"'args' ({self.num_args},)")
         return self._decision(int(np.argmax(onehot)), args)
 
@@ -230,11 +251,15 @@ def _is_arg(value) -> bool:
     if isinstance(value, torch.Tensor):
         return value.ndim == 0 and not value.is_complex() and value.dtype != torch.bool
     if isinstance(value, np.ndarray):
-        return value.ndim == 0 and np.issubdtype(value.dtype, np.number) and not np.iscomplexobj(value)
+        return (
+            value.ndim == 0 and np.issubdtype(value.dtype, np.number) and not np.iscomplexobj(value)
+        )
     return _is_real(value)
 
 
-def _as_float_array(value: np.ndarray | torch.Tensor, shape: tuple[int, ...], what: str) -> np.ndarray:
+def _as_float_array(
+    value: np.ndarray | torch.Tensor, shape: tuple[int, ...], what: str
+) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         if not value.is_floating_point():
             raise ValueError(f"{what} must be floating point, got dtype {value.dtype}")

@@ -1,4 +1,5 @@
 """Quaternion helpers (numpy, ``wxyz`` order) shared by the controller and the primitives."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Re-export of :class:`RobotState` and :class:`RobotSpec` from :mod:`torchrl_raps.contract`."""
+
 from __future__ import annotations
 
 from torchrl_raps.contract import RobotSpec, RobotState

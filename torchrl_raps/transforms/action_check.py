@@ -6,6 +6,7 @@ it, and :class:`HybridActionCheck` runs it on a *batched* env (``SerialEnv``/``P
 RAPS envs) before any sub-env is stepped, so that a bad action in one env leaves every other
 env's simulator untouched (without it, env 0 runs its whole primitive before env 1 raises).
 """
+
 from __future__ import annotations
 
 import torch
@@ -75,7 +76,8 @@ def decode_hybrid_action(
     if primitive.is_floating_point() and not torch.isfinite(primitive).all():
         raise ValueError(f"expected {expected}; 'primitive' has NaN/inf: {primitive}")
     return [
-        library.decode_composite(p, q) for p, q in zip(primitive.reshape(-1, k), args.reshape(-1, a))
+        library.decode_composite(p, q)
+        for p, q in zip(primitive.reshape(-1, k), args.reshape(-1, a))
     ]
 
 
@@ -97,7 +99,8 @@ class HybridActionCheck(Transform):
         >>> from torchrl.envs import SerialEnv, TransformedEnv
         >>> from torchrl_raps.collectors import EnvSpec
         >>> from torchrl_raps.primitives import full_library
-        >>> env = TransformedEnv(SerialEnv(2, EnvSpec("toy", "lift")), HybridActionCheck(full_library()))
+        >>> batched = SerialEnv(2, EnvSpec("toy", "lift"))
+        >>> env = TransformedEnv(batched, HybridActionCheck(full_library()))
         >>> td = env.reset()
         >>> td["action"] = torch.stack([full_library().encode("lift", 0.1)] * 2)
         >>> td["action"][1, 0] = float("nan")
@@ -129,13 +132,17 @@ class HybridActionCheck(Transform):
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         return tensordict_reset
 
 
 def _check_device(value: torch.Tensor, device: torch.device | str | None, expected: str) -> None:
     if device is not None and value.device != torch.device(device):
-        raise ValueError(f"expected {expected} on device {torch.device(device)}, got it on {value.device}")
+        raise ValueError(
+            f"expected {expected} on device {torch.device(device)}, got it on {value.device}"
+        )
 
 
 def _describe(value) -> str:

@@ -1,7 +1,8 @@
 """``RobotStateTransform``: writes the robot keys from a stock env's observation (an adapter)."""
+
 from __future__ import annotations
 
-from typing import Callable, Union
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
@@ -15,7 +16,7 @@ __all__ = ["RobotStateTransform"]
 
 #: Where a robot key is read from: ``(observation key, slice)`` of an entry, or a callable that
 #: takes the tensordict and returns the value (trailing shape (3,), (4,) or (1,)).
-Source = Union[tuple[NestedKey, slice], Callable[[TensorDictBase], torch.Tensor]]
+Source = tuple[NestedKey, slice] | Callable[[TensorDictBase], torch.Tensor]
 
 _IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 
@@ -119,7 +120,7 @@ class RobotStateTransform(Transform):
                     f"(keys: {list(tensordict.keys(True, True))})"
                 )
             value = entry[..., where]
-        if tuple(value.shape[len(batch):]) != shape:
+        if tuple(value.shape[len(batch) :]) != shape:
             raise ValueError(
                 f"RobotStateTransform: {name} read from {source!r} has shape {tuple(value.shape)}, "
                 f"expected batch {tuple(batch)} + {shape}"

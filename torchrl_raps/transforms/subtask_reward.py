@@ -1,4 +1,7 @@
-"""``SubtaskReward``: a multitask reward read at the end of each outer step, completed subtasks removed."""
+"""``SubtaskReward``: a multitask reward read at the end of each outer step, completed subtasks
+removed.
+"""
+
 from __future__ import annotations
 
 import torch
@@ -13,7 +16,8 @@ __all__ = ["SubtaskReward"]
 class SubtaskReward(Transform):
     """Pays +1 for each subtask achieved in the state an outer step ends in, once per episode.
 
-    The authors' Kitchen multitask (``d4rl/kitchen/kitchen_envs.py``, ``REMOVE_TASKS_WHEN_COMPLETE``)
+    The authors' Kitchen multitask (``d4rl/kitchen/kitchen_envs.py``,
+    ``REMOVE_TASKS_WHEN_COMPLETE``)
     computes the reward once per env step, from the state the primitive ended in, and removes a
     subtask once it was rewarded; a subtask achieved only in the middle of a primitive earns
     nothing. Placed after a :class:`~torchrl_raps.transforms.PrimitiveTransform` this does the
@@ -23,7 +27,8 @@ class SubtaskReward(Transform):
 
     Args:
         num_subtasks: the number of subtasks (the length of the flags).
-        achieved_key: the env's bool ``(num_subtasks,)`` entry, True where a subtask is achieved now.
+        achieved_key: the env's bool ``(num_subtasks,)`` entry, True where a subtask is achieved
+            now.
         completed_key: where the subtasks already rewarded this episode are kept.
 
     Examples:
@@ -52,7 +57,9 @@ class SubtaskReward(Transform):
         expected = tensordict.batch_size + (self.num_subtasks,)
         if flags is None or flags.shape != expected:
             shape = None if flags is None else tuple(flags.shape)
-            raise ValueError(f"SubtaskReward needs {what} {key!r} of shape {tuple(expected)}, got {shape}")
+            raise ValueError(
+                f"SubtaskReward needs {what} {key!r} of shape {tuple(expected)}, got {shape}"
+            )
         return flags.bool()
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -65,9 +72,13 @@ class SubtaskReward(Transform):
         next_tensordict.set(self.completed_key, completed | new)
         return next_tensordict
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         batch = tensordict_reset.batch_size
-        fresh = torch.zeros(batch + (self.num_subtasks,), dtype=torch.bool, device=tensordict_reset.device)
+        fresh = torch.zeros(
+            batch + (self.num_subtasks,), dtype=torch.bool, device=tensordict_reset.device
+        )
         reset = None if tensordict is None else tensordict.get("_reset", None)
         previous = None if tensordict is None else tensordict.get(self.completed_key, None)
         if reset is not None and previous is not None and batch.numel() > 1:
