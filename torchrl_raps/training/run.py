@@ -1,7 +1,9 @@
-"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table, checkpoints."""
+"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table, checkpoints
+(one consistent snapshot each: :mod:`torchrl_raps.training.checkpoint`)."""
 from __future__ import annotations
 
 import csv
+import datetime
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -11,6 +13,25 @@ from typing import Any
 import torch
 from torchrl._utils import logger as torchrl_logger
 from torchrl.record.loggers import get_logger
+
+from torchrl_raps.training.checkpoint import (
+    MANIFEST,
+    MAY_CHANGE_ON_RESUME,
+    STATE,
+    CheckpointError,
+    EnvRNG,
+    _link_or_copy,
+    _write_json_atomic,
+    compare_configs,
+    csv_positions,
+    get_rng_state,
+    kill_point,
+    read_manifest,
+    read_snapshot,
+    set_rng_state,
+    truncate_csvs,
+    write_snapshot,
+)
 
 __all__ = ["Counters", "Progress", "RunLog", "Schedule", "EVAL_COLUMNS"]
 
@@ -111,20 +132,36 @@ class RunLog:
     """A run directory with a TorchRL logger (``csv`` default, ``tensorboard``, ``wandb``), an
     ``evaluations.csv`` table, the config, and checkpoints.
 
+    Each :meth:`save` writes one consistent snapshot (:mod:`torchrl_raps.training.checkpoint`):
+    models, optimizers, replay buffer, counters, RNG states (with the envs of :meth:`track_envs`)
+    and the CSV logs' position, committed atomically by ``checkpoint.json``; ``checkpoint.pt``
+    holds its models and optimizers for ``torch.load``. :meth:`resume` verifies and restores it,
+    cuts the CSV logs back to it, and checks the config (see :data:`MAY_CHANGE_ON_RESUME`).
+
     Args:
-        run_dir: where everything goes (``<run_dir>/logs``, ``evaluations.csv``, ``checkpoint.pt``).
+        run_dir: where everything goes (``<run_dir>/logs``, ``evaluations.csv``, ``config.json``,
+            ``checkpoint.json``, ``snapshots/``, ``checkpoint.pt``, ``resumes.jsonl``).
         logger: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``.
-        config: the run's configuration, written to ``config.json``.
+        config: the run's configuration (``dataclasses.asdict``), written to ``config.json``. When
+            it has ``resume=True`` and the run has a snapshot, it is compared with the snapshot's
+            config right here (before models are built): a field outside
+            :data:`MAY_CHANGE_ON_RESUME` that differs raises ``ValueError``, listing each one.
     """
 
     def __init__(self, run_dir: str | Path, *, logger: str = "csv", config: dict | None = None) -> None:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.config = config
+        self._envs: dict[str, EnvRNG] = {}
+        self._overrides: dict[str, dict] | None = None
+        manifest = read_manifest(self.run_dir) if config is not None and config.get("resume") else None
+        if manifest is not None and manifest.get("config") is not None:
+            self._overrides = compare_configs(manifest["config"], config, context=str(self.run_dir))
+        elif config is not None:
+            _write_json_atomic(self.run_dir / "config.json", config)
         self.logger = None if logger == "none" else get_logger(
             logger, logger_name=str(self.run_dir / "logs"), experiment_name=self.run_dir.name
         )
-        if config is not None:
-            (self.run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str))
         self.counters = Counters()
         self._segment_start = time.perf_counter()
         self._best_success: float | None = None
@@ -144,6 +181,7 @@ class RunLog:
     def log_counters(self) -> None:
         self.counters.wall_clock = self.wall_clock
         self.log({f"counters/{k}": v for k, v in asdict(self.counters).items()})
+        kill_point("counters")
 
     def log_evaluation(self, success_rate: float, mean_return: float, extra: dict[str, float]) -> None:
         self.counters.wall_clock = self.wall_clock
@@ -175,22 +213,20 @@ class RunLog:
         modules: dict[str, Any],
         replay_buffer=None,
     ):
-        """Evaluate the deterministic policy, log it (table, scalars, video), then checkpoint.
+        """Evaluate the deterministic policy, log it (table, scalars, video), then snapshot.
 
-        The checkpoint is the last snapshot; the models of the best evaluation so far (ties: the
-        later one) are also kept, in :attr:`best_checkpoint_path`, without the replay buffer.
+        The snapshot is the last one; the models of the best evaluation so far (ties: the later
+        one) are also kept, in :attr:`best_checkpoint_path`, without the replay buffer.
         """
         from torchrl_raps.training.evaluation import evaluate
 
         result = evaluate(env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames)
         self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
         self.log_video(result.frames)
-        self.save(modules, replay_buffer)
-        if self.best_success is None or result.success_rate >= self.best_success:
+        best = self.best_success is None or result.success_rate >= self.best_success
+        if best:
             self.best_success = result.success_rate
-            best = self.best_checkpoint_path.with_suffix(".tmp")
-            best.write_bytes(self.checkpoint_path.read_bytes())
-            best.replace(self.best_checkpoint_path)
+        self.save(modules, replay_buffer, best=best)
         return result
 
     @property
@@ -199,47 +235,135 @@ class RunLog:
 
     @property
     def best_success(self) -> float | None:
-        """The best evaluation's success rate so far (read from ``evaluations.csv`` on resume)."""
-        if self._best_success is None:
-            path = self.run_dir / "evaluations.csv"
-            if path.exists() and self.best_checkpoint_path.exists():
-                with path.open() as f:
-                    rates = [float(row["success_rate"]) for row in csv.DictReader(f)]
-                self._best_success = max(rates) if rates else None
+        """The best evaluation's success rate so far (restored from the snapshot on resume)."""
         return self._best_success
 
     @best_success.setter
-    def best_success(self, value: float) -> None:
+    def best_success(self, value: float | None) -> None:
         self._best_success = value
 
     # ------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_path(self) -> Path:
+        """``checkpoint.pt``: the current snapshot's models, optimizers and counters (``torch.load``)."""
         return self.run_dir / "checkpoint.pt"
 
-    def save(self, modules: dict[str, Any], replay_buffer=None) -> Path:
-        """Models, optimizers (anything with ``state_dict``), counters, and the replay buffer."""
+    @property
+    def manifest_path(self) -> Path:
+        """``checkpoint.json``: the current snapshot's manifest (files, sizes, sha256, counters, ...)."""
+        return self.run_dir / MANIFEST
+
+    def track_envs(self, **envs) -> None:
+        """Put these envs' random-number generators into the snapshots (see :class:`EnvRNG`).
+
+        Call it before the envs are first reset (before a collector is built), e.g.
+        ``run.track_envs(train_env=train_env, eval_env=eval_env)``, in fresh and resumed runs alike.
+        """
+        for name, env in envs.items():
+            if name not in self._envs:
+                self._envs[name] = EnvRNG(env)
+
+    def save(self, modules: dict[str, Any], replay_buffer=None, *, best: bool = False) -> Path:
+        """Snapshot the models, optimizers (anything with ``state_dict``), counters, RNG states,
+        CSV logs' position and the replay buffer; ``best``: also keep its models as the best.
+
+        Returns :attr:`checkpoint_path`.
+        """
         self.counters.wall_clock = self.wall_clock
+        kill_point("save:begin")
         state = {name: m.state_dict() for name, m in modules.items()}
         state["counters"] = asdict(self.counters)
-        tmp = self.checkpoint_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        tmp.replace(self.checkpoint_path)
-        if replay_buffer is not None:
-            replay_buffer.dumps(self.run_dir / "replay_buffer")
+        state["rng"] = get_rng_state(self._envs)
+        extra = {
+            "counters": asdict(self.counters),
+            "modules": sorted(modules),
+            "replay_buffer_len": None if replay_buffer is None else len(replay_buffer),
+            "best_success": self.best_success,
+            "best": best,
+            "logger": csv_positions(self.run_dir),
+            "config": self.config,
+        }
+        write_snapshot(self.run_dir, state, replay_buffer=replay_buffer, extra=extra, on_commit=self._export)
         return self.checkpoint_path
 
+    def _export(self, manifest: dict) -> None:
+        """Point ``checkpoint.pt`` (and, for the best evaluation, ``best_checkpoint.pt``) at the snapshot."""
+        state = self.run_dir / manifest["snapshot"] / STATE
+        _link_or_copy(state, self.checkpoint_path)
+        if manifest.get("best") or not self.best_checkpoint_path.exists():
+            _link_or_copy(state, self.best_checkpoint_path)
+
     def resume(self, modules: dict[str, Any], replay_buffer=None) -> bool:
-        """Restore what :meth:`save` wrote; ``False`` when there is no checkpoint."""
-        if not self.checkpoint_path.exists():
+        """Restore the last snapshot; ``False`` (and the CSV logs of the killed attempt removed)
+        when there is none.
+
+        Every file is checked against the manifest before anything is loaded. The CSV logs are cut
+        back to the snapshot's position, the config's changes (see :class:`RunLog`) are recorded
+        in ``resumes.jsonl`` and under ``"overrides"`` in ``config.json``, and the RNG states are
+        restored last, so that the run continues as if it had not stopped.
+
+        Raises:
+            CheckpointError: a snapshot file is missing, truncated or corrupted, or the snapshot
+                lacks one of ``modules``.
+            ValueError: the config changes a run-defining field, or a module does not fit.
+        """
+        snapshot = read_snapshot(self.run_dir, map_location="cpu")
+        if snapshot is None:
+            removed = truncate_csvs(self.run_dir, {})
+            if removed:
+                torchrl_logger.info(f"no snapshot in {self.run_dir}: removed the logs of the attempt without one")
             return False
-        state = torch.load(self.checkpoint_path, weights_only=False)
+        manifest, state = snapshot.manifest, snapshot.state
+        if self.config is not None and self._overrides is None and manifest.get("config") is not None:
+            self._overrides = compare_configs(manifest["config"], self.config, context=str(self.run_dir))
+        missing = [name for name in modules if name not in state]
+        if missing:
+            raise CheckpointError(
+                f"the snapshot {snapshot.directory / STATE} has no state for {missing} (it has {manifest.get('modules')})"
+            )
+        if replay_buffer is not None:
+            if snapshot.buffer_path is None:
+                torchrl_logger.warning(f"the snapshot {snapshot.directory} has no replay buffer: it starts empty")
+            else:
+                replay_buffer.loads(snapshot.buffer_path)
+                if manifest.get("replay_buffer_len") not in (None, len(replay_buffer)):
+                    raise CheckpointError(
+                        f"{snapshot.buffer_path}: {len(replay_buffer)} transitions loaded, the manifest says "
+                        f"{manifest['replay_buffer_len']}"
+                    )
         for name, module in modules.items():
-            module.load_state_dict(state[name])
+            try:
+                module.load_state_dict(state[name])
+            except (RuntimeError, KeyError, ValueError) as error:
+                raise ValueError(
+                    f"the snapshot's {name!r} does not fit the {type(module).__name__} built from this config "
+                    f"(saved config: {self.manifest_path}): {str(error).splitlines()[0]}"
+                ) from error
         self.counters = Counters(**state["counters"])
         self._wall_clock_at_start = self.counters.wall_clock
+        self.best_success = manifest.get("best_success")
+        removed = truncate_csvs(self.run_dir, manifest.get("logger", {}))
+        self._record_resume(manifest, removed)
+        self._export({**manifest, "best": False})
+        set_rng_state(state["rng"], self._envs)  # last: nothing below draws random numbers
         self._segment_start = time.perf_counter()
-        if replay_buffer is not None and (self.run_dir / "replay_buffer").exists():
-            replay_buffer.loads(self.run_dir / "replay_buffer")
-        torchrl_logger.info(f"resumed from {self.checkpoint_path} at {self.counters}")
+        torchrl_logger.info(f"resumed from {self.run_dir / manifest['snapshot']} at {self.counters}")
         return True
+
+    def _record_resume(self, manifest: dict, removed: dict[str, int]) -> None:
+        overrides = {k: v for k, v in (self._overrides or {}).items()}
+        record = {
+            "resumed_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "snapshot": manifest["snapshot"],
+            "counters": manifest["counters"],
+            "overrides": overrides,
+            "csv_rows_removed": removed,
+        }
+        with (self.run_dir / "resumes.jsonl").open("a") as f:
+            f.write(json.dumps(record, default=str) + "\n")
+        if self.config is None:
+            return
+        path = self.run_dir / "config.json"
+        original = json.loads(path.read_text()) if path.exists() else dict(manifest.get("config") or {})
+        original["overrides"] = {**original.get("overrides", {}), **{k: v["new"] for k, v in overrides.items()}}
+        _write_json_atomic(path, original)
