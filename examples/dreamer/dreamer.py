@@ -163,9 +163,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     state = {"world_model": world_model, "actor": actor, "value_loss": value_loss,
              "optim_model": optim_model, "optim_actor": optim_actor, "optim_value": optim_value}
-    resumed = cfg.resume and run.resume(state, replay if cfg.save_buffer else None)
-    if resumed:
-        torch.manual_seed(cfg.seed + run.counters.updates)  # a resumed run does not replay the same noise
+    run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
+    resumed = cfg.resume and run.resume(state, replay if cfg.save_buffer else None)  # RNG restored last
 
     def random_action(td: TensorDictBase) -> TensorDictBase:
         action = train_env.action_spec.rand()

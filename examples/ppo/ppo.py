@@ -103,9 +103,8 @@ def main(argv: list[str] | None = None) -> dict:
         critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
     )
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=1e-5)
-    resumed = cfg.resume and run.resume({"loss": loss, "optim": optim})
-    if resumed:
-        torch.manual_seed(cfg.seed + run.counters.updates)  # not the first segment's noise again
+    run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
+    resumed = cfg.resume and run.resume({"loss": loss, "optim": optim})  # RNG states restored last
 
     remaining = max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch)
     if cfg.workers > 1:
@@ -115,10 +114,11 @@ def main(argv: list[str] | None = None) -> dict:
             auto_register_policy_transforms=False,
         )
     else:
-        collector = Collector(
-            train_env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=remaining,
-            auto_register_policy_transforms=False,
-        )
+        with torch.random.fork_rng():  # the collector's policy dry-run: no draw of the run (fresh or resumed)
+            collector = Collector(
+                train_env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=remaining,
+                auto_register_policy_transforms=False,
+            )
     minibatch_size = cfg.frames_per_batch // cfg.minibatches
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
