@@ -93,7 +93,7 @@ def kill_point(name: str) -> None:
     """A point where tests may kill this process: ``TORCHRL_RAPS_TEST_KILL=<name>[@<n>]``.
 
     The process SIGKILLs itself the ``n``-th time (default 1) it reaches ``name``. Points:
-    ``counters`` (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the
+    ``env:step`` (each step of an env that :class:`EnvRNG` tracks: mid-collection), ``counters`` (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the
     evaluation row, before the snapshot), ``save:state`` (``state.pt`` written), ``save:buffer``
     (replay buffer written, manifest not yet), ``save:commit`` (manifest replaced, old snapshot not
     yet removed). Without the variable (every run but the tests') this does nothing.
@@ -215,7 +215,9 @@ class EnvRNG:
     """Tracks the random-number generators of an env, so that a snapshot can hold them.
 
     It wraps the env's ``_reset`` and ``_step`` (instance attributes, nothing else changes) to keep
-    the generators' state from just before the last reset. :meth:`state_dict` returns that state
+    the generators' state from just before the last reset, and a ``TransformedEnv``'s
+    ``_make_output_spec`` so that the resets some transforms run to build their specs (TorchRL's
+    ``PixelRenderTransform``, whenever the spec cache is rebuilt) leave the generators as they were. :meth:`state_dict` returns that state
     while an episode is in progress (a collector resets its env right after a ``done``, and a
     resumed run's new collector resets it again: restored to the state before that reset, it draws
     the same start), and the current state once the episode has ended (an evaluation env, or a
@@ -240,12 +242,28 @@ class EnvRNG:
 
         def _step(*args, **kwargs):
             out = step(*args, **kwargs)
+            kill_point("env:step")
             done = out.get("done", None)
             if done is not None and bool(done.any()):
                 self._in_episode = False
             return out
 
-        env._reset, env._step = _reset, _step
+        # set on the instance itself (not forwarded by a TransformedEnv's __setattr__)
+        object.__setattr__(env, "_reset", _reset)
+        object.__setattr__(env, "_step", _step)
+        make_spec = getattr(env, "_make_output_spec", None)
+        if make_spec is not None:  # a TransformedEnv
+            def _make_output_spec(*args, **kwargs):
+                # e.g. TorchRL's PixelRenderTransform resets the env to build its spec, lazily (when a
+                # spec is first read after a cache reset): that draw must not shift the env's stream
+                saved, at_reset, in_episode = self._states(), self._at_reset, self._in_episode
+                try:
+                    return make_spec(*args, **kwargs)
+                finally:
+                    self._load(saved)
+                    self._at_reset, self._in_episode = at_reset, in_episode
+
+            object.__setattr__(env, "_make_output_spec", _make_output_spec)
 
     def _states(self) -> dict[str, Any]:
         return {path: _generator_state(g) for path, g in self.generators.items()}
@@ -262,10 +280,13 @@ class EnvRNG:
                 f"env generators differ from the snapshot's: saved {sorted(saved)}, found {sorted(self.generators)}; "
                 "restoring the common ones", stacklevel=2,
             )
-        for path, value in saved.items():
+        self._load(saved)
+        self._at_reset, self._in_episode = None, False
+
+    def _load(self, states: dict[str, Any]) -> None:
+        for path, value in states.items():
             if path in self.generators:
                 _set_generator_state(self.generators[path], value)
-        self._at_reset, self._in_episode = None, False
 
 
 def get_rng_state(envs: dict[str, EnvRNG] | None = None) -> dict[str, Any]:
@@ -432,7 +453,6 @@ def write_snapshot(
     if directory.exists():  # left by a save that was killed before its commit
         shutil.rmtree(directory)
     directory.mkdir(parents=True)
-    kill_point("save:begin")
     torch.save(state, directory / STATE)
     kill_point("save:state")
     if replay_buffer is not None:

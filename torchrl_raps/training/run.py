@@ -357,7 +357,10 @@ class RunLog:
             "snapshot": manifest["snapshot"],
             "counters": manifest["counters"],
             "overrides": overrides,
-            "csv_rows_removed": removed,
+            "csv_rows_removed": {  # after the snapshot: redone by this segment
+                "evaluations.csv": removed.get("evaluations.csv", 0),
+                "logs": sum(n for name, n in removed.items() if name != "evaluations.csv"),
+            },
         }
         with (self.run_dir / "resumes.jsonl").open("a") as f:
             f.write(json.dumps(record, default=str) + "\n")
