@@ -25,6 +25,15 @@ def _evaluations(run_dir: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def _all_scalars_but_wall_clock(run_dir: Path) -> dict[str, str]:
+    """Every CSV-logged scalar file's text (but the wall-clock's), and evaluations.csv without it."""
+    (logs,) = (run_dir / "logs").iterdir()
+    out = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
+    out.pop("scalars/counters/wall_clock.csv")
+    out["evaluations"] = [{k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)]
+    return out
+
+
 def _scalar(run_dir: Path, name: str) -> list[float]:
     """One scalar as the CSV logger wrote it: ``logs/<exp>/scalars/<name>.csv``, rows step,value."""
     (path,) = (run_dir / "logs").glob(f"*/scalars/{name}.csv")
@@ -102,6 +111,14 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     steps = {int(s["step"]) for s in state["optim"]["state"].values()}
     assert steps == {12}
+
+
+def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
+    # a snapshot restores models, optimizers, counters and the RNG states (torch's and the envs')
+    ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
+    ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed"), "--resume", "true", "--total_frames", "60"])
+    ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
+    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(tmp_path / "straight")
 
 
 @pytest.mark.parametrize(
