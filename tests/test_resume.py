@@ -171,7 +171,7 @@ def test_a_damaged_snapshot_file_is_named_and_nothing_is_loaded(tmp_path, file, 
 
 
 def test_an_unreadable_manifest_or_a_legacy_checkpoint_is_an_error(tmp_path):
-    model, optim, buffer = _small_run(tmp_path)
+    model, _, buffer = _small_run(tmp_path)
     RunLog(tmp_path / "run", logger="none").save({"model": model}, buffer)
     (tmp_path / "run" / "checkpoint.json").write_text('{"format": "torchrl_raps.checkpoint/1", "files": ')
     with pytest.raises(CheckpointError, match="checkpoint.json: unreadable manifest"):

@@ -104,7 +104,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=1e-5)
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
-    resumed = cfg.resume and run.resume({"loss": loss, "optim": optim})  # RNG states restored last
+    if cfg.resume:
+        run.resume({"loss": loss, "optim": optim})  # RNG states restored last
 
     remaining = max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch)
     if cfg.workers > 1:

@@ -33,18 +33,19 @@ import random
 import shutil
 import signal
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 
 __all__ = [
-    "CheckpointError",
-    "EnvRNG",
     "MANIFEST",
     "MAY_CHANGE_ON_RESUME",
+    "CheckpointError",
+    "EnvRNG",
     "Snapshot",
     "compare_configs",
     "csv_positions",
@@ -467,7 +468,7 @@ def write_snapshot(
         "format": FORMAT,
         "sequence": sequence,
         "snapshot": name,
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         **(extra or {}),
         "files": files,
     }

@@ -10,13 +10,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
 from torchrl._utils import logger as torchrl_logger
 from torchrl.record.loggers import get_logger
 
 from torchrl_raps.training.checkpoint import (
     MANIFEST,
-    MAY_CHANGE_ON_RESUME,
     STATE,
     CheckpointError,
     EnvRNG,
@@ -136,7 +134,7 @@ class RunLog:
     models, optimizers, replay buffer, counters, RNG states (with the envs of :meth:`track_envs`)
     and the CSV logs' position, committed atomically by ``checkpoint.json``; ``checkpoint.pt``
     holds its models and optimizers for ``torch.load``. :meth:`resume` verifies and restores it,
-    cuts the CSV logs back to it, and checks the config (see :data:`MAY_CHANGE_ON_RESUME`).
+    cuts the CSV logs back to it, and checks the config (see :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME`).
 
     Args:
         run_dir: where everything goes (``<run_dir>/logs``, ``evaluations.csv``, ``config.json``,
@@ -145,7 +143,7 @@ class RunLog:
         config: the run's configuration (``dataclasses.asdict``), written to ``config.json``. When
             it has ``resume=True`` and the run has a snapshot, it is compared with the snapshot's
             config right here (before models are built): a field outside
-            :data:`MAY_CHANGE_ON_RESUME` that differs raises ``ValueError``, listing each one.
+            :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME` that differs raises ``ValueError``, listing each one.
     """
 
     def __init__(self, run_dir: str | Path, *, logger: str = "csv", config: dict | None = None) -> None:
@@ -353,7 +351,7 @@ class RunLog:
     def _record_resume(self, manifest: dict, removed: dict[str, int]) -> None:
         overrides = {k: v for k, v in (self._overrides or {}).items()}
         record = {
-            "resumed_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "resumed_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "snapshot": manifest["snapshot"],
             "counters": manifest["counters"],
             "overrides": overrides,
