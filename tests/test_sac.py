@@ -56,6 +56,24 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert frames == sorted(frames) and frames[-1] == 60
 
 
+def _logs_but_wall_clock(run_dir: Path) -> dict[str, str]:
+    (logs,) = (run_dir / "logs").iterdir()
+    texts = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
+    texts.pop("scalars/counters/wall_clock.csv")
+    texts["evaluations"] = [{k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)]
+    return texts
+
+
+def test_resume_before_the_random_warm_up_ends_equals_an_uninterrupted_run(tmp_path):
+    # the snapshot at 20 frames is within the 30 random frames: the resumed run collects the last 10
+    # of them at random too, then continues with the same draws as the uninterrupted run
+    flags = ["--preset", "debug", "--init_random_frames", "30"]
+    sac.main([*flags, "--run_dir", str(tmp_path / "resumed"), "--total_frames", "20"])
+    sac.main([*flags, "--run_dir", str(tmp_path / "resumed"), "--total_frames", "60", "--resume", "true"])
+    sac.main([*flags, "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
+    assert _logs_but_wall_clock(tmp_path / "resumed") == _logs_but_wall_clock(tmp_path / "straight")
+
+
 @pytest.mark.parametrize(
     "flags, message",
     [

@@ -104,12 +104,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     replay = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
-    resumed = cfg.resume and run.resume({"loss": loss, "optim": optim}, replay)  # RNG restored last
+    if cfg.resume:
+        run.resume({"loss": loss, "optim": optim}, replay)  # RNG states restored last
     remaining = cfg.total_frames - run.counters.frames
     with torch.random.fork_rng():  # the collector's policy dry-run: no draw of the run (fresh or resumed)
         collector = Collector(
             train_env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=max(remaining, cfg.frames_per_batch),
-            init_random_frames=0 if resumed else cfg.init_random_frames,
+            init_random_frames=max(cfg.init_random_frames - run.counters.frames, 0),  # what is left of them
             auto_register_policy_transforms=False,  # a feed-forward policy: no InitTracker needed
         )
 
