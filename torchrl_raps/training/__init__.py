@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+from torchrl_raps.training.checkpoint import (
+    MAY_CHANGE_ON_RESUME,
+    CheckpointError,
+    EnvRNG,
+    compare_configs,
+    read_snapshot,
+    write_snapshot,
+)
 from torchrl_raps.training.evaluation import (
     EvalResult,
     annotate_frame,
@@ -17,7 +25,10 @@ from torchrl_raps.training.plots import load_run, mean_ci, plot_groups
 from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
 
 __all__ = [
+    "CheckpointError",
     "Counters",
+    "EnvRNG",
+    "MAY_CHANGE_ON_RESUME",
     "Progress",
     "EVAL_COLUMNS",
     "EvalResult",
@@ -26,6 +37,7 @@ __all__ = [
     "Schedule",
     "annotate_frame",
     "as_flags",
+    "compare_configs",
     "count_primitives",
     "describe_action",
     "evaluate",
@@ -34,5 +46,7 @@ __all__ = [
     "mean_ci",
     "plot_groups",
     "primitive_usage",
+    "read_snapshot",
     "save_video",
+    "write_snapshot",
 ]
