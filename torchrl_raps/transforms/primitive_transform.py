@@ -130,6 +130,7 @@ class PrimitiveTransform(Transform):
         self.grip_key = GRIP_COMMAND_KEY
         self._rollouts: list[PrimitiveRollout] = []
         self._fast: bool | None = None
+        self._fast_base: FastRobot | None = None
         self._robot_checked = False
 
     # ------------------------------------------------------------------ wiring
@@ -147,7 +148,10 @@ class PrimitiveTransform(Transform):
         return isinstance(self.parent.base_env, BatchedEnvBase)
 
     def _fast_robot(self) -> FastRobot | None:
-        """The robot to drive on numpy, when nothing sits between it and this transform."""
+        """The robot to drive on numpy, when nothing sits between it and this transform.
+
+        Decided once per container (``set_container`` forgets it), then a single attribute read.
+        """
         if self._fast is None:
             parent = self.parent
             base = parent.base_env
@@ -156,7 +160,8 @@ class PrimitiveTransform(Transform):
             self._fast = (
                 no_transform_before and isinstance(base, FastRobot) and base.batch_size == torch.Size([])
             )
-        return self.parent.base_env if self._fast else None
+            self._fast_base = base if self._fast else None
+        return self._fast_base
 
     @property
     def robot_spec(self) -> RobotSpec:
@@ -271,24 +276,30 @@ class PrimitiveTransform(Transform):
         lib = self.library
         if self.layout == "flat":
             action = tensordict.get(self.action_key, None)
-            expected = f"flat action Bounded(-1, 1, {tuple(batch) + (lib.flat_dim,)}) float"
             if not isinstance(action, torch.Tensor) or action.shape != batch + (lib.flat_dim,):
+                expected = f"flat action Bounded(-1, 1, {tuple(batch) + (lib.flat_dim,)}) float"
                 raise ValueError(f"expected {expected}, got {_describe(action)}")
-            flat = action.reshape(-1, lib.flat_dim)
-            return [lib.decode(a) for a in flat]
+            if not batch:
+                return [lib.decode(action)]
+            return [lib.decode(a) for a in action.reshape(-1, lib.flat_dim)]
         primitive = tensordict.get((*_as_tuple(self.action_key), "primitive"), None)
         args = tensordict.get((*_as_tuple(self.action_key), "args"), None)
         k, a = lib.num_primitives, lib.num_args
-        expected = (
-            f"composite action {{primitive: OneHot {tuple(batch) + (k,)} int64, "
-            f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
-        )
+
+        def expected() -> str:
+            return (
+                f"composite action {{primitive: OneHot {tuple(batch) + (k,)} int64, "
+                f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
+            )
+
         if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
-            raise ValueError(f"expected {expected}; 'primitive' is {_describe(primitive)}")
+            raise ValueError(f"expected {expected()}; 'primitive' is {_describe(primitive)}")
         if not isinstance(args, torch.Tensor) or args.shape != batch + (a,):
-            raise ValueError(f"expected {expected}; 'args' is {_describe(args)}")
+            raise ValueError(f"expected {expected()}; 'args' is {_describe(args)}")
         if primitive.is_floating_point() and not torch.isfinite(primitive).all():
-            raise ValueError(f"expected {expected}; 'primitive' has NaN/inf: {primitive}")
+            raise ValueError(f"expected {expected()}; 'primitive' has NaN/inf: {primitive}")
+        if not batch:
+            return [lib.decode_composite(primitive, args)]
         return [lib.decode_composite(p, q) for p, q in zip(primitive.reshape(-1, k), args.reshape(-1, a))]
 
     # ------------------------------------------------------------------ inverse: first action
@@ -296,24 +307,32 @@ class PrimitiveTransform(Transform):
         if not self._robot_checked:
             self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
         decisions = self._decode(tensordict)
-        batch = tensordict.batch_size
         robot = self._fast_robot()
-        states = [robot.robot_state()] if robot is not None else _states_from(tensordict)
         grip = tensordict.get(self.grip_key, None)
-        grips = [_GRIP_AT_RESET] * len(decisions) if grip is None else grip.reshape(-1).tolist()
-        spec = self.robot_spec
-        lib = self.library
-        self._rollouts = [
-            PrimitiveRollout(
-                d, s, spec, float(g), self.tolerance, self.stall, lib.position_gain, lib.rotation_gain
-            )
-            for d, s, g in zip(decisions, states, grips)
-        ]
-        first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
-        raw = torch.as_tensor(first, dtype=torch.float32, device=tensordict.device)
-        tensordict = tensordict.exclude(self.action_key)
-        tensordict.set(self.action_key, raw.reshape(batch + (spec.action_dim,)))
+        if robot is not None:  # one env: no per-env lists, no stacking
+            state = robot.robot_state()
+            rollout = self._new_rollout(decisions[0], state, _GRIP_AT_RESET if grip is None else float(grip))
+            self._rollouts = [rollout]
+            raw = torch.from_numpy(rollout.next_action(state).astype(np.float32))
+        else:
+            states = _states_from(tensordict)
+            grips = [_GRIP_AT_RESET] * len(decisions) if grip is None else grip.reshape(-1).tolist()
+            self._rollouts = [self._new_rollout(d, s, float(g)) for d, s, g in zip(decisions, states, grips)]
+            first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
+            raw = torch.as_tensor(first, dtype=torch.float32)
+        device = tensordict.device
+        if device is not None and raw.device != device:
+            raw = raw.to(device)
+        if self.layout != "flat":  # the hybrid action is a sub-tensordict: replace it by the raw one
+            tensordict = tensordict.exclude(self.action_key)
+        tensordict.set(self.action_key, raw.reshape(tensordict.batch_size + (self.robot_spec.action_dim,)))
         return tensordict
+
+    def _new_rollout(self, decision: Decision, state: RobotState, grip: float) -> PrimitiveRollout:
+        lib = self.library
+        return PrimitiveRollout(
+            decision, state, self.robot_spec, grip, self.tolerance, self.stall, lib.position_gain, lib.rotation_gain
+        )
 
     # ------------------------------------------------------------------ forward: the rest of the loop
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -321,9 +340,8 @@ class PrimitiveTransform(Transform):
             raise RuntimeError("PrimitiveTransform._step called without a decoded action")
         robot = self._fast_robot()
         if robot is not None:
-            next_tensordict = self._run_fast(robot, next_tensordict)
-        else:
-            next_tensordict = self._run_generic(tensordict, next_tensordict)
+            return self._run_fast(robot, next_tensordict)
+        next_tensordict = self._run_generic(tensordict, next_tensordict)
         rollouts = self._rollouts
         batch = next_tensordict.batch_size
         shape = batch + (1,)
@@ -344,24 +362,41 @@ class PrimitiveTransform(Transform):
         return next_tensordict
 
     def _run_fast(self, robot: FastRobot, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """The rest of the call on numpy; one write of the outputs at its end (batch size ``[]``)."""
         (rollout,) = self._rollouts
+        self._rollouts = []
+        reward_key = self.parent.reward_key
         state = robot.robot_state()
+        success = next_tensordict.get("success", None)
         rollout.record(
             state,
-            float(next_tensordict.get(self.parent.reward_key)),
-            bool(next_tensordict.get("success", torch.zeros(1, dtype=torch.bool))),
+            next_tensordict.get(reward_key).item(),
+            False if success is None else bool(success),
             bool(next_tensordict.get("done")),
         )
-        if rollout.finished:
-            return next_tensordict
-        while not rollout.finished:
-            result = robot.step_low_level(rollout.next_action(state))
-            state = robot.robot_state()
-            rollout.record(state, result.reward, result.success, result.done)
-        next_tensordict.update(robot.robot_output())
-        next_tensordict.set("terminated", torch.tensor([result.terminated], device=next_tensordict.device))
-        next_tensordict.set("truncated", torch.tensor([result.truncated], device=next_tensordict.device))
-        next_tensordict.set("done", torch.tensor([result.done], device=next_tensordict.device))
+        device = next_tensordict.device
+        if not rollout.finished:
+            while not rollout.finished:
+                result = robot.step_low_level(rollout.next_action(state))
+                state = robot.robot_state()
+                rollout.record(state, result.reward, result.success, result.done)
+            _set_nested(next_tensordict, robot.robot_output())
+            for key, value in (
+                ("terminated", result.terminated), ("truncated", result.truncated), ("done", result.done)
+            ):  # fmt: skip
+                next_tensordict.set(key, torch.full((1,), value, dtype=torch.bool, device=device))
+        next_tensordict.set(
+            reward_key, torch.full((1,), rollout.reward(self.reward_mode), dtype=torch.float32, device=device)
+        )
+        if success is not None:
+            next_tensordict.set("success", torch.full((1,), rollout.success, dtype=torch.bool, device=device))
+        next_tensordict.set("low_level_steps", torch.full((1,), rollout.steps, dtype=torch.int64, device=device))
+        next_tensordict.set(
+            "primitive", torch.full((1,), rollout.decision.index, dtype=torch.int64, device=device)
+        )
+        next_tensordict.set(
+            self.grip_key, torch.full((1,), rollout.grip_command, dtype=torch.float32, device=device)
+        )
         return next_tensordict
 
     def _run_generic(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -422,6 +457,17 @@ class PrimitiveTransform(Transform):
         tensordict_reset.set("primitive", torch.full(batch + (1,), -1, dtype=torch.int64, device=device))
         self._rollouts = []
         return tensordict_reset
+
+
+def _set_nested(tensordict: TensorDictBase, values: dict) -> None:
+    """``tensordict.update(values)`` for a nested dict of tensors, without the generic update's checks."""
+    for key, value in values.items():
+        if isinstance(value, dict):
+            sub = tensordict.get(key, None)
+            if isinstance(sub, TensorDictBase):
+                _set_nested(sub, value)
+                continue
+        tensordict.set(key, value)
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:
