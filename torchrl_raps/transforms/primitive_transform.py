@@ -26,6 +26,11 @@ __all__ = ["PrimitiveTransform", "GRIP_COMMAND_KEY"]
 #: The entry that carries the held grip command from one primitive call to the next.
 GRIP_COMMAND_KEY = "grip_command"
 _GRIP_AT_RESET = -1.0  # envs start with the gripper open
+_NO_ENV = (
+    "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
+    "(it cannot be applied to a TensorDict on its own: not in an nn.Module, a Compose without an "
+    "env, or a replay buffer's transforms; store the hybrid actions and apply nothing)."
+)
 
 
 class PrimitiveTransform(Transform):
@@ -70,6 +75,11 @@ class PrimitiveTransform(Transform):
     Action layouts:
         - ``"flat"``: ``Bounded(-1, 1, (K + A,))``: K scores (argmax picks), then all args.
         - ``"composite"``: ``Composite(primitive=OneHot(K), args=Bounded(-1, 1, (A,)))``.
+
+    Env only. The transform needs the env it is appended to (it steps it): its forward pass, and
+    its inverse pass outside an env (in an ``nn.Module``, a ``Compose`` that is in no env, a replay
+    buffer's ``append_transform``) raise ``RuntimeError``. Replay buffers store the hybrid actions
+    as collected, with no ``PrimitiveTransform`` among their transforms.
 
     Args are normalised to [-1, 1] and clipped there (values beyond are accepted and clipped); a
     wrong shape or dtype, or a NaN/inf anywhere in the action, raises ``ValueError`` before the
@@ -215,11 +225,14 @@ class PrimitiveTransform(Transform):
                 "env's own observation."
             )
 
+    def empty_cache(self) -> None:
+        # TorchRL empties the caches when the transform stack changes (append / insert_transform)
+        self._fast = None
+        self._fast_base = None
+        super().empty_cache()
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError(
-            "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
-            "(it cannot be applied to a TensorDict on its own)."
-        )
+        raise RuntimeError(_NO_ENV)
 
     # ------------------------------------------------------------------ specs
     def transform_input_spec(self, input_spec: Composite) -> Composite:
@@ -305,6 +318,8 @@ class PrimitiveTransform(Transform):
     # ------------------------------------------------------------------ inverse: first action
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._robot_checked:
+            if "_container" not in self.__dict__ or self.parent is None:  # a Compose, a replay buffer
+                raise RuntimeError(_NO_ENV)
             self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
         decisions = self._decode(tensordict)
         robot = self._fast_robot()
