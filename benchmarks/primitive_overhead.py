@@ -11,9 +11,12 @@ For the same seeded sequence of random primitive calls on the same simulator, it
   C. a replay of the raw low-level actions A produced, straight into the simulator (``_sim_apply``).
 
 A, B and D run the same low-level actions (checked every round: same steps, final qpos equal). The
-machine may be busy (it is shared), so the paths run interleaved in ``--rounds`` rounds (the order
-alternates ABDC / CDBA ...); each round gives one ratio per pair, and the table prints the median
-over rounds with the spread (min-max). Goal: A/B <= 1.05; D/B is the floor a TorchRL step sets
+machine may be busy (it is shared), so A, B and D each get an env of their own (same seed, same
+actions) and run interleaved call by call (A, B, D, then D, B, A, ...): one primitive of each path
+within milliseconds of the others, so a change of load hits them alike. A round is one episode of
+``--calls`` calls and gives one ratio per pair; the table prints the median over ``--rounds``
+rounds with the spread (min-max). Times are this thread's CPU time by default (``--clock cpu``:
+other processes barely move it), or wall-clock time (``--clock wall``). Goal: A/B <= 1.05; D/B is the floor a TorchRL step sets
 (A/B cannot go below it), A/D is what ``PrimitiveTransform`` adds on top of that floor. It also
 prints renders per primitive with pixels on (goal exactly 1) and low-level steps and ms per
 primitive with fixed horizons against the ``tolerance`` and ``stall`` exits.
@@ -54,7 +57,8 @@ def set_clock(name: str) -> None:
 
 __all__ = [
     "random_actions", "run_transform", "run_bare", "run_floor", "run_replay", "floor_env",
-    "interleaved", "spread", "format_spread", "set_clock",
+    "iter_transform", "iter_bare", "iter_floor", "paired", "interleaved", "spread", "format_spread",
+    "set_clock",
 ]  # fmt: skip
 
 
@@ -66,32 +70,29 @@ def random_actions(library, episodes: int, calls: int, seed: int) -> list[list[t
     ]
 
 
-def run_transform(env: EnvBase, episode, seed: int, record: bool = False):
-    """A: through TransformedEnv.step; returns seconds, low-level steps, raw actions, final qpos.
+def iter_transform(env: EnvBase, episode, seed: int, applied: list | None = None):
+    """A, one call at a time: yields (seconds, low-level steps) per ``env.step``; returns the final qpos.
 
-    ``record=True`` also returns the raw low-level actions applied (for the replay C); recording
+    ``applied`` (a list) also records the raw low-level actions (for the replay C); recording
     costs a copy per low-level step, so the timed runs leave it off.
     """
     env.set_seed(seed)
     td = env.reset()
     robot = env.base_env
-    applied: list[np.ndarray] = []
-    original_apply = robot._sim_apply
-    if record:
+    if applied is not None:
+        original_apply = robot._sim_apply
         robot._sim_apply = lambda a: (applied.append(a.copy()), original_apply(a))[1]
-    steps = 0
     try:
-        start = _clock()
         for action in episode:
+            start = _clock()
             td["action"] = action
-            td = env.step(td)
-            steps += int(td["next", "low_level_steps"])
-            td = td["next"]
-        elapsed = _clock() - start
+            td = env.step(td)["next"]
+            elapsed = _clock() - start
+            yield elapsed, int(td["low_level_steps"])
     finally:
-        if record:
+        if applied is not None:
             del robot._sim_apply
-    return elapsed, steps, applied, robot_qpos(robot)
+    return robot_qpos(robot)
 
 
 def _rollout(transform, library, decision, state, spec, grip) -> PrimitiveRollout:
@@ -101,17 +102,16 @@ def _rollout(transform, library, decision, state, spec, grip) -> PrimitiveRollou
     )  # fmt: skip
 
 
-def run_bare(env: EnvBase, episode, seed: int):
-    """B: the same closed loop with no TorchRL in it."""
+def iter_bare(env: EnvBase, episode, seed: int):
+    """B, one call at a time: the same closed loop with no TorchRL in it."""
     env.set_seed(seed)
     env.reset()
     robot = env.base_env
     transform = primitive_transform_of(env)
     library, spec = transform.library, robot.robot_spec
     grip = -1.0
-    steps = 0
-    start = _clock()
     for action in episode:
+        start = _clock()
         state = robot.robot_state()
         rollout = _rollout(transform, library, library.decode(action), state, spec, grip)
         # A's first low-level action of a call travels in the float32 action tensor; match it
@@ -123,8 +123,9 @@ def run_bare(env: EnvBase, episode, seed: int):
             if not rollout.finished:
                 raw = rollout.next_action(state)
         grip = rollout.grip_command
-        steps += rollout.steps
-    return _clock() - start, steps, robot_qpos(robot)
+        elapsed = _clock() - start
+        yield elapsed, rollout.steps
+    return robot_qpos(robot)
 
 
 class _Identity(Transform):
@@ -141,17 +142,16 @@ def floor_env(env: EnvBase) -> TransformedEnv:
     return TransformedEnv(env.base_env, Compose(_Identity(), StepCounter(max_steps=max_steps)))
 
 
-def run_floor(env: EnvBase, bare_env: TransformedEnv, episode, seed: int):
-    """D: B, with the first low-level step of each call through ``bare_env.step`` (TensorDict in/out)."""
+def iter_floor(env: EnvBase, bare_env: TransformedEnv, episode, seed: int):
+    """D, one call at a time: B, with the first low-level step of each call through ``bare_env.step``."""
     bare_env.set_seed(seed)
     td = bare_env.reset()
     robot = env.base_env
     transform = primitive_transform_of(env)
     library, spec = transform.library, robot.robot_spec
     grip = -1.0
-    steps = 0
-    start = _clock()
     for action in episode:
+        start = _clock()
         state = robot.robot_state()
         rollout = _rollout(transform, library, library.decode(action), state, spec, grip)
         td["action"] = torch.as_tensor(rollout.next_action(state), dtype=torch.float32)
@@ -163,8 +163,61 @@ def run_floor(env: EnvBase, bare_env: TransformedEnv, episode, seed: int):
             state = robot.robot_state()
             rollout.record(state, result.reward, result.success, result.done)
         grip = rollout.grip_command
-        steps += rollout.steps
-    return _clock() - start, steps, robot_qpos(robot)
+        elapsed = _clock() - start
+        yield elapsed, rollout.steps
+    return robot_qpos(robot)
+
+
+def _consume(calls) -> tuple[float, int, np.ndarray]:
+    """Run a generator of calls to its end: total seconds, total steps, final qpos."""
+    seconds = steps = 0
+    while True:
+        try:
+            elapsed, n = next(calls)
+        except StopIteration as stop:
+            return seconds, steps, stop.value
+        seconds, steps = seconds + elapsed, steps + n
+
+
+def run_transform(env: EnvBase, episode, seed: int, record: bool = False):
+    """A over a whole episode: seconds, low-level steps, raw actions (``record=True``), final qpos."""
+    applied: list[np.ndarray] = []
+    seconds, steps, qpos = _consume(iter_transform(env, episode, seed, applied if record else None))
+    return seconds, steps, applied, qpos
+
+
+def run_bare(env: EnvBase, episode, seed: int):
+    """B over a whole episode: seconds, low-level steps, final qpos."""
+    return _consume(iter_bare(env, episode, seed))
+
+
+def run_floor(env: EnvBase, bare_env: TransformedEnv, episode, seed: int):
+    """D over a whole episode: seconds, low-level steps, final qpos."""
+    return _consume(iter_floor(env, bare_env, episode, seed))
+
+
+def paired(calls: dict[str, object]) -> dict[str, tuple[float, int, np.ndarray]]:
+    """Step generators of calls side by side, one call of each in turn (ABD, DBA, ...).
+
+    Each path gets its own env (same seed, same actions), so the calls of a round interleave at
+    the scale of one primitive (milliseconds): a change of machine load hits them alike.
+    """
+    names = list(calls)
+    totals = {name: [0.0, 0] for name in names}
+    results: dict[str, tuple[float, int, np.ndarray]] = {}
+    turn = 0
+    while len(results) < len(names):
+        for name in names if turn % 2 == 0 else names[::-1]:
+            if name in results:
+                continue
+            try:
+                elapsed, n = next(calls[name])
+                totals[name][0] += elapsed
+                totals[name][1] += n
+            except StopIteration as stop:
+                results[name] = (totals[name][0], totals[name][1], stop.value)
+        turn += 1
+    return results
 
 
 def run_replay(env: EnvBase, actions, seed: int) -> float:
@@ -236,45 +289,44 @@ EXITS = {
 
 
 def measure(suite: str, task: str, label: str, episodes: int, calls: int, rounds: int, seed: int) -> dict:
-    """One row: per-round A/B, D/B, A/D, A/C ratios of one exit configuration."""
-    env = make_env(suite, task, seed=seed, horizon=10_000, **EXITS[label])
-    bare_env = floor_env(env)
-    library = primitive_transform_of(env).library
+    """One row: per-round A/B, D/B, A/D, A/C ratios of one exit configuration.
+
+    A, B and D each get an env of their own (same seed and actions) and run one primitive call
+    each in turn; a round is one episode of ``calls`` calls (episodes cycle over ``episodes``
+    seeded action sequences). C replays A's raw actions after each round.
+    """
+    make = lambda: make_env(suite, task, seed=seed, horizon=10_000, **EXITS[label])  # noqa: E731
+    env_a, env_b, env_d = make(), make(), make()
+    bare_env = floor_env(env_d)
+    library = primitive_transform_of(env_a).library
     actions = random_actions(library, episodes, calls, seed)
     seeds = [seed + i for i in range(episodes)]
     # untimed: the raw actions for C, the reference steps and qpos, and every first-call cost
-    reference = [run_transform(env, ep, s, record=True) for ep, s in zip(actions, seeds)]
-    applied = [ref[2] for ref in reference]
-    steps_total = sum(ref[1] for ref in reference)
-    same = True
-
-    def path(run):
-        def timed() -> float:
-            nonlocal same
-            total = 0.0
-            for ep, s, ref in zip(actions, seeds, reference):
-                elapsed, steps, *_, qpos = run(ep, s)
-                same &= steps == ref[1] and np.array_equal(qpos, ref[3])
-                total += elapsed
-            return total
-
-        return timed
-
-    for run in (lambda ep, s: run_bare(env, ep, s), lambda ep, s: run_floor(env, bare_env, ep, s)):
-        run(actions[0], seeds[0])  # warm-up
-    times = interleaved(
-        {
-            "A": path(lambda ep, s: run_transform(env, ep, s)),
-            "B": path(lambda ep, s: run_bare(env, ep, s)),
-            "D": path(lambda ep, s: run_floor(env, bare_env, ep, s)),
-            "C": lambda: sum(run_replay(env, app, s) for app, s in zip(applied, seeds)),
-        },
-        rounds,
-    )
-    env.close()
-    prims = episodes * calls
+    reference = [run_transform(env_a, ep, s, record=True) for ep, s in zip(actions, seeds)]
+    run_bare(env_b, actions[0], seeds[0])
+    run_floor(env_d, bare_env, actions[0], seeds[0])
+    times: dict[str, list[float]] = {"A": [], "B": [], "D": [], "C": []}
+    steps_total, same = 0, True
+    for r in range(rounds):
+        i = r % episodes
+        ep, s, ref = actions[i], seeds[i], reference[i]
+        out = paired(
+            {
+                "A": iter_transform(env_a, ep, s),
+                "B": iter_bare(env_b, ep, s),
+                "D": iter_floor(env_d, bare_env, ep, s),
+            }
+        )
+        for name, (seconds, steps, qpos) in out.items():
+            times[name].append(seconds)
+            same &= steps == ref[1] and np.array_equal(qpos, ref[3])
+        times["C"].append(run_replay(env_b, ref[2], s))
+        steps_total += ref[1]
+    for env in (env_a, env_b, env_d):
+        env.close()
+    prims = rounds * calls
     ratio = lambda x, y: [a / b for a, b in zip(times[x], times[y])]  # noqa: E731
-    ms = {k: 1e3 * statistics.median(v) / prims for k, v in times.items()}
+    ms = {k: 1e3 * sum(v) / prims for k, v in times.items()}
     return {
         "exits": label,
         "steps/prim": steps_total / prims,
@@ -283,7 +335,8 @@ def measure(suite: str, task: str, label: str, episodes: int, calls: int, rounds
         "D/B": ratio("D", "B"),
         "A/D": ratio("A", "D"),
         "A/C": ratio("A", "C"),
-        "us over floor": 1e6 * statistics.median(a - d for a, d in zip(times["A"], times["D"])) / prims,
+        "us over floor": 1e6 * statistics.median((a - d) / calls for a, d in zip(times["A"], times["D"])),
+        "us over bare": 1e6 * statistics.median((a - b) / calls for a, b in zip(times["A"], times["B"])),
         "same": same,
     }
 
@@ -292,7 +345,7 @@ def print_table(rows: list[dict], header: str) -> None:
     print(header)
     cols = (
         f"{'exits':<18} {'steps/prim':>10} {'ms A':>6} {'ms B':>6} {'ms D':>6} "
-        f"{'A/B median [min-max]':>22} {'D/B floor':>22} {'A/D ours':>22} {'A-D us':>7} {'A/C':>6} same"
+        f"{'A/B median [min-max]':>22} {'D/B floor':>22} {'A/D ours':>22} {'A-B us':>7} {'A-D us':>7} {'A/C':>6} same"
     )
     print(cols)
     print("-" * len(cols))
@@ -300,7 +353,7 @@ def print_table(rows: list[dict], header: str) -> None:
         print(
             f"{r['exits']:<18} {r['steps/prim']:>10.1f} {r['ms A']:>6.2f} {r['ms B']:>6.2f} {r['ms D']:>6.2f} "
             f"{format_spread(r['A/B']):>22} {format_spread(r['D/B']):>22} {format_spread(r['A/D']):>22} "
-            f"{r['us over floor']:>7.0f} {statistics.median(r['A/C']):>6.3f} {r['same']}"
+            f"{r['us over bare']:>7.0f} {r['us over floor']:>7.0f} {statistics.median(r['A/C']):>6.3f} {r['same']}"
         )
 
 
@@ -308,9 +361,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--suite", default="toy")
     parser.add_argument("--task", default="lift")
-    parser.add_argument("--episodes", type=int, default=2, help="episodes per path per round")
+    parser.add_argument("--episodes", type=int, default=4, help="seeded action sequences (rounds cycle over them)")
     parser.add_argument("--calls", type=int, default=5, help="primitive calls per episode")
-    parser.add_argument("--rounds", type=int, default=15, help="interleaved rounds (ratios per round)")
+    parser.add_argument("--rounds", type=int, default=21, help="rounds, one episode each (one ratio each)")
     parser.add_argument(
         "--clock", default="cpu", choices=list(CLOCKS),
         help="cpu: this thread's CPU time (steady on a shared machine); wall: wall-clock time",
@@ -328,13 +381,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
         print(f"  {label}: done", flush=True)
     print_table(
         rows,
-        f"\nsuite={args.suite} task={args.task}: {args.rounds} interleaved rounds x {args.episodes} episodes "
-        f"x {args.calls} primitives, {os.cpu_count()} cores, {args.clock} clock; ratios: median [min-max] over rounds",
+        f"\nsuite={args.suite} task={args.task}: {args.rounds} rounds x {args.calls} primitives (A, B, D interleaved "
+        f"call by call), {os.cpu_count()} cores, {args.clock} clock; ratios: median [min-max] over rounds",
     )
     print(
         "A/B: PrimitiveTransform over the bare closed loop (goal <= 1.05); D/B: the floor, one bare "
         "TransformedEnv.step\n(identity + StepCounter) per primitive; A/D: ours over the floor; "
-        "A-D: microseconds per primitive over the floor; A/C: over replaying the raw actions."
+        "A-B, A-D: microseconds per primitive over the bare loop, over the floor (medians of per-round "
+        "differences);\nA/C: over replaying the raw actions."
     )
     if not args.no_renders:
         counts = renders_per_primitive(args.suite, args.task, 2 * args.calls, args.seed)
