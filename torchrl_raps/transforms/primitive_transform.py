@@ -160,7 +160,8 @@ class PrimitiveTransform(Transform):
     def _fast_robot(self) -> FastRobot | None:
         """The robot to drive on numpy, when nothing sits between it and this transform.
 
-        Decided once per container (``set_container`` forgets it), then a single attribute read.
+        Decided at the first step, then a single attribute read; ``set_container`` and
+        ``empty_cache`` (a change of the transform stack) forget it.
         """
         if self._fast is None:
             parent = self.parent
