@@ -303,3 +303,30 @@ class TestPrimitiveTransform(TransformBase):
         with pytest.raises(ValueError, match="expected"):
             env.transform.inv(td)
         assert env.base_env.episode_steps == 0
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_transform_inserted_before_switches_to_the_generic_path(layout):
+    """The path is chosen at the first step; a change of the transform stack chooses it again."""
+    env = TransformedEnv(_robot(), Compose(_transform(layout, exits=False)))
+    t = primitive_transform_of(env)
+    fast = _run(env, layout, [SCRIPTS[0][:1]])
+    assert t._fast_robot() is env.base_env
+    env.insert_transform(0, StepCounter())  # now a transform sits before it: every step must pass it
+    assert t._fast_robot() is None
+    generic = _run(env, layout, [SCRIPTS[0][:1]])
+    assert generic[0]["low_level_steps"].item() == fast[0]["low_level_steps"].item()
+    torch.testing.assert_close(generic[0]["observation"], fast[0]["observation"], rtol=0, atol=1e-6)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known bug (pre-existing, left to the owner of the generic path): the generic path builds "
+    "every low-level step's input from the outer step's input, so the state of a transform before "
+    "PrimitiveTransform (StepCounter's step_count) is not carried from one low-level step to the next; "
+    "the docstring says a StepCounter there counts low-level steps",
+)
+def test_a_step_counter_before_counts_low_level_steps():
+    env = TransformedEnv(_robot(), Compose(StepCounter(), _transform("flat", exits=False)))
+    (out,) = _run(env, "flat", [SCRIPTS[1][:1]])
+    assert out["step_count"].item() == out["low_level_steps"].item()
