@@ -30,6 +30,11 @@ __all__ = ["PrimitiveTransform", "GRIP_COMMAND_KEY"]
 #: The entry that carries the held grip command from one primitive call to the next.
 GRIP_COMMAND_KEY = "grip_command"
 _GRIP_AT_RESET = -1.0  # envs start with the gripper open
+_NO_ENV = (
+    "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
+    "(it cannot be applied to a TensorDict on its own: not in an nn.Module, a Compose without an "
+    "env, or a replay buffer's transforms; store the hybrid actions and apply nothing)."
+)
 
 
 class PrimitiveTransform(Transform):
@@ -74,6 +79,11 @@ class PrimitiveTransform(Transform):
     Action layouts:
         - ``"flat"``: ``Bounded(-1, 1, (K + A,))``: K scores (argmax picks), then all args.
         - ``"composite"``: ``Composite(primitive=OneHot(K), args=Bounded(-1, 1, (A,)))``.
+
+    Env only. The transform needs the env it is appended to (it steps it): its forward pass, and
+    its inverse pass outside an env (in an ``nn.Module``, a ``Compose`` that is in no env, a replay
+    buffer's ``append_transform``) raise ``RuntimeError``. Replay buffers store the hybrid actions
+    as collected, with no ``PrimitiveTransform`` among their transforms.
 
     Args are normalised to [-1, 1] and clipped there (values beyond are accepted and clipped); a
     wrong shape, dtype or device, or a NaN/inf anywhere in the action, raises ``ValueError``
@@ -152,6 +162,7 @@ class PrimitiveTransform(Transform):
         self._rollouts: list[PrimitiveRollout] = []
         self._unstable: dict[int, str] = {}  # env index -> why its robot state is not finite
         self._fast: bool | None = None
+        self._fast_base: FastRobot | None = None
         self._robot_checked = False
 
     # ------------------------------------------------------------------ wiring
@@ -169,7 +180,11 @@ class PrimitiveTransform(Transform):
         return isinstance(self.parent.base_env, BatchedEnvBase)
 
     def _fast_robot(self) -> FastRobot | None:
-        """The robot to drive on numpy, when nothing sits between it and this transform."""
+        """The robot to drive on numpy, when nothing sits between it and this transform.
+
+        Decided at the first step, then a single attribute read; ``set_container`` and
+        ``empty_cache`` (a change of the transform stack) forget it.
+        """
         if self._fast is None:
             parent = self.parent
             base = parent.base_env
@@ -178,7 +193,8 @@ class PrimitiveTransform(Transform):
             self._fast = (
                 no_transform_before and isinstance(base, FastRobot) and base.batch_size == torch.Size([])
             )
-        return self.parent.base_env if self._fast else None
+            self._fast_base = base if self._fast else None
+        return self._fast_base
 
     @property
     def robot_spec(self) -> RobotSpec:
@@ -232,11 +248,14 @@ class PrimitiveTransform(Transform):
                 "env's own observation."
             )
 
+    def empty_cache(self) -> None:
+        # TorchRL empties the caches when the transform stack changes (append / insert_transform)
+        self._fast = None
+        self._fast_base = None
+        super().empty_cache()
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError(
-            "PrimitiveTransform runs primitives on an env: append it to a TransformedEnv "
-            "(it cannot be applied to a TensorDict on its own)."
-        )
+        raise RuntimeError(_NO_ENV)
 
     # ------------------------------------------------------------------ specs
     def transform_input_spec(self, input_spec: Composite) -> Composite:
@@ -295,23 +314,34 @@ class PrimitiveTransform(Transform):
     # ------------------------------------------------------------------ inverse: first action
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._robot_checked:
+            if "_container" not in self.__dict__ or self.parent is None:  # a Compose, a replay buffer
+                raise RuntimeError(_NO_ENV)
             self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
         decisions = self._decode(tensordict)
-        batch = tensordict.batch_size
         robot = self._fast_robot()
-        states = [robot.robot_state()] if robot is not None else _states_from(tensordict)
         grip = tensordict.get(self.grip_key, None)
-        grips = [_GRIP_AT_RESET] * len(decisions) if grip is None else grip.reshape(-1).tolist()
-        spec = self.robot_spec
         self._unstable = {}
-        self._rollouts = [
-            self._start_rollout(i, d, s, float(g))
-            for i, (d, s, g) in enumerate(zip(decisions, states, grips))
-        ]
-        first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
-        raw = torch.as_tensor(first, dtype=torch.float32, device=tensordict.device)
-        tensordict = tensordict.exclude(self.action_key)
-        tensordict.set(self.action_key, raw.reshape(batch + (spec.action_dim,)))
+        if robot is not None:  # one env: no per-env lists, no stacking
+            state = robot.robot_state()
+            held = _GRIP_AT_RESET if grip is None else float(grip)
+            rollout = self._start_rollout(0, decisions[0], state, held)
+            self._rollouts = [rollout]
+            raw = torch.from_numpy(np.asarray(rollout.next_action(state), dtype=np.float32))
+        else:
+            states = _states_from(tensordict)
+            grips = [_GRIP_AT_RESET] * len(decisions) if grip is None else grip.reshape(-1).tolist()
+            self._rollouts = [
+                self._start_rollout(i, d, s, float(g))
+                for i, (d, s, g) in enumerate(zip(decisions, states, grips))
+            ]
+            first = np.stack([r.next_action(s) for r, s in zip(self._rollouts, states)])
+            raw = torch.as_tensor(first, dtype=torch.float32)
+        device = tensordict.device
+        if device is not None and raw.device != device:
+            raw = raw.to(device)
+        if self.layout != "flat":  # the hybrid action is a sub-tensordict: replace it by the raw one
+            tensordict = tensordict.exclude(self.action_key)
+        tensordict.set(self.action_key, raw.reshape(tensordict.batch_size + (self.robot_spec.action_dim,)))
         return tensordict
 
     def _start_rollout(self, i: int, decision: Decision, state: RobotState, grip: float):
@@ -361,8 +391,11 @@ class PrimitiveTransform(Transform):
         robot = self._fast_robot()
         if robot is not None:
             next_tensordict = self._run_fast(robot, next_tensordict)
-        else:
-            next_tensordict = self._run_generic(tensordict, next_tensordict)
+            if self._unstable:
+                next_tensordict = self._truncate_unstable(next_tensordict)
+                self._unstable = {}
+            return next_tensordict
+        next_tensordict = self._run_generic(tensordict, next_tensordict)
         if self._unstable:
             next_tensordict = self._truncate_unstable(next_tensordict)
         rollouts = self._rollouts
@@ -386,24 +419,41 @@ class PrimitiveTransform(Transform):
         return next_tensordict
 
     def _run_fast(self, robot: FastRobot, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """The rest of the call on numpy; one write of the outputs at its end (batch size ``[]``)."""
         (rollout,) = self._rollouts
+        self._rollouts = []
+        reward_key = self.parent.reward_key
         state = robot.robot_state()
+        success = next_tensordict.get("success", None)
         rollout.record(
             state,
-            float(next_tensordict.get(self.parent.reward_key)),
-            bool(next_tensordict.get("success", torch.zeros(1, dtype=torch.bool))),
+            next_tensordict.get(reward_key).item(),
+            False if success is None else bool(success),
             bool(next_tensordict.get("done")) or self._halt(0, state),
         )
-        if rollout.finished:
-            return next_tensordict
-        while not rollout.finished:
-            result = robot.step_low_level(rollout.next_action(state))
-            state = robot.robot_state()
-            rollout.record(state, result.reward, result.success, result.done or self._halt(0, state))
-        next_tensordict.update(robot.robot_output())
-        next_tensordict.set("terminated", torch.tensor([result.terminated], device=next_tensordict.device))
-        next_tensordict.set("truncated", torch.tensor([result.truncated], device=next_tensordict.device))
-        next_tensordict.set("done", torch.tensor([result.done], device=next_tensordict.device))
+        device = next_tensordict.device
+        if not rollout.finished:
+            while not rollout.finished:
+                result = robot.step_low_level(rollout.next_action(state))
+                state = robot.robot_state()
+                rollout.record(state, result.reward, result.success, result.done or self._halt(0, state))
+            _set_nested(next_tensordict, robot.robot_output())
+            for key, value in (
+                ("terminated", result.terminated), ("truncated", result.truncated), ("done", result.done)
+            ):  # fmt: skip
+                next_tensordict.set(key, torch.full((1,), value, dtype=torch.bool, device=device))
+        next_tensordict.set(
+            reward_key, torch.full((1,), rollout.reward(self.reward_mode), dtype=torch.float32, device=device)
+        )
+        if success is not None:
+            next_tensordict.set("success", torch.full((1,), rollout.success, dtype=torch.bool, device=device))
+        next_tensordict.set("low_level_steps", torch.full((1,), rollout.steps, dtype=torch.int64, device=device))
+        next_tensordict.set(
+            "primitive", torch.full((1,), rollout.decision.index, dtype=torch.int64, device=device)
+        )
+        next_tensordict.set(
+            self.grip_key, torch.full((1,), rollout.grip_command, dtype=torch.float32, device=device)
+        )
         return next_tensordict
 
     def _run_generic(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -470,6 +520,17 @@ class PrimitiveTransform(Transform):
 def _finite(state: RobotState) -> bool:
     """Whether every robot-state entry is finite (one sum: NaN and inf propagate; ~0.5 us a step)."""
     return math.isfinite(sum(state.ee_pos.tolist()) + sum(state.ee_quat.tolist()) + state.gripper)
+
+
+def _set_nested(tensordict: TensorDictBase, values: dict) -> None:
+    """``tensordict.update(values)`` for a nested dict of tensors, without the generic update's checks."""
+    for key, value in values.items():
+        if isinstance(value, dict):
+            sub = tensordict.get(key, None)
+            if isinstance(sub, TensorDictBase):
+                _set_nested(sub, value)
+                continue
+        tensordict.set(key, value)
 
 
 class _HeldRollout:
