@@ -319,13 +319,6 @@ def test_a_transform_inserted_before_switches_to_the_generic_path(layout):
     torch.testing.assert_close(generic[0]["observation"], fast[0]["observation"], rtol=0, atol=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug (pre-existing, left to the owner of the generic path): the generic path builds "
-    "every low-level step's input from the outer step's input, so the state of a transform before "
-    "PrimitiveTransform (StepCounter's step_count) is not carried from one low-level step to the next; "
-    "the docstring says a StepCounter there counts low-level steps",
-)
 def test_a_step_counter_before_counts_low_level_steps():
     env = TransformedEnv(_robot(), Compose(StepCounter(), _transform("flat", exits=False)))
     (out,) = _run(env, "flat", [SCRIPTS[1][:1]])

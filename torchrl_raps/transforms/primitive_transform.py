@@ -474,6 +474,10 @@ class PrimitiveTransform(Transform):
             return states
 
         states = record(next_tensordict, np.ones(len(rollouts), dtype=bool))
+        # each low-level step starts from the last one's output, so that the transforms before this
+        # one carry their state (a StepCounter there counts low-level steps)
+        carried = tensordict.clone(False)
+        carried.update(next_tensordict)
         while True:
             active = np.array([not r.finished for r in rollouts])
             if not active.any():
@@ -481,7 +485,7 @@ class PrimitiveTransform(Transform):
             actions = np.zeros((len(rollouts), self.robot_spec.action_dim))
             for i in np.flatnonzero(active):
                 actions[i] = rollouts[i].next_action(states[i])
-            step_in = tensordict.clone(False)
+            step_in = carried.clone(False)
             step_in.set(
                 self.action_key,
                 torch.as_tensor(actions, dtype=torch.float32).reshape(batch + (self.robot_spec.action_dim,)),
@@ -490,6 +494,7 @@ class PrimitiveTransform(Transform):
             if batch.numel() > 1 and not active.all():
                 step_in.set("_step", mask)
             out = parent._step(step_in)
+            carried.update(out)
             new_states = record(out, active)
             states = [new_states[i] if active[i] else states[i] for i in range(len(rollouts))]
             if batch == torch.Size([]):
