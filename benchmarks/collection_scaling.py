@@ -30,7 +30,7 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # local Ray on 
 
 import torch
 
-from torchrl_raps.collectors import EnvSpec, local_ray_init_config, make_collector
+from torchrl_raps.collectors import EnvFactory, local_ray_init_config, make_collector
 
 NAMES = {"sync": "MultiSyncCollector", "ray": "RayCollector"}
 _TICK = os.sysconf("SC_CLK_TCK")
@@ -59,7 +59,7 @@ def median_spread(values: list[float], digits: int = 2) -> str:
 class Timed:
     """One collector, warmed up, stepped for a slice of wall-clock time at a time."""
 
-    def __init__(self, kind: str, workers: int, spec: EnvSpec, per_worker: int) -> None:
+    def __init__(self, kind: str, workers: int, spec: EnvFactory, per_worker: int) -> None:
         start = time.perf_counter()
         self.kind, self.workers = kind, workers
         self.name = f"{NAMES[kind]} x{workers}"
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--seconds", type=float, default=4.0, help="collection per collector per round")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    spec = EnvSpec("metaworld", args.task, make_env_kwargs={"seed": 0})
+    spec = EnvFactory("metaworld", args.task, make_env_kwargs={"seed": 0})
     if "ray" in args.kinds:
         import ray
 

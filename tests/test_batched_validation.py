@@ -12,7 +12,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
 
-from torchrl_raps.collectors import EnvSpec
+from torchrl_raps.collectors import EnvFactory
 from torchrl_raps.envs import CheckedParallelEnv, make_batched_env
 from torchrl_raps.primitives import full_library
 from torchrl_raps.transforms import HybridActionCheck, decode_hybrid_action
@@ -21,8 +21,8 @@ LIB = full_library()
 K, A = LIB.num_primitives, LIB.num_args
 
 
-def _spec(layout: str = "flat") -> EnvSpec:
-    return EnvSpec("toy", "lift", make_env_kwargs={"seed": 0, "layout": layout})
+def _spec(layout: str = "flat") -> EnvFactory:
+    return EnvFactory("toy", "lift", make_env_kwargs={"seed": 0, "layout": layout})
 
 
 def _sim_state(env) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -19,7 +19,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Transform
 
-from torchrl_raps.collectors import EnvSpec, local_ray_init_config, make_collector
+from torchrl_raps.collectors import EnvFactory, local_ray_init_config, make_collector
 from torchrl_raps.modules import TanhNormalHead, make_actor
 
 try:
@@ -33,7 +33,7 @@ NO_RAY = 'ray is not installed (pip install -e ".[distributed]")'
 WORKERS = 2
 FRAMES = 4  # per batch, all workers together
 EXPLODE_AFTER = 14  # outer steps of each worker's env before it raises
-SPEC = EnvSpec("metaworld", "drawer-close", make_env_kwargs={"seed": 0})
+SPEC = EnvFactory("metaworld", "drawer-close", make_env_kwargs={"seed": 0})
 KINDS = ["single", "sync", "async", pytest.param("ray", marks=pytest.mark.skipif(not HAS_RAY, reason=NO_RAY))]
 
 
@@ -52,7 +52,7 @@ class _RaiseAfter(Transform):
 class ExplodingEnv:
     """A picklable env factory whose env raises after ``steps`` outer steps."""
 
-    def __init__(self, spec: EnvSpec, steps: int) -> None:
+    def __init__(self, spec: EnvFactory, steps: int) -> None:
         self.spec, self.steps = spec, steps
 
     def __call__(self):
@@ -202,7 +202,7 @@ def test_a_worker_error_surfaces_in_the_main_process(runs, kind):
 def test_env_spec_pickles_and_builds_a_raps_env():
     import pickle
 
-    spec = pickle.loads(pickle.dumps(EnvSpec("toy", "lift", make_env_kwargs={"seed": 1, "horizon": 3})))
+    spec = pickle.loads(pickle.dumps(EnvFactory("toy", "lift", make_env_kwargs={"seed": 1, "horizon": 3})))
     env = spec()
     td = env.rollout(5)
     assert td.shape == (3,)  # horizon=3 reached make_env
@@ -211,7 +211,7 @@ def test_env_spec_pickles_and_builds_a_raps_env():
 
 
 def test_bad_arguments_name_the_valid_values():
-    spec = EnvSpec("toy", "reach")
+    spec = EnvFactory("toy", "reach")
     with pytest.raises(ValueError, match="kind must be one of"):
         make_collector(spec, kind="threads", frames_per_batch=4)
     with pytest.raises(ValueError, match="num_workers must be a positive int"):
@@ -225,7 +225,7 @@ def test_bad_arguments_name_the_valid_values():
 def test_ray_kind_without_ray_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` sees where Ray is not installed
     with pytest.raises(ImportError, match=r'pip install -e "\.\[distributed\]"'):
-        make_collector(EnvSpec("toy", "reach"), kind="ray", num_workers=2, frames_per_batch=4)
+        make_collector(EnvFactory("toy", "reach"), kind="ray", num_workers=2, frames_per_batch=4)
 
 
 @pytest.mark.skipif(not HAS_RAY, reason=NO_RAY)

@@ -23,7 +23,7 @@ import pytest
 import torch
 from torchrl.envs import Compose, SerialEnv, Transform, TransformedEnv
 
-from torchrl_raps.collectors import EnvSpec, make_collector
+from torchrl_raps.collectors import EnvFactory, make_collector
 from torchrl_raps.contract import RobotState
 from torchrl_raps.envs import (
     CheckedParallelEnv,
@@ -262,7 +262,7 @@ class _Fail(Transform):
 
 
 def _failing_env(mode: str | None, seed: int = 0):
-    env = EnvSpec("toy", "reach", make_env_kwargs={"seed": seed})()
+    env = EnvFactory("toy", "reach", make_env_kwargs={"seed": seed})()
     if mode is not None:
         env.append_transform(_Fail(mode))
     return env

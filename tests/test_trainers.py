@@ -16,7 +16,7 @@ import pytest
 import torch
 from torchrl.envs import Transform
 
-from torchrl_raps.collectors import EnvSpec
+from torchrl_raps.collectors import EnvFactory
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAINERS = ROOT / "examples" / "trainers"
@@ -42,9 +42,9 @@ class _ConstantReward(Transform):
 
 
 class TrivialTask:
-    """A picklable env factory: an :class:`EnvSpec` env with the trivial reward."""
+    """A picklable env factory: an :class:`EnvFactory` env with the trivial reward."""
 
-    def __init__(self, spec: EnvSpec) -> None:
+    def __init__(self, spec: EnvFactory) -> None:
         self.spec = spec
 
     def __call__(self):
@@ -66,7 +66,7 @@ SUITES = [("toy", "reach"), ("metaworld", "drawer-close")]
 def test_sac_trainer_qvalue_loss_goes_down(suite, task):
     argv = ["--preset", "debug", "--suite", suite, "--task", task, "--total_frames", "75",
             "--frames_per_batch", "5", "--init_random_frames", "5", "--updates_per_batch", "10", "--batch_size", "32", "--lr", "1e-3", "--gamma", "0.5"]
-    out = sac_trainer.main(argv, env=TrivialTask(EnvSpec(suite, task, make_env_kwargs={"seed": 0})))
+    out = sac_trainer.main(argv, env=TrivialTask(EnvFactory(suite, task, make_env_kwargs={"seed": 0})))
     assert out["frames"] == 75
     assert len(out["losses"]) == 15  # one entry per collected batch of 5 primitive calls
     first, last = _first_last(out["losses"], "loss_qvalue")
@@ -78,7 +78,7 @@ def test_sac_trainer_qvalue_loss_goes_down(suite, task):
 def test_ppo_trainer_critic_loss_goes_down(suite, task):
     argv = ["--preset", "debug", "--suite", suite, "--task", task, "--total_frames", "100",
             "--frames_per_batch", "10", "--minibatch_size", "5", "--epochs", "8", "--lr", "1e-3", "--gamma", "0.5"]
-    out = ppo_trainer.main(argv, env=TrivialTask(EnvSpec(suite, task, make_env_kwargs={"seed": 0})))
+    out = ppo_trainer.main(argv, env=TrivialTask(EnvFactory(suite, task, make_env_kwargs={"seed": 0})))
     assert out["frames"] == 100
     assert len(out["losses"]) == 10
     first, last = _first_last(out["losses"], "loss_critic")

@@ -1,7 +1,7 @@
 """torchrl_raps: RAPS (Robot Action Primitives, Dalal et al. 2021) for TorchRL."""
 from __future__ import annotations
 
-from torchrl_raps.collectors import EnvSpec, make_collector
+from torchrl_raps.collectors import EnvFactory, make_collector
 from torchrl_raps.envs import (
     RobotEnv,
     ToyRobotEnv,
@@ -35,7 +35,7 @@ __version__ = "0.1.0"
 __all__ = [
     "PRIMITIVE_NAMES",
     "SEMANTICS",
-    "EnvSpec",
+    "EnvFactory",
     "make_collector",
     "Primitive",
     "PrimitiveLibrary",

@@ -1,6 +1,6 @@
 """TorchRL collectors for RAPS envs: one factory, the same arguments for every kind.
 
-:func:`make_collector` builds a stock TorchRL collector from a picklable :class:`EnvSpec` (what
+:func:`make_collector` builds a stock TorchRL collector from a picklable :class:`EnvFactory` (what
 ``make_env`` should build) and a policy:
 
 ============  =====================================================  ===============================
@@ -14,13 +14,13 @@
 
 Nothing here re-implements collection: the factory only picks the class and translates the shared
 arguments (``num_workers``, ``frames_per_batch``, ...) to each class's own names. Every worker
-builds its env from the :class:`EnvSpec` (which also sets ``torch.set_num_threads(1)`` there: a
+builds its env from the :class:`EnvFactory` (which also sets ``torch.set_num_threads(1)`` there: a
 RAPS step is a few hundred tiny numpy/MuJoCo calls, and intra-op threads only fight over cores).
 
 On a multi-machine Ray cluster the same call runs unchanged: start the cluster with ``ray start``
 (every node with this package installed and ``MUJOCO_GL`` exported), then either set
 ``RAY_ADDRESS`` or pass ``ray_init_config={"address": "auto"}``; each of the ``num_workers`` actors
-(one CPU each) may land on any node, builds its env from the pickled :class:`EnvSpec` and gets
+(one CPU each) may land on any node, builds its env from the pickled :class:`EnvFactory` and gets
 the policy weights through TorchRL's Ray weight-sync scheme.
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import BaseCollector, Collector
 from torchrl.envs import EnvBase, RewardSum
 
-__all__ = ["EnvSpec", "make_collector", "local_ray_init_config", "COLLECTOR_KINDS"]
+__all__ = ["EnvFactory", "make_collector", "local_ray_init_config", "COLLECTOR_KINDS"]
 
 COLLECTOR_KINDS = ("single", "sync", "async", "ray")
 CollectorKind = Literal["single", "sync", "async", "ray"]
@@ -42,7 +42,7 @@ _NEVER = 2**62  # "no frame budget" for collectors that have no -1 convention
 
 
 @dataclass(frozen=True)
-class EnvSpec:
+class EnvFactory:
     """A picklable recipe for one RAPS (or raw-action) env: ``make_env(suite, task, **make_env_kwargs)``.
 
     Collectors ship the *recipe* to their workers (processes or Ray actors), never an env: MuJoCo
@@ -61,7 +61,7 @@ class EnvSpec:
         num_threads: ``torch.set_num_threads`` in the process that builds the env.
 
     Examples:
-        >>> spec = EnvSpec("toy", "reach", make_env_kwargs={"seed": 0})
+        >>> spec = EnvFactory("toy", "reach", make_env_kwargs={"seed": 0})
         >>> env = spec()
         >>> sorted(k for k in env.reset().keys() if k in ("observation", "episode_reward"))
         ['episode_reward', 'observation']
@@ -109,7 +109,7 @@ def local_ray_init_config(num_cpus: int | None = None) -> dict[str, Any]:
 
 
 def make_collector(
-    env: EnvSpec | Callable[[], EnvBase],
+    env: EnvFactory | Callable[[], EnvBase],
     policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
     *,
     kind: CollectorKind = "single",
@@ -132,7 +132,7 @@ def make_collector(
     :class:`~torchrl_raps.envs.batched.WorkerFailedError` carrying the worker's traceback.
 
     Args:
-        env: an :class:`EnvSpec` or any picklable callable returning an env (each worker calls it).
+        env: an :class:`EnvFactory` or any picklable callable returning an env (each worker calls it).
         policy: a TensorDict policy (e.g. :func:`~torchrl_raps.modules.make_actor`); ``None``
             draws uniform random actions from the action spec.
         kind: ``"single"``, ``"sync"``, ``"async"`` or ``"ray"`` (see the module docstring).
@@ -153,7 +153,7 @@ def make_collector(
         ImportError: ``kind="ray"`` without Ray (``pip install -e ".[distributed]"``).
 
     Examples:
-        >>> spec = EnvSpec("toy", "reach", make_env_kwargs={"seed": 0})
+        >>> spec = EnvFactory("toy", "reach", make_env_kwargs={"seed": 0})
         >>> collector = make_collector(spec, kind="single", frames_per_batch=4, total_frames=4)
         >>> for batch in collector:
         ...     print(batch.batch_size, "low_level_steps" in batch["next"].keys())

@@ -7,7 +7,7 @@ RAPS-specific bits are configuration.
 RAPS-specific configuration of the stock trainer:
 
 * ``episode_reward_key="episode_reward"``: the trainer logs the episode return from the batch
-  (``r_total``); our :class:`~torchrl_raps.collectors.EnvSpec` appends TorchRL's ``RewardSum``,
+  (``r_total``); our :class:`~torchrl_raps.collectors.EnvFactory` appends TorchRL's ``RewardSum``,
   which writes ``"episode_reward"`` (``SACTrainer``'s default ``"reward_sum"`` is written by
   nothing and its logging hook would raise a ``KeyError``).
 
@@ -32,7 +32,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from torchrl.trainers.algorithms import SACTrainer
 
-from torchrl_raps.collectors import EnvSpec, make_collector
+from torchrl_raps.collectors import EnvFactory, make_collector
 from torchrl_raps.modules import make_actor, make_qvalue
 from torchrl_raps.training import LossHistory
 from torchrl_raps.training.config import (
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     # ---- env recipe: every collector worker calls it (make_env + RewardSum, one thread)
     if env is None:
-        env = EnvSpec(cfg.suite, cfg.task, make_env_kwargs={"seed": cfg.seed, "layout": "flat"})
+        env = EnvFactory(cfg.suite, cfg.task, make_env_kwargs={"seed": cfg.seed, "layout": "flat"})
     proof_env = env()  # to size the networks from the specs
 
     # ---- agent: tanh-Gaussian actor over the whole flat action, twin Q networks, stock SACLoss

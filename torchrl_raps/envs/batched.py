@@ -18,7 +18,7 @@ then kill, within a few seconds) and raises :class:`WorkerFailedError`: which wo
 and its traceback (or, when it left none, how it died), chained to TorchRL's own error.
 
 :func:`make_batched_env` builds a ``CheckedParallelEnv`` (or ``SerialEnv``) of RAPS envs from an
-:class:`~torchrl_raps.collectors.EnvSpec`, with a
+:class:`~torchrl_raps.collectors.EnvFactory`, with a
 :class:`~torchrl_raps.transforms.HybridActionCheck` on the outside that checks every env's action
 before any env steps.
 """
@@ -362,8 +362,8 @@ class CheckedParallelEnv(ParallelEnv):
     raise ``RuntimeError`` (the env is stopped); ``close()`` is then a no-op.
 
     Examples:
-        >>> from torchrl_raps.collectors import EnvSpec
-        >>> env = CheckedParallelEnv(2, EnvSpec("toy", "reach"))
+        >>> from torchrl_raps.collectors import EnvFactory
+        >>> env = CheckedParallelEnv(2, EnvFactory("toy", "reach"))
         >>> env.reset().batch_size
         torch.Size([2])
         >>> env.close()
@@ -527,7 +527,7 @@ def make_batched_env(
     raises, and its output is lost).
 
     Args:
-        env: an :class:`~torchrl_raps.collectors.EnvSpec` (its library and layout are read from
+        env: an :class:`~torchrl_raps.collectors.EnvFactory` (its library and layout are read from
             it) or any picklable callable returning a RAPS env (then pass ``library``/``layout``,
             or ``check_actions=False``).
         num_envs: envs in the batch.
@@ -538,8 +538,8 @@ def make_batched_env(
         **batched_kwargs: passed to ``ParallelEnv``/``SerialEnv``.
 
     Examples:
-        >>> from torchrl_raps.collectors import EnvSpec
-        >>> factory = EnvSpec("toy", "lift", make_env_kwargs={"seed": 0})
+        >>> from torchrl_raps.collectors import EnvFactory
+        >>> factory = EnvFactory("toy", "lift", make_env_kwargs={"seed": 0})
         >>> env = make_batched_env(factory, 2, parallel=False)
         >>> env.reset().batch_size
         torch.Size([2])
@@ -560,13 +560,13 @@ def make_batched_env(
 
 
 def _library_of(env) -> tuple[Any, str]:
-    """The primitive library and layout an :class:`EnvSpec` builds, without building a simulator."""
-    from torchrl_raps.collectors import EnvSpec
+    """The primitive library and layout an :class:`EnvFactory` builds, without building a simulator."""
+    from torchrl_raps.collectors import EnvFactory
     from torchrl_raps.envs.make import _suite
 
-    if not isinstance(env, EnvSpec):
+    if not isinstance(env, EnvFactory):
         raise TypeError(
-            "make_batched_env reads the library and layout from an EnvSpec; got "
+            "make_batched_env reads the library and layout from an EnvFactory; got "
             f"{type(env).__name__}: "
             "pass library= and layout=, or check_actions=False"
         )

@@ -97,9 +97,9 @@ class HybridActionCheck(Transform):
 
     Examples:
         >>> from torchrl.envs import SerialEnv, TransformedEnv
-        >>> from torchrl_raps.collectors import EnvSpec
+        >>> from torchrl_raps.collectors import EnvFactory
         >>> from torchrl_raps.primitives import full_library
-        >>> batched = SerialEnv(2, EnvSpec("toy", "lift"))
+        >>> batched = SerialEnv(2, EnvFactory("toy", "lift"))
         >>> env = TransformedEnv(batched, HybridActionCheck(full_library()))
         >>> td = env.reset()
         >>> td["action"] = torch.stack([full_library().encode("lift", 0.1)] * 2)
