@@ -29,7 +29,6 @@ import functools
 import multiprocessing
 import os
 import statistics
-import sys
 import time
 from typing import Callable
 
@@ -38,7 +37,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import torch  # noqa: E402
 from torchrl.envs import ParallelEnv  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+# a sibling script: run as ``python benchmarks/throughput.py``, its folder is on the path
 from primitive_overhead import (  # noqa: E402
     CLOCKS,
     format_spread,

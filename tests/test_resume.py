@@ -25,9 +25,9 @@ from torchrl_raps.training import CheckpointError, RunLog, compare_configs, read
 
 ROOT = Path(__file__).resolve().parents[1]
 SAC = ROOT / "examples" / "sac" / "sac.py"
-sys.path.insert(0, str(ROOT / "examples" / "sac"))
+from _helpers import load_recipe  # noqa: E402
 
-import sac  # noqa: E402
+sac = load_recipe("examples/sac/sac.py")
 
 #: 60 frames in batches of 10: evaluations (and snapshots) at 10, 20, 40 and 60 frames.
 RUN = ["--preset", "debug", "--total_frames", "60"]
