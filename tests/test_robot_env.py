@@ -120,3 +120,56 @@ def test_demo_runs_and_lifts_the_block():
     assert result.returncode == 0, result.stderr[-2000:]
     log = result.stdout + result.stderr
     assert "lift(+0.100)" in log and "success True" in log
+
+
+# ---------------------------------------------------------------------- the MuJoCo base and imports
+SUITE_ADAPTERS = ("toy", "metaworld", "robosuite", "kitchen")
+
+
+@pytest.mark.parametrize("module", SUITE_ADAPTERS)
+def test_suite_adapters_import_only_the_contract_never_the_transforms(module):
+    """The adapters sit below the transforms: they import ``torchrl_raps.contract`` and ``envs``."""
+    import ast
+
+    tree = ast.parse((ROOT / "torchrl_raps" / "envs" / f"{module}.py").read_text())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            imported.add(node.module)
+        elif isinstance(node, ast.Import):
+            imported.update(alias.name for alias in node.names)
+    ours = {name for name in imported if name.startswith("torchrl_raps")}
+    assert "torchrl_raps.contract" in ours
+    assert all(name == "torchrl_raps.contract" or name.startswith("torchrl_raps.envs.") for name in ours), ours
+
+
+def test_mujoco_base_builds_one_renderer_per_size_and_close_releases_them():
+    from torchrl_raps.envs import MujocoRobotEnv
+    from torchrl_raps.envs.rendering import MujocoFrameRenderer
+
+    before = MujocoFrameRenderer.open_count
+    env = ToyRobotEnv("lift", image_size=32)
+    assert isinstance(env, MujocoRobotEnv)
+    env.reset()
+    assert env.open_renderers == 0 and env.frames_rendered == 0  # built on the first frame only
+    for _ in range(3):
+        assert env.render().shape == (32, 32, 3)
+    assert env.render(48).shape == (48, 48, 3)
+    assert env.open_renderers == 2 and env.frames_rendered == 3  # policy-size frames only
+    assert MujocoFrameRenderer.open_count == before + 2
+    env.close()
+    assert env.open_renderers == 0 and MujocoFrameRenderer.open_count == before
+
+
+def test_mujoco_base_reports_the_chosen_warnings_only():
+    import mujoco
+
+    env = ToyRobotEnv("lift")
+    env.reset()
+    assert env._sim_instability() is None
+    env.data.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL].number = 1  # not a blow-up
+    assert env._sim_instability() is None
+    env.data.warning[mujoco.mjtWarning.mjWARN_BADQVEL].number = 2
+    assert env._sim_instability() == "MuJoCo warnings mjWARN_BADQVEL"
+    env.reset()  # mj_resetData clears the counters
+    assert env._sim_instability() is None

@@ -16,8 +16,7 @@ import numpy as np
 import torch
 from torchrl.data import Binary
 
-from torchrl_raps.envs.rendering import MujocoFrameRenderer
-from torchrl_raps.envs.robot_env import RobotEnv
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["KitchenRobotEnv", "KITCHEN_TASKS", "CONTROL_MODES"]
@@ -110,7 +109,7 @@ def _base_model():
     return model
 
 
-class KitchenRobotEnv(RobotEnv):
+class KitchenRobotEnv(MujocoRobotEnv):
     """Franka Kitchen with RAPS' 6-DoF end-effector control, sparse task rewards and its camera.
 
     Raw action ``[dx, dy, dz, drx, dry, drz, grip]`` in [-1, 1]: the mocap target moves by
@@ -191,9 +190,6 @@ class KitchenRobotEnv(RobotEnv):
             )
         self._ee_site = self.model.site("end_effector").id
         self._link7 = self.model.body("panda0_link7").id
-        warning = mujoco.mjtWarning
-        bad = (warning.mjWARN_BADQACC, warning.mjWARN_BADQPOS, warning.mjWARN_BADQVEL)
-        self._bad_warnings = np.array([int(w) for w in bad])
         self._image_size = image_size
         self._quat = np.empty(4)
         self._rng = np.random.default_rng(seed)
@@ -358,11 +354,7 @@ class KitchenRobotEnv(RobotEnv):
         self._completed.update(new)
         return float(len(new))
 
-    def _sim_instability(self) -> str | None:
-        counts = self.data.warning.number[self._bad_warnings]
-        if counts.any():
-            names = [self._mj.mjtWarning(int(i)).name for i in self._bad_warnings[counts > 0]]
-            return "MuJoCo warnings " + ", ".join(names)
+    def _sim_nonfinite(self) -> str | None:
         data = self.data
         if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
             return "non-finite qpos/qvel"
@@ -370,14 +362,15 @@ class KitchenRobotEnv(RobotEnv):
             return f"non-finite end-effector position {data.site_xpos[self._ee_site]}"
         return None
 
-    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
+    def _render_camera(self):
+        """The paper's free camera (the kitchen model's own cameras are not the paper's view)."""
         camera = self._mj.MjvCamera()
         camera.type = self._mj.mjtCamera.mjCAMERA_FREE
         camera.distance = _CAMERA["distance"]
         camera.lookat[:] = _CAMERA["lookat"]
         camera.azimuth = _CAMERA["azimuth"]
         camera.elevation = _CAMERA["elevation"]
-        return MujocoFrameRenderer(self.model, size, size, camera=camera)
+        return camera
 
     # ------------------------------------------------------------------ extras for tests and demos
 

@@ -12,8 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_raps.envs.rendering import MujocoFrameRenderer
-from torchrl_raps.envs.robot_env import RobotEnv
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
@@ -105,7 +104,7 @@ def _first_mt1_task(env: Any, env_name: str, seed: int) -> Any:
     return Task(env_name=env_name, data=pickle.dumps(kwargs))
 
 
-class MetaworldRobotEnv(RobotEnv):
+class MetaworldRobotEnv(MujocoRobotEnv):
     """One Metaworld v3 task with one fixed configuration per seed, as a robot env.
 
     Raw action ``[dx, dy, dz, grip]`` in [-1, 1]. With ``control="native"`` (the raw baseline) it
@@ -171,20 +170,19 @@ class MetaworldRobotEnv(RobotEnv):
         if camera not in cameras:
             raise ValueError(f"unknown Metaworld camera {camera!r}; cameras: {cameras}")
         self._camera = camera
+        self._camera_flip = _CAMERA_FLIP.get(camera, "none")
         self._image_size = image_size
         self._hand = self.model.body("hand").id
         self._claws = (self.model.body("rightclaw").id, self.model.body("leftclaw").id)
         # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate)
         self._xpos = self.data.xpos
         self._xquat = self.data.xquat
-        self._bad_warnings = tuple(
-            int(w)
-            for w in (
-                mujoco.mjtWarning.mjWARN_BADQPOS,
-                mujoco.mjtWarning.mjWARN_BADQVEL,
-                mujoco.mjtWarning.mjWARN_BADQACC,
-                mujoco.mjtWarning.mjWARN_BADCTRL,
-            )
+        # MuJoCo checks qpos/qvel/qacc for NaN or huge values at every step and, when one is bad,
+        # resets the data itself (a finite but meaningless state: Metaworld may then report a
+        # spurious success). Its warning counters are the signal; a NaN or huge ctrl (zeroed by
+        # MuJoCo) counts too. reset() -> mj_resetData clears them.
+        self._set_bad_warnings(
+            ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL")
         )
         self._last = _StepCache()
         self.task_seed: int | None = None
@@ -257,22 +255,6 @@ class MetaworldRobotEnv(RobotEnv):
 
     def _sim_success(self) -> bool:
         return self._last.success
-
-    def _sim_instability(self) -> str | None:
-        # MuJoCo checks qpos/qvel/qacc for NaN or huge values at every step and, when one is bad,
-        # resets the data itself (a finite but meaningless state: Metaworld may then report a
-        # spurious success). Its warning counters are the signal; a NaN or huge ctrl (zeroed by
-        # MuJoCo) counts too. reset() -> mj_resetData clears them.
-        number = self.data.warning.number
-        qpos, qvel, qacc, ctrl = self._bad_warnings
-        if number[qpos] or number[qvel] or number[qacc] or number[ctrl]:
-            bad = [self._mj.mjtWarning(i).name for i in self._bad_warnings if number[i] > 0]
-            return "MuJoCo warnings " + ", ".join(bad)
-        return None
-
-    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
-        flip = _CAMERA_FLIP.get(self._camera, "none")
-        return MujocoFrameRenderer(self.model, size, size, camera=self._camera, flip=flip)
 
     # ------------------------------------------------------------------ extras
     @property

@@ -62,6 +62,9 @@ class MujocoFrameRenderer:
         flip: ``"none"``, ``"vertical"`` or ``"both"``; how to turn the camera's image upright.
     """
 
+    #: renderers built and not yet closed, in this process (each holds a GL context)
+    open_count: int = 0
+
     def __init__(self, model, width: int, height: int, camera, flip: str = "none") -> None:
         ensure_mujoco_gl()
         import mujoco
@@ -78,6 +81,7 @@ class MujocoFrameRenderer:
         self._camera = camera
         self._flip = flip
         self.frames_rendered = 0
+        MujocoFrameRenderer.open_count += 1
 
     def render(self, data) -> np.ndarray:
         import mujoco
@@ -101,3 +105,4 @@ class MujocoFrameRenderer:
             except Exception:  # noqa: BLE001 - GL teardown at exit may fail harmlessly
                 pass
             self._renderer = None
+            MujocoFrameRenderer.open_count -= 1

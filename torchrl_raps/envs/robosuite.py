@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.rendering import MujocoFrameRenderer, ensure_mujoco_gl
-from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["RobosuiteRobotEnv", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
@@ -66,7 +66,7 @@ def _canonical(name: str, valid: tuple[str, ...], what: str, extra: str = "") ->
     raise ValueError(f"unknown robosuite {what} {name!r}; valid {what}s: {list(valid)}{extra}")
 
 
-class RobosuiteRobotEnv(RobotEnv):
+class RobosuiteRobotEnv(MujocoRobotEnv):
     """A robosuite task (Lift or Door) under OSC end-effector position control.
 
     The raw action is ``[dx, dy, dz, grip]`` in [-1, 1]: a world-frame end-effector delta of
@@ -87,7 +87,8 @@ class RobosuiteRobotEnv(RobotEnv):
         camera: the robosuite camera to render (``"agentview"``, ``"frontview"``, ...).
         workspace: ``(low, high)`` world corners of the box the end-effector target is clipped to;
             default the paper's box of the task.
-        max_episode_steps, terminate_on_success, device: as in :class:`RobotEnv`.
+        max_episode_steps, terminate_on_success, device: as in
+            :class:`~torchrl_raps.envs.robot_env.RobotEnv`.
 
     Examples:
         >>> env = RobosuiteRobotEnv("Lift", seed=0)
@@ -159,11 +160,6 @@ class RobosuiteRobotEnv(RobotEnv):
         self._substeps = int(env.control_timestep / env.model_timestep)
         self._camera = camera
         self._image_size = image_size
-        self._bad_warnings = (
-            mujoco.mjtWarning.mjWARN_BADQACC,
-            mujoco.mjtWarning.mjWARN_BADQPOS,
-            mujoco.mjtWarning.mjWARN_BADQVEL,
-        )
 
         self._robosuite_reset()
         self._ee_site = self._robot.eef_site_id["right"]
@@ -279,19 +275,15 @@ class RobosuiteRobotEnv(RobotEnv):
     def _sim_success(self) -> bool:
         return bool(self.robosuite_env._check_success())
 
-    def _sim_instability(self) -> str | None:
-        warnings = self.data.warning
-        bad = [self._mj.mjtWarning(i).name for i in self._bad_warnings if warnings[i].number > 0]
-        if bad:
-            return "MuJoCo warnings " + ", ".join(bad)
-        return super()._sim_instability()
+    def _sim_nonfinite(self) -> str | None:
+        return self._finite_ee_problem()
 
     def _make_renderer(self, size: int) -> MujocoFrameRenderer:
         # robosuite puts collision geoms in group 0 (its own renderer hides that group) and visual
         # meshes in group 1; MuJoCo's default scene shows groups 0-2, so move the collision geoms
         # to the hidden group 3 (rendering only: contacts use contype / conaffinity)
         self.model.geom_group[self.model.geom_group == 0] = _HIDDEN_GEOM_GROUP
-        return MujocoFrameRenderer(self.model, size, size, camera=self._camera)
+        return super()._make_renderer(size)
 
     # ------------------------------------------------------------------ helpers
 

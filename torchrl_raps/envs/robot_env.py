@@ -10,7 +10,6 @@ from torchrl._utils import logger as torchrl_logger
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from torchrl_raps.envs.rendering import MujocoFrameRenderer
 from torchrl_raps.contract import (
     ROBOT_KEYS,
     LowLevelResult,
@@ -50,8 +49,9 @@ class RobotEnv(EnvBase):
     ``_step`` never renders: pixels come from :meth:`render`, called once per outer step by a
     render transform (``torchrl.record.PixelRenderTransform``) that ``make_env`` appends.
 
-    Subclasses implement the ``_sim_*`` hooks on their simulator and :meth:`_make_renderer`, and
-    set ``self.data`` (the ``MjData`` rendered) and ``self._image_size``.
+    Subclasses implement the ``_sim_*`` hooks on their simulator and :meth:`render`; the MuJoCo
+    suites do through :class:`~torchrl_raps.envs.mujoco_base.MujocoRobotEnv` (renderers, warning
+    checks, ``close``).
 
     Args:
         robot_spec: how the raw action maps to motion.
@@ -105,10 +105,6 @@ class RobotEnv(EnvBase):
     @abc.abstractmethod
     def _sim_seed(self, seed: int) -> None:
         """Seed the simulator's randomness (task configuration, resets)."""
-
-    @abc.abstractmethod
-    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
-        """A renderer of ``size x size`` upright frames of this simulator (built once per size)."""
 
     def _sim_reward(self, success: bool) -> float:
         """Sparse reward of the step just taken (default: 1 when successful)."""
@@ -179,16 +175,10 @@ class RobotEnv(EnvBase):
         }
 
     def render(self, size: int | None = None) -> np.ndarray:
-        """One upright uint8 ``(size, size, 3)`` frame of the current state.
-
-        ``size`` defaults to the env's ``image_size`` (what a pixel policy sees); another size (a
-        viewing size for videos) gets a renderer of its own. Renderers are built once and reused.
-        """
-        size = self._image_size if size is None else int(size)
-        renderers = self.__dict__.setdefault("_renderers", {})
-        if size not in renderers:
-            renderers[size] = self._make_renderer(size)
-        return renderers[size].render(self.data)
+        """One upright uint8 ``(size, size, 3)`` frame of the current state (``size`` defaults to
+        the env's image size); simulators implement it (:class:`~torchrl_raps.envs.mujoco_base.MujocoRobotEnv`
+        does for MuJoCo)."""
+        raise NotImplementedError(f"{type(self).__name__} does not render")
 
     def render_video(self) -> np.ndarray:
         """A frame at :attr:`video_size` (for evaluation videos; the policy's frames are apart)."""
@@ -203,17 +193,6 @@ class RobotEnv(EnvBase):
         if not (isinstance(size, int) and not isinstance(size, bool) and size >= 8):
             raise ValueError(f"video_size must be an int >= 8 (pixels a side), got {size!r}")
         self.__dict__["_video_size"] = size
-
-    @property
-    def frames_rendered(self) -> int:
-        """Frames rendered at the policy's image size (tests count one per outer step)."""
-        renderer = self.__dict__.get("_renderers", {}).get(self._image_size)
-        return 0 if renderer is None else renderer.frames_rendered
-
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        for renderer in self.__dict__.pop("_renderers", {}).values():
-            renderer.close()
-        super().close(raise_if_closed=raise_if_closed)
 
     # ------------------------------------------------------------------ TorchRL API
     def _make_specs(self, observation_size: int) -> None:

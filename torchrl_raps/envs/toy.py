@@ -7,8 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from torchrl_raps.envs.rendering import MujocoFrameRenderer
-from torchrl_raps.envs.robot_env import RobotEnv
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["ToyRobotEnv", "TOY_TASKS"]
@@ -65,7 +64,7 @@ _TOY_XML = f"""
 """
 
 
-class ToyRobotEnv(RobotEnv):
+class ToyRobotEnv(MujocoRobotEnv):
     """The toy robot: 6-DoF mocap end effector, two fingers, a 4 cm block on a table.
 
     Tasks: ``"reach"`` (end effector within 2 cm of a goal point) and ``"lift"`` (block 5 cm above
@@ -78,7 +77,8 @@ class ToyRobotEnv(RobotEnv):
         has_rotation: whether the raw action carries rotation components (7-D instead of 4-D).
         randomize: draw block and goal positions at each reset (else fixed).
         seed: seeds the block/goal draws.
-        **kwargs: ``max_episode_steps``, ``terminate_on_success``, ``device`` of :class:`RobotEnv`.
+        **kwargs: ``max_episode_steps``, ``terminate_on_success``, ``device`` of
+            :class:`~torchrl_raps.envs.robot_env.RobotEnv`.
 
     Examples:
         >>> env = ToyRobotEnv("lift")
@@ -115,11 +115,7 @@ class ToyRobotEnv(RobotEnv):
         self._hand_qpos = self.model.joint("hand").qposadr[0]
         self._finger_qpos = [self.model.joint(n).qposadr[0] for n in ("left_finger", "right_finger")]
         self._image_size = image_size
-        self._instability_warnings = (
-            int(mujoco.mjtWarning.mjWARN_BADQACC),
-            int(mujoco.mjtWarning.mjWARN_BADQPOS),
-            int(mujoco.mjtWarning.mjWARN_BADQVEL),
-        )
+        self._camera = "front"
         self._block_start_z = _BLOCK_HALF
         spec = RobotSpec(
             metres_per_unit=0.01,
@@ -195,17 +191,6 @@ class ToyRobotEnv(RobotEnv):
             goal = self.model.site_pos[self._goal_site]
             return bool(np.linalg.norm(self.data.site_xpos[self._ee_site] - goal) < 0.02)
         return bool(self.data.qpos[self._block_qpos + 2] - self._block_start_z > 0.05)
-
-    def _sim_instability(self) -> str | None:
-        # MuJoCo flags NaN/inf accelerations and positions itself; no state read needed
-        warnings = self.data.warning
-        bad = [w for w in self._instability_warnings if warnings[w].number > 0]
-        if bad:
-            return "MuJoCo warnings " + ", ".join(self._mj.mjtWarning(w).name for w in bad)
-        return None
-
-    def _make_renderer(self, size: int) -> MujocoFrameRenderer:
-        return MujocoFrameRenderer(self.model, size, size, camera="front")
 
     @property
     def block_pos(self) -> np.ndarray:
