@@ -77,7 +77,10 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
     ``object-state``; ``"success"`` and the sparse reward are robosuite's ``_check_success()``.
 
     Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and the
-    arm's initial joint noise reproducible.
+    arm's initial joint noise reproducible. The model's own random parts (Lift's cube size) are
+    drawn from the seed the model was loaded with; :meth:`set_seed` with another seed (an env built
+    unseeded, e.g. in a ``ParallelEnv``) reloads the model from it (a hard reset, ~1-2 s), so that a
+    seed gives the same cube whichever way it is set.
 
     Args:
         task: ``"Lift"`` or ``"Door"`` (any case).
@@ -151,10 +154,9 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         cameras = list(self.robosuite_env.sim.model.camera_names)
         if camera not in cameras:
             raise ValueError(f"unknown camera {camera!r} in robosuite {task}; cameras: {cameras}")
-        self.model = self.robosuite_env.sim.model._model
-        self.data = self.robosuite_env.sim.data._data
-        self._robot = self.robosuite_env.robots[0]
-        self._gripper = self._robot.gripper["right"]
+        # the seed robosuite drew the model's random parts from (Lift's cube size) at load
+        self._model_seed = seed
+        self._bind_sim()
         env = self.robosuite_env
         # as robosuite's step (int, not round: Lift at 40 Hz is 12 substeps of 2 ms, not 12.5)
         self._substeps = int(env.control_timestep / env.model_timestep)
@@ -162,8 +164,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         self._image_size = image_size
 
         self._robosuite_reset()
-        self._ee_site = self._robot.eef_site_id["right"]
-        self._gripper_qpos = np.array(self._robot._ref_gripper_joint_pos_indexes["right"])
+        self._bind_robot()
         self._gripper_open, self._gripper_closed = self._gripper_range()
         observation_size = self._sim_observation().shape[0]
         spec = RobotSpec(
@@ -183,6 +184,39 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             self.set_seed(seed)
 
     # ------------------------------------------------------------------ robosuite plumbing
+    def _bind_sim(self) -> None:
+        """Point at robosuite's current ``MjModel`` / ``MjData`` and robot (again after a reload)."""
+        self.model = self.robosuite_env.sim.model._model
+        self.data = self.robosuite_env.sim.data._data
+        self._robot = self.robosuite_env.robots[0]
+        self._gripper = self._robot.gripper["right"]
+
+    def _bind_robot(self) -> None:
+        """Indices into the current model: the end-effector site, the gripper joints."""
+        self._ee_site = self._robot.eef_site_id["right"]
+        self._gripper_qpos = np.array(self._robot._ref_gripper_joint_pos_indexes["right"])
+
+    def _reload_model(self, seed: int) -> None:
+        """Rebuild robosuite's model as ``robosuite.make(seed=seed)`` would (a hard reset).
+
+        Robosuite draws parts of the model itself from ``env.rng`` when it loads it (Lift: the
+        cube's size, 20-22 mm a side); a soft reset keeps them. An env built unseeded and seeded
+        later (a ``ParallelEnv``'s workers, seeded by ``set_seed``) must redraw them, or two
+        processes with the same seed simulate different cubes. Renderers of the old model close.
+        """
+        env = self.robosuite_env
+        env.rng = np.random.default_rng(seed)
+        env.hard_reset = True
+        try:
+            env.reset()
+        finally:
+            env.hard_reset = False
+        for renderer in self.__dict__.pop("_renderers", {}).values():
+            renderer.close()
+        self._bind_sim()
+        self._bind_robot()
+        self._model_seed = seed
+
     def _robosuite_reset(self) -> None:
         self.robosuite_env.reset()
 
@@ -229,6 +263,8 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     # ------------------------------------------------------------------ simulator hooks
     def _sim_seed(self, seed: int) -> None:
+        if seed != self._model_seed:
+            self._reload_model(seed)
         # robosuite 1.5 draws placements (its placement sampler) and the initial joint noise
         # (robot.reset) from one generator, env.rng
         rng = np.random.default_rng(seed)
