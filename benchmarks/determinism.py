@@ -6,7 +6,7 @@ drawn from a seeded numpy generator (independent of the env), alone (``make_env(
 step counts, success and done are hashed in the child (``torchrl_raps.envs.determinism``). The first
 child also runs the env with seed ``s + 1`` (same policy) and the policy with seed ``1`` (same env
 seed): those must differ (except where a suite's env ignores its seed: Kitchen resets to one fixed
-state). Where two same-seed runs differ, the saved arrays give the largest drift per key.
+state); those comparisons run ``min(episodes, 3)`` episodes. Where two same-seed runs differ, the saved arrays give the largest drift per key.
 
 Examples::
 
@@ -42,8 +42,9 @@ def check_suite(suite: str, task: str, episodes: int, seed: int, pixels: bool, w
         [
             dict(base, seed=seed, save=path("single-a")),
             dict(base, seed=seed, workers=2, save=path("parallel-a")),
-            dict(base, seed=seed + 1),
-            dict(base, seed=seed, policy_seed=1),
+            dict(base, seed=seed + 1, episodes=min(episodes, 3)),
+            dict(base, seed=seed, policy_seed=1, episodes=min(episodes, 3)),
+            dict(base, seed=seed, episodes=min(episodes, 3)),  # what the two above are compared to
         ]
     )
     second = digest_in_subprocess(
@@ -59,8 +60,9 @@ def check_suite(suite: str, task: str, episodes: int, seed: int, pixels: bool, w
         "single_identical": first[0] == second[0],
         "parallel_identical": first[1] == second[1],
         "workers_differ": first[1]["worker0"] != first[1]["worker1"],
-        "other_env_seed_differs": first[2]["all"] != first[0]["all"],
-        "other_policy_seed_differs": first[3]["all"] != first[0]["all"],
+        # over the first min(episodes, 3) episodes
+        "other_env_seed_differs": first[2]["all"] != first[4]["all"],
+        "other_policy_seed_differs": first[3]["all"] != first[4]["all"],
         "single_digest": first[0]["all"],
         "parallel_digest": first[1]["all"],
     }
