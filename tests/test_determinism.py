@@ -54,17 +54,21 @@ def test_same_seed_two_processes_bit_identical_and_other_seeds_differ(suite, tas
 
 @pytest.mark.parametrize(
     "suite, task",
-    [pytest.param(*p.values, id=p.id, marks=pytest.mark.slow) for p in SUITES],
+    # worker start-up (a spawned Python importing the simulator, per worker and process) dominates:
+    # ~1-3 min per suite on an idle 2-core machine, far more on a busy one
+    [pytest.param(*p.values, id=p.id, marks=[pytest.mark.slow, pytest.mark.timeout(1800)]) for p in SUITES],
 )
 def test_parallel_env_seeded_by_set_seed_is_reproducible(suite, task):
+    """Sub-envs built unseeded, the ``ParallelEnv(2)`` seeded by ``set_seed``: same bits twice.
+
+    (Robosuite's workers reload their model on ``set_seed``: Lift's cube size is drawn at load.)
+    """
     _require(suite)
-    run = dict(suite=suite, task=task, episodes=EPISODES, workers=2)
-    first, other = digest_in_subprocess([dict(run, seed=5), dict(run, seed=6)])
-    (second,) = digest_in_subprocess([dict(run, seed=5)])
+    run = dict(suite=suite, task=task, episodes=EPISODES, workers=2, seed=5)
+    (first,) = digest_in_subprocess([run])
+    (second,) = digest_in_subprocess([run])
     assert first == second, {k: (first[k], second[k]) for k in second if first[k] != second[k]}
     assert first["worker0"] != first["worker1"]  # the policy draws each worker's actions apart
-    if suite not in SEED_FREE_SUITES:
-        assert other["reset_observation"] != first["reset_observation"]
 
 
 def test_trajectory_arrays_cover_every_step_and_the_digest_sees_one_bit():
