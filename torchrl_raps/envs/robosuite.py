@@ -222,43 +222,19 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     def _robosuite_step(self, action: np.ndarray) -> None:
         """``robosuite``'s ``env.step(action)`` without observables, observation dict and reward."""
-        env = self.robosuite_env
-        sim = env.sim
-        env.timestep += 1
-        policy_step = True
-        for _ in range(self._substeps):
-            if env.lite_physics:
-                sim.step1()
-            else:
-                sim.forward()
-            env._pre_action(action, policy_step)
-            if env.lite_physics:
-                sim.step2()
-            else:
-                sim.step()
-            policy_step = False
-        env.cur_time += env.control_timestep
+        _step_robosuite(self.robosuite_env, self._substeps, action)
 
     def _gripper_range(self) -> tuple[np.ndarray, np.ndarray]:
-        """The gripper joints' positions when fully open and fully closed on nothing."""
+        """The gripper joints' positions when fully open and fully closed on nothing.
+
+        Measured once per process and robot on a robosuite Lift of its own, built with seed 0:
+        measured on this env, the figures would depend on its task, its initial joint noise and (an
+        env built unseeded) its cube, so that two processes would read the gripper apart (by up to
+        2e-6 of its range: a ``ParallelEnv``'s workers, built unseeded, did).
+        """
         key = f"{self.robot}/{type(self._gripper).__name__}"
         if key not in _GRIPPER_RANGES:
-            ends = []
-            for grip in (1.0, -1.0):
-                previous = self.data.qpos[self._gripper_qpos].copy()
-                for _ in range(_GRIPPER_CALIBRATION_STEPS):
-                    self._robosuite_step(np.array([0.0, 0.0, 0.0, grip]))
-                    qpos = self.data.qpos[self._gripper_qpos].copy()
-                    settled = np.abs(qpos - previous).max() < 1e-5
-                    previous = qpos
-                    if settled:
-                        break
-                ends.append(previous)
-            closed, opened = ends
-            if np.linalg.norm(opened - closed) < 1e-3:
-                raise RuntimeError(f"{self.robot}'s gripper did not move when commanded ({opened})")
-            _GRIPPER_RANGES[key] = (opened, closed)
-            self._robosuite_reset()
+            _GRIPPER_RANGES[key] = _measure_gripper_range(self.robot)
         return _GRIPPER_RANGES[key]
 
     # ------------------------------------------------------------------ simulator hooks
@@ -330,6 +306,69 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             return self.data.xpos[self.robosuite_env.cube_body_id].copy()
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
 
+
+
+def _step_robosuite(env, substeps: int, action: np.ndarray) -> None:
+    """``env.step(action)`` of robosuite (the same ``step1 / controller / step2`` substeps, bit for
+    bit) without refreshing observables, building the observation dict or the reward."""
+    sim = env.sim
+    env.timestep += 1
+    policy_step = True
+    for _ in range(substeps):
+        if env.lite_physics:
+            sim.step1()
+        else:
+            sim.forward()
+        env._pre_action(action, policy_step)
+        if env.lite_physics:
+            sim.step2()
+        else:
+            sim.step()
+        policy_step = False
+    env.cur_time += env.control_timestep
+
+
+def _measure_gripper_range(robot: str) -> tuple[np.ndarray, np.ndarray]:
+    """Open and closed gripper joint positions of ``robot``, on a seeded Lift of its own."""
+    import robosuite
+
+    config = _TASKS["Lift"]
+    env = robosuite.make(
+        "Lift",
+        robots=robot,
+        controller_configs=_osc_position_config(config.max_action),
+        control_freq=config.control_freq,
+        ignore_done=True,
+        hard_reset=False,
+        reward_shaping=False,
+        use_camera_obs=False,
+        use_object_obs=False,
+        has_renderer=False,
+        has_offscreen_renderer=False,
+        seed=0,
+    )
+    try:
+        env.reset()
+        qpos_index = np.array(env.robots[0]._ref_gripper_joint_pos_indexes["right"])
+        substeps = int(env.control_timestep / env.model_timestep)
+        qpos_of = env.sim.data._data.qpos
+        ends = []
+        for grip in (1.0, -1.0):
+            previous = qpos_of[qpos_index].copy()
+            for _ in range(_GRIPPER_CALIBRATION_STEPS):
+                _step_robosuite(env, substeps, np.array([0.0, 0.0, 0.0, grip]))
+                qpos = qpos_of[qpos_index].copy()
+                settled = np.abs(qpos - previous).max() < 1e-5
+                previous = qpos
+                if settled:
+                    break
+            ends.append(previous)
+    finally:
+        env.close()
+    closed, opened = ends
+    if np.linalg.norm(opened - closed) < 1e-3:
+        raise RuntimeError(f"{robot}'s gripper did not move when commanded ({opened})")
+    return opened, closed
 
 
 def _osc_position_config(max_action: float) -> dict:
