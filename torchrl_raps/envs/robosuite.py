@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.rendering import MujocoFrameRenderer, ensure_mujoco_gl
-from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["RobosuiteRobotEnv", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
@@ -66,7 +66,7 @@ def _canonical(name: str, valid: tuple[str, ...], what: str, extra: str = "") ->
     raise ValueError(f"unknown robosuite {what} {name!r}; valid {what}s: {list(valid)}{extra}")
 
 
-class RobosuiteRobotEnv(RobotEnv):
+class RobosuiteRobotEnv(MujocoRobotEnv):
     """A robosuite task (Lift or Door) under OSC end-effector position control.
 
     The raw action is ``[dx, dy, dz, grip]`` in [-1, 1]: a world-frame end-effector delta of
@@ -77,7 +77,10 @@ class RobosuiteRobotEnv(RobotEnv):
     ``object-state``; ``"success"`` and the sparse reward are robosuite's ``_check_success()``.
 
     Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and the
-    arm's initial joint noise reproducible.
+    arm's initial joint noise reproducible. The model's own random parts (Lift's cube size) are
+    drawn from the seed the model was loaded with; :meth:`set_seed` with another seed (an env built
+    unseeded, e.g. in a ``ParallelEnv``) reloads the model from it (a hard reset, ~1-2 s), so that a
+    seed gives the same cube whichever way it is set.
 
     Args:
         task: ``"Lift"`` or ``"Door"`` (any case).
@@ -87,7 +90,8 @@ class RobosuiteRobotEnv(RobotEnv):
         camera: the robosuite camera to render (``"agentview"``, ``"frontview"``, ...).
         workspace: ``(low, high)`` world corners of the box the end-effector target is clipped to;
             default the paper's box of the task.
-        max_episode_steps, terminate_on_success, device: as in :class:`RobotEnv`.
+        max_episode_steps, terminate_on_success, device: as in
+            :class:`~torchrl_raps.envs.robot_env.RobotEnv`.
 
     Examples:
         >>> env = RobosuiteRobotEnv("Lift", seed=0)
@@ -150,24 +154,17 @@ class RobosuiteRobotEnv(RobotEnv):
         cameras = list(self.robosuite_env.sim.model.camera_names)
         if camera not in cameras:
             raise ValueError(f"unknown camera {camera!r} in robosuite {task}; cameras: {cameras}")
-        self.model = self.robosuite_env.sim.model._model
-        self.data = self.robosuite_env.sim.data._data
-        self._robot = self.robosuite_env.robots[0]
-        self._gripper = self._robot.gripper["right"]
+        # the seed robosuite drew the model's random parts from (Lift's cube size) at load
+        self._model_seed = seed
+        self._bind_sim()
         env = self.robosuite_env
         # as robosuite's step (int, not round: Lift at 40 Hz is 12 substeps of 2 ms, not 12.5)
         self._substeps = int(env.control_timestep / env.model_timestep)
         self._camera = camera
         self._image_size = image_size
-        self._bad_warnings = (
-            mujoco.mjtWarning.mjWARN_BADQACC,
-            mujoco.mjtWarning.mjWARN_BADQPOS,
-            mujoco.mjtWarning.mjWARN_BADQVEL,
-        )
 
         self._robosuite_reset()
-        self._ee_site = self._robot.eef_site_id["right"]
-        self._gripper_qpos = np.array(self._robot._ref_gripper_joint_pos_indexes["right"])
+        self._bind_robot()
         self._gripper_open, self._gripper_closed = self._gripper_range()
         observation_size = self._sim_observation().shape[0]
         spec = RobotSpec(
@@ -187,52 +184,63 @@ class RobosuiteRobotEnv(RobotEnv):
             self.set_seed(seed)
 
     # ------------------------------------------------------------------ robosuite plumbing
+    def _bind_sim(self) -> None:
+        """Point at robosuite's current ``MjModel`` / ``MjData`` and robot (again after a reload)."""
+        self.model = self.robosuite_env.sim.model._model
+        self.data = self.robosuite_env.sim.data._data
+        self._robot = self.robosuite_env.robots[0]
+        self._gripper = self._robot.gripper["right"]
+
+    def _bind_robot(self) -> None:
+        """Indices into the current model: the end-effector site, the gripper joints."""
+        self._ee_site = self._robot.eef_site_id["right"]
+        self._gripper_qpos = np.array(self._robot._ref_gripper_joint_pos_indexes["right"])
+
+    def _reload_model(self, seed: int) -> None:
+        """Rebuild robosuite's model as ``robosuite.make(seed=seed)`` would (a hard reset).
+
+        Robosuite draws parts of the model itself from ``env.rng`` when it loads it (Lift: the
+        cube's size, 20-22 mm a side); a soft reset keeps them. An env built unseeded and seeded
+        later (a ``ParallelEnv``'s workers, seeded by ``set_seed``) must redraw them, or two
+        processes with the same seed simulate different cubes. Renderers of the old model close.
+        """
+        env = self.robosuite_env
+        env.rng = np.random.default_rng(seed)
+        env.hard_reset = True
+        try:
+            env.reset()
+        finally:
+            env.hard_reset = False
+        for renderer in self.__dict__.pop("_renderers", {}).values():
+            renderer.close()
+        self._bind_sim()
+        self._bind_robot()
+        self._model_seed = seed
+
     def _robosuite_reset(self) -> None:
         self.robosuite_env.reset()
 
     def _robosuite_step(self, action: np.ndarray) -> None:
         """``robosuite``'s ``env.step(action)`` without observables, observation dict and reward."""
-        env = self.robosuite_env
-        sim = env.sim
-        env.timestep += 1
-        policy_step = True
-        for _ in range(self._substeps):
-            if env.lite_physics:
-                sim.step1()
-            else:
-                sim.forward()
-            env._pre_action(action, policy_step)
-            if env.lite_physics:
-                sim.step2()
-            else:
-                sim.step()
-            policy_step = False
-        env.cur_time += env.control_timestep
+        _step_robosuite(self.robosuite_env, self._substeps, action)
 
     def _gripper_range(self) -> tuple[np.ndarray, np.ndarray]:
-        """The gripper joints' positions when fully open and fully closed on nothing."""
+        """The gripper joints' positions when fully open and fully closed on nothing.
+
+        Measured once per process and robot on a robosuite Lift of its own, built with seed 0:
+        measured on this env, the figures would depend on its task, its initial joint noise and (an
+        env built unseeded) its cube, so that two processes would read the gripper apart (by up to
+        2e-6 of its range: a ``ParallelEnv``'s workers, built unseeded, did).
+        """
         key = f"{self.robot}/{type(self._gripper).__name__}"
         if key not in _GRIPPER_RANGES:
-            ends = []
-            for grip in (1.0, -1.0):
-                previous = self.data.qpos[self._gripper_qpos].copy()
-                for _ in range(_GRIPPER_CALIBRATION_STEPS):
-                    self._robosuite_step(np.array([0.0, 0.0, 0.0, grip]))
-                    qpos = self.data.qpos[self._gripper_qpos].copy()
-                    settled = np.abs(qpos - previous).max() < 1e-5
-                    previous = qpos
-                    if settled:
-                        break
-                ends.append(previous)
-            closed, opened = ends
-            if np.linalg.norm(opened - closed) < 1e-3:
-                raise RuntimeError(f"{self.robot}'s gripper did not move when commanded ({opened})")
-            _GRIPPER_RANGES[key] = (opened, closed)
-            self._robosuite_reset()
+            _GRIPPER_RANGES[key] = _measure_gripper_range(self.robot)
         return _GRIPPER_RANGES[key]
 
     # ------------------------------------------------------------------ simulator hooks
     def _sim_seed(self, seed: int) -> None:
+        if seed != self._model_seed:
+            self._reload_model(seed)
         # robosuite 1.5 draws placements (its placement sampler) and the initial joint noise
         # (robot.reset) from one generator, env.rng
         rng = np.random.default_rng(seed)
@@ -279,19 +287,15 @@ class RobosuiteRobotEnv(RobotEnv):
     def _sim_success(self) -> bool:
         return bool(self.robosuite_env._check_success())
 
-    def _sim_instability(self) -> str | None:
-        warnings = self.data.warning
-        bad = [self._mj.mjtWarning(i).name for i in self._bad_warnings if warnings[i].number > 0]
-        if bad:
-            return "MuJoCo warnings " + ", ".join(bad)
-        return super()._sim_instability()
+    def _sim_nonfinite(self) -> str | None:
+        return self._finite_ee_problem()
 
     def _make_renderer(self, size: int) -> MujocoFrameRenderer:
         # robosuite puts collision geoms in group 0 (its own renderer hides that group) and visual
         # meshes in group 1; MuJoCo's default scene shows groups 0-2, so move the collision geoms
         # to the hidden group 3 (rendering only: contacts use contype / conaffinity)
         self.model.geom_group[self.model.geom_group == 0] = _HIDDEN_GEOM_GROUP
-        return MujocoFrameRenderer(self.model, size, size, camera=self._camera)
+        return super()._make_renderer(size)
 
     # ------------------------------------------------------------------ helpers
 
@@ -302,6 +306,69 @@ class RobosuiteRobotEnv(RobotEnv):
             return self.data.xpos[self.robosuite_env.cube_body_id].copy()
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
 
+
+
+def _step_robosuite(env, substeps: int, action: np.ndarray) -> None:
+    """``env.step(action)`` of robosuite (the same ``step1 / controller / step2`` substeps, bit for
+    bit) without refreshing observables, building the observation dict or the reward."""
+    sim = env.sim
+    env.timestep += 1
+    policy_step = True
+    for _ in range(substeps):
+        if env.lite_physics:
+            sim.step1()
+        else:
+            sim.forward()
+        env._pre_action(action, policy_step)
+        if env.lite_physics:
+            sim.step2()
+        else:
+            sim.step()
+        policy_step = False
+    env.cur_time += env.control_timestep
+
+
+def _measure_gripper_range(robot: str) -> tuple[np.ndarray, np.ndarray]:
+    """Open and closed gripper joint positions of ``robot``, on a seeded Lift of its own."""
+    import robosuite
+
+    config = _TASKS["Lift"]
+    env = robosuite.make(
+        "Lift",
+        robots=robot,
+        controller_configs=_osc_position_config(config.max_action),
+        control_freq=config.control_freq,
+        ignore_done=True,
+        hard_reset=False,
+        reward_shaping=False,
+        use_camera_obs=False,
+        use_object_obs=False,
+        has_renderer=False,
+        has_offscreen_renderer=False,
+        seed=0,
+    )
+    try:
+        env.reset()
+        qpos_index = np.array(env.robots[0]._ref_gripper_joint_pos_indexes["right"])
+        substeps = int(env.control_timestep / env.model_timestep)
+        qpos_of = env.sim.data._data.qpos
+        ends = []
+        for grip in (1.0, -1.0):
+            previous = qpos_of[qpos_index].copy()
+            for _ in range(_GRIPPER_CALIBRATION_STEPS):
+                _step_robosuite(env, substeps, np.array([0.0, 0.0, 0.0, grip]))
+                qpos = qpos_of[qpos_index].copy()
+                settled = np.abs(qpos - previous).max() < 1e-5
+                previous = qpos
+                if settled:
+                    break
+            ends.append(previous)
+    finally:
+        env.close()
+    closed, opened = ends
+    if np.linalg.norm(opened - closed) < 1e-3:
+        raise RuntimeError(f"{robot}'s gripper did not move when commanded ({opened})")
+    return opened, closed
 
 
 def _osc_position_config(max_action: float) -> dict:
