@@ -1,4 +1,5 @@
-"""Collection throughput with 1 and 2 workers: MultiSyncCollector and RayCollector, in interleaved rounds.
+"""Collection throughput with 1 and 2 workers: MultiSyncCollector and RayCollector, in interleaved
+rounds.
 
 Every collector comes from ``torchrl_raps.make_collector`` with the same arguments: Metaworld
 ``drawer-open`` with RAPS actions, a uniform random policy, one env per worker (a process or a
@@ -18,6 +19,7 @@ different lengths, so the low-level steps/s column is the steadier one.
     python benchmarks/collection_scaling.py                    # ~3 minutes on 2 cores
     python benchmarks/collection_scaling.py --rounds 11 --seconds 4 --workers 1 2
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,7 +28,9 @@ import statistics
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # local Ray on loopback only (read at import)
+os.environ.setdefault(
+    "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0"
+)  # local Ray on loopback only (read at import)
 
 import torch
 
@@ -48,12 +52,15 @@ def worker_pids(kind: str, collector) -> list[int]:
     if kind == "ray":
         import ray
 
-        return ray.get([c.__ray_call__.remote(lambda self: os.getpid()) for c in collector.remote_collectors])
+        return ray.get(
+            [c.__ray_call__.remote(lambda self: os.getpid()) for c in collector.remote_collectors]
+        )
     return [p.pid for p in collector.procs]
 
 
 def median_spread(values: list[float], digits: int = 2) -> str:
-    return f"{statistics.median(values):.{digits}f} [{min(values):.{digits}f}-{max(values):.{digits}f}]"
+    low, high = min(values), max(values)
+    return f"{statistics.median(values):.{digits}f} [{low:.{digits}f}-{high:.{digits}f}]"
 
 
 class Timed:
@@ -100,9 +107,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--task", default="drawer-open")
     parser.add_argument("--kinds", nargs="+", default=["sync", "ray"], choices=sorted(NAMES))
     parser.add_argument("--workers", nargs="+", type=int, default=[1, 2])
-    parser.add_argument("--per_worker", type=int, default=10, help="primitives per worker per batch")
+    parser.add_argument(
+        "--per_worker", type=int, default=10, help="primitives per worker per batch"
+    )
     parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds")
-    parser.add_argument("--seconds", type=float, default=4.0, help="collection per collector per round")
+    parser.add_argument(
+        "--seconds", type=float, default=4.0, help="collection per collector per round"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     spec = EnvFactory("metaworld", args.task, make_env_kwargs={"seed": 0})
@@ -133,11 +144,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     base = min(args.workers)
     rows = []
     print(
-        f"\nmetaworld {args.task}, RAPS, random policy, {os.cpu_count()} cores, {args.rounds} interleaved "
+        f"\nmetaworld {args.task}, RAPS, random policy, {os.cpu_count()} cores, {args.rounds} "
+        "interleaved "
         f"rounds x {args.seconds:g} s per collector; median [min-max] over rounds"
     )
     header = (
-        f"{'collector':<22} {'primitives/s':>13} {'low-level steps/s':>22} {'ratio (same round)':>20} "
+        f"{'collector':<22} {'primitives/s':>13} {'low-level steps/s':>22} "
+        f"{'ratio (same round)':>20} "
         f"{'parent %core':>12} {'workers %core':>13} {'parent ms/1k':>12} {'workers ms/1k':>13}"
     )
     print(header)
@@ -157,9 +170,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
         }
         rows.append(row)
         print(
-            f"{t.name:<22} {statistics.median(row['primitives/s']):>13.2f} {median_spread(row['steps/s'], 0):>22} "
+            f"{t.name:<22} {statistics.median(row['primitives/s']):>13.2f} "
+            f"{median_spread(row['steps/s'], 0):>22} "
             f"{median_spread(ratios):>20} {statistics.median(row['parent %core']):>12.0f} "
-            f"{statistics.median(row['workers %core']):>13.0f} {statistics.median(row['parent ms/1k']):>12.1f} "
+            f"{statistics.median(row['workers %core']):>13.0f} "
+            f"{statistics.median(row['parent ms/1k']):>12.1f} "
             f"{statistics.median(row['workers ms/1k']):>13.1f}"
         )
     if set(args.kinds) == {"sync", "ray"}:
@@ -167,7 +182,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
             sync = next(t for t in timed if t.kind == "sync" and t.workers == workers)
             ray_ = next(t for t in timed if t.kind == "ray" and t.workers == workers)
             per_round = [r["steps/s"] / s["steps/s"] for r, s in zip(ray_.slices, sync.slices)]
-            print(f"RayCollector / MultiSyncCollector x{workers} (same round): {median_spread(per_round)}")
+            print(
+                f"RayCollector / MultiSyncCollector x{workers} (same round): "
+                f"{median_spread(per_round)}"
+            )
     return rows
 
 

@@ -6,13 +6,15 @@ drawn from a seeded numpy generator (independent of the env), alone (``make_env(
 step counts, success and done are hashed in the child (``torchrl_raps.envs.determinism``). The first
 child also runs the env with seed ``s + 1`` (same policy) and the policy with seed ``1`` (same env
 seed): those must differ (except where a suite's env ignores its seed: Kitchen resets to one fixed
-state); those comparisons run ``min(episodes, 3)`` episodes. Where two same-seed runs differ, the saved arrays give the largest drift per key.
+state); those comparisons run ``min(episodes, 3)`` episodes. Where two same-seed runs differ, the
+saved arrays give the largest drift per key.
 
 Examples::
 
     python benchmarks/determinism.py                      # 20 episodes per suite, all suites
     python benchmarks/determinism.py --episodes 3 --suites toy,kitchen --pixels
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,11 +29,18 @@ import numpy as np  # noqa: E402
 
 from torchrl_raps.envs.determinism import digest_in_subprocess, max_drift  # noqa: E402
 
-DEFAULT_TASKS = {"toy": "lift", "metaworld": "drawer-close", "robosuite": "Lift", "kitchen": "microwave"}
+DEFAULT_TASKS = {
+    "toy": "lift",
+    "metaworld": "drawer-close",
+    "robosuite": "Lift",
+    "kitchen": "microwave",
+}
 
 
-def check_suite(suite: str, task: str, episodes: int, seed: int, pixels: bool, workdir: str) -> dict:
-    """Digests of the same-seed runs in two processes, plus the other-seed runs; drift on mismatch."""
+def check_suite(
+    suite: str, task: str, episodes: int, seed: int, pixels: bool, workdir: str
+) -> dict:
+    """Digests of same-seed runs in two processes, plus the other-seed runs; drift on mismatch."""
     base = dict(suite=suite, task=task, episodes=episodes, from_pixels=pixels)
 
     def path(name: str) -> str:
@@ -72,7 +81,8 @@ def check_suite(suite: str, task: str, episodes: int, seed: int, pixels: bool, w
             drift = {k: v for k, v in max_drift(a, b).items() if v != 0.0}
             result[f"{kind}_drift"] = drift
             result[f"{kind}_keys_differ"] = sorted(
-                k for k in first[0 if kind == "single" else 1]
+                k
+                for k in first[0 if kind == "single" else 1]
                 if first[0 if kind == "single" else 1][k] != second[0 if kind == "single" else 1][k]
             )
     return result
@@ -80,7 +90,9 @@ def check_suite(suite: str, task: str, episodes: int, seed: int, pixels: bool, w
 
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--episodes", type=int, default=20, help="RAPS episodes per run (per worker)")
+    parser.add_argument(
+        "--episodes", type=int, default=20, help="RAPS episodes per run (per worker)"
+    )
     parser.add_argument("--suites", default="toy,metaworld,robosuite,kitchen")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pixels", action="store_true", help="hash the rendered pixels too")
@@ -97,11 +109,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
     failed = False
     with tempfile.TemporaryDirectory() as workdir:
         for suite in suites:
-            r = check_suite(suite, DEFAULT_TASKS[suite], args.episodes, args.seed, args.pixels, workdir)
+            r = check_suite(
+                suite, DEFAULT_TASKS[suite], args.episodes, args.seed, args.pixels, workdir
+            )
             results.append(r)
             verdict = lambda ok: "identical" if ok else "DIFFER"  # noqa: E731
             print(
-                f"{suite:9s} {r['task']:13s} single: {verdict(r['single_identical'])} ({r['single_digest']})"
+                f"{suite:9s} {r['task']:13s} single: {verdict(r['single_identical'])} "
+                f"({r['single_digest']})"
                 f"  ParallelEnv(2): {verdict(r['parallel_identical'])} ({r['parallel_digest']}), "
                 f"workers differ: {r['workers_differ']}  other env seed differs: "
                 f"{r['other_env_seed_differs']}  other policy seed differs: "
@@ -111,7 +126,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
             for kind in ("single", "parallel"):
                 if f"{kind}_drift" in r:
                     failed = True
-                    print(f"    {kind} keys that differ: {r[f'{kind}_keys_differ']}; max |drift|: {r[f'{kind}_drift']}")
+                    print(
+                        f"    {kind} keys that differ: {r[f'{kind}_keys_differ']}; max |drift|: "
+                        f"{r[f'{kind}_drift']}"
+                    )
     if failed:
         sys.exit(1)
     return results

@@ -2,10 +2,12 @@
 
 For the same seeded sequence of random primitive calls on the same simulator, it times:
 
-  A. ``env.step`` of a RAPS env (``make_env(..., action_space="raps")``): the PrimitiveTransform path;
+  A. ``env.step`` of a RAPS env (``make_env(..., action_space="raps")``): the PrimitiveTransform
+  path;
   B. a bare closed loop with no TorchRL: the same primitives' controller on the robot's numpy
      fast path (``PrimitiveRollout`` + ``robot.step_low_level``);
-  D. the floor: B, with the first low-level step of each call taken by a bare ``TransformedEnv.step``
+  D. the floor: B, with the first low-level step of each call taken by a bare
+  ``TransformedEnv.step``
      (an identity transform + the same ``StepCounter``) on the same robot: what TorchRL's machinery
      costs for one TensorDict step per primitive, with nothing of ours in it;
   C. a replay of the raw low-level actions A produced, straight into the simulator (``_sim_apply``).
@@ -16,7 +18,8 @@ actions) and run interleaved call by call (A, B, D, then D, B, A, ...): one prim
 within milliseconds of the others, so a change of load hits them alike. A round is one episode of
 ``--calls`` calls and gives one ratio per pair; the table prints the median over ``--rounds``
 rounds with the spread (min-max). Times are this thread's CPU time by default (``--clock cpu``:
-other processes barely move it), or wall-clock time (``--clock wall``). Goal: A/B <= 1.05; D/B is the floor a TorchRL step sets
+other processes barely move it), or wall-clock time (``--clock wall``). Goal: A/B <= 1.05; D/B is
+the floor a TorchRL step sets
 (A/B cannot go below it), A/D is what ``PrimitiveTransform`` adds on top of that floor. It also
 prints renders per primitive with pixels on (goal exactly 1) and low-level steps and ms per
 primitive with fixed horizons against the ``tolerance`` and ``stall`` exits.
@@ -25,13 +28,14 @@ primitive with fixed horizons against the ``tolerance`` and ``stall`` exits.
     python benchmarks/primitive_overhead.py --suite metaworld --task drawer-open
     python benchmarks/primitive_overhead.py --suite toy --task lift --rounds 21   # a busy machine
 """
+
 from __future__ import annotations
 
 import argparse
 import os
 import statistics
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -50,7 +54,7 @@ _clock: Callable[[], float] = time.thread_time
 
 
 def set_clock(name: str) -> None:
-    """Time the paths with ``"cpu"`` (``time.thread_time``) or ``"wall"`` (``time.perf_counter``)."""
+    """Time the paths by ``"cpu"`` (``time.thread_time``) or ``"wall"`` (``time.perf_counter``)."""
     global _clock
     _clock = CLOCKS[name]
 
@@ -65,13 +69,17 @@ __all__ = [
 def random_actions(library, episodes: int, calls: int, seed: int) -> list[list[torch.Tensor]]:
     rng = np.random.default_rng(seed)
     return [
-        [torch.as_tensor(rng.uniform(-1, 1, library.flat_dim), dtype=torch.float32) for _ in range(calls)]
+        [
+            torch.as_tensor(rng.uniform(-1, 1, library.flat_dim), dtype=torch.float32)
+            for _ in range(calls)
+        ]
         for _ in range(episodes)
     ]
 
 
 def iter_transform(env: EnvBase, episode, seed: int, applied: list | None = None):
-    """A, one call at a time: yields (seconds, low-level steps) per ``env.step``; returns the final qpos.
+    """A, one call at a time: yields (seconds, low-level steps) per ``env.step``; returns the final
+    qpos.
 
     ``applied`` (a list) also records the raw low-level actions (for the replay C); recording
     costs a copy per low-level step, so the timed runs leave it off.
@@ -143,7 +151,9 @@ def floor_env(env: EnvBase) -> TransformedEnv:
 
 
 def iter_floor(env: EnvBase, bare_env: TransformedEnv, episode, seed: int):
-    """D, one call at a time: B, with the first low-level step of each call through ``bare_env.step``."""
+    """D, one call at a time: B, with the first low-level step of each call through
+    ``bare_env.step``.
+    """
     bare_env.set_seed(seed)
     td = bare_env.reset()
     robot = env.base_env
@@ -180,7 +190,7 @@ def _consume(calls) -> tuple[float, int, np.ndarray]:
 
 
 def run_transform(env: EnvBase, episode, seed: int, record: bool = False):
-    """A over a whole episode: seconds, low-level steps, raw actions (``record=True``), final qpos."""
+    """A over a whole episode: seconds, low-level steps, raw actions (``record=True``), qpos."""
     applied: list[np.ndarray] = []
     seconds, steps, qpos = _consume(iter_transform(env, episode, seed, applied if record else None))
     return seconds, steps, applied, qpos
@@ -269,7 +279,7 @@ def renders_per_primitive(suite, task, calls, seed) -> list[int]:
     env = make_env(suite, task, from_pixels=True, seed=seed)
     robot = env.base_env
     library = primitive_transform_of(env).library
-    env.observation_spec  # spec building renders a probe frame
+    _ = env.observation_spec  # spec building renders a probe frame
     td = env.reset()
     counts = []
     for action in random_actions(library, 1, calls, seed + 1)[0]:
@@ -288,7 +298,9 @@ EXITS = {
 }
 
 
-def measure(suite: str, task: str, label: str, episodes: int, calls: int, rounds: int, seed: int) -> dict:
+def measure(
+    suite: str, task: str, label: str, episodes: int, calls: int, rounds: int, seed: int
+) -> dict:
     """One row: per-round A/B, D/B, A/D, A/C ratios of one exit configuration.
 
     A, B and D each get an env of their own (same seed and actions) and run one primitive call
@@ -335,8 +347,10 @@ def measure(suite: str, task: str, label: str, episodes: int, calls: int, rounds
         "D/B": ratio("D", "B"),
         "A/D": ratio("A", "D"),
         "A/C": ratio("A", "C"),
-        "us over floor": 1e6 * statistics.median((a - d) / calls for a, d in zip(times["A"], times["D"])),
-        "us over bare": 1e6 * statistics.median((a - b) / calls for a, b in zip(times["A"], times["B"])),
+        "us over floor": 1e6
+        * statistics.median((a - d) / calls for a, d in zip(times["A"], times["D"])),
+        "us over bare": 1e6
+        * statistics.median((a - b) / calls for a, b in zip(times["A"], times["B"])),
         "same": same,
     }
 
@@ -345,54 +359,75 @@ def print_table(rows: list[dict], header: str) -> None:
     print(header)
     cols = (
         f"{'exits':<18} {'steps/prim':>10} {'ms A':>6} {'ms B':>6} {'ms D':>6} "
-        f"{'A/B median [min-max]':>22} {'D/B floor':>22} {'A/D ours':>22} {'A-B us':>7} {'A-D us':>7} {'A/C':>6} same"
+        f"{'A/B median [min-max]':>22} {'D/B floor':>22} {'A/D ours':>22} {'A-B us':>7} "
+        f"{'A-D us':>7} {'A/C':>6} same"
     )
     print(cols)
     print("-" * len(cols))
     for r in rows:
         print(
-            f"{r['exits']:<18} {r['steps/prim']:>10.1f} {r['ms A']:>6.2f} {r['ms B']:>6.2f} {r['ms D']:>6.2f} "
-            f"{format_spread(r['A/B']):>22} {format_spread(r['D/B']):>22} {format_spread(r['A/D']):>22} "
-            f"{r['us over bare']:>7.0f} {r['us over floor']:>7.0f} {statistics.median(r['A/C']):>6.3f} {r['same']}"
+            f"{r['exits']:<18} {r['steps/prim']:>10.1f} {r['ms A']:>6.2f} {r['ms B']:>6.2f} "
+            f"{r['ms D']:>6.2f} "
+            f"{format_spread(r['A/B']):>22} {format_spread(r['D/B']):>22} "
+            f"{format_spread(r['A/D']):>22} "
+            f"{r['us over bare']:>7.0f} {r['us over floor']:>7.0f} "
+            f"{statistics.median(r['A/C']):>6.3f} {r['same']}"
         )
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--suite", default="toy")
     parser.add_argument("--task", default="lift")
-    parser.add_argument("--episodes", type=int, default=4, help="seeded action sequences (rounds cycle over them)")
+    parser.add_argument(
+        "--episodes", type=int, default=4, help="seeded action sequences (rounds cycle over them)"
+    )
     parser.add_argument("--calls", type=int, default=5, help="primitive calls per episode")
-    parser.add_argument("--rounds", type=int, default=21, help="rounds, one episode each (one ratio each)")
+    parser.add_argument(
+        "--rounds", type=int, default=21, help="rounds, one episode each (one ratio each)"
+    )
     parser.add_argument(
         "--clock", default="cpu", choices=list(CLOCKS),
         help="cpu: this thread's CPU time (steady on a shared machine); wall: wall-clock time",
     )  # fmt: skip
     parser.add_argument("--exits", nargs="+", default=list(EXITS), choices=list(EXITS))
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-renders", action="store_true", help="skip the renders-per-primitive check")
+    parser.add_argument(
+        "--no-renders", action="store_true", help="skip the renders-per-primitive check"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     set_clock(args.clock)
 
     rows = []
     for label in args.exits:
-        rows.append(measure(args.suite, args.task, label, args.episodes, args.calls, args.rounds, args.seed))
+        rows.append(
+            measure(args.suite, args.task, label, args.episodes, args.calls, args.rounds, args.seed)
+        )
         print(f"  {label}: done", flush=True)
     print_table(
         rows,
-        f"\nsuite={args.suite} task={args.task}: {args.rounds} rounds x {args.calls} primitives (A, B, D interleaved "
-        f"call by call), {os.cpu_count()} cores, {args.clock} clock; ratios: median [min-max] over rounds",
+        f"\nsuite={args.suite} task={args.task}: {args.rounds} rounds x {args.calls} primitives "
+        "(A, B, D interleaved "
+        f"call by call), {os.cpu_count()} cores, {args.clock} clock; ratios: median [min-max] over "
+        "rounds",
     )
     print(
-        "A/B: PrimitiveTransform over the bare closed loop (goal <= 1.05); D/B: the floor, one bare "
+        "A/B: PrimitiveTransform over the bare closed loop (goal <= 1.05); D/B: the floor, one "
+        "bare "
         "TransformedEnv.step\n(identity + StepCounter) per primitive; A/D: ours over the floor; "
-        "A-B, A-D: microseconds per primitive over the bare loop, over the floor (medians of per-round "
+        "A-B, A-D: microseconds per primitive over the bare loop, over the floor (medians of "
+        "per-round "
         "differences);\nA/C: over replaying the raw actions."
     )
     if not args.no_renders:
         counts = renders_per_primitive(args.suite, args.task, 2 * args.calls, args.seed)
-        print(f"renders per primitive (pixels on): {counts} -> {'exactly 1' if set(counts) == {1} else 'NOT 1'}")
+        print(
+            f"renders per primitive (pixels on): {counts} -> "
+            f"{'exactly 1' if set(counts) == {1} else 'NOT 1'}"
+        )
     return rows
 
 

@@ -7,7 +7,8 @@ independent of the env). Every ``--every`` episodes it prints:
 - RSS now (``VmRSS``) and peak RSS (``VmHWM``; reset per suite through ``/proc/self/clear_refs``
   where the kernel allows it, so each suite's peak is its own),
 - open file descriptors (``/proc/self/fd``),
-- renderers alive (:attr:`MujocoFrameRenderer.open_count`, each holds a GL context) and the env's own
+- renderers alive (:attr:`MujocoFrameRenderer.open_count`, each holds a GL context) and the env's
+own
   (:attr:`MujocoRobotEnv.open_renderers`),
 - Python objects tracked by the garbage collector (a growing list shows up here),
 - episodes per second over the last window.
@@ -21,6 +22,7 @@ Examples::
     python benchmarks/soak.py --episodes 1000 --suites toy,metaworld,robosuite,kitchen
     python benchmarks/soak.py --episodes 200 --suites toy --every 50
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,7 +46,12 @@ from torchrl_raps.envs import make_env  # noqa: E402
 from torchrl_raps.envs.rendering import MujocoFrameRenderer  # noqa: E402
 
 #: the task each suite soaks on
-DEFAULT_TASKS = {"toy": "lift", "metaworld": "drawer-close", "robosuite": "Lift", "kitchen": "microwave"}
+DEFAULT_TASKS = {
+    "toy": "lift",
+    "metaworld": "drawer-close",
+    "robosuite": "Lift",
+    "kitchen": "microwave",
+}
 
 
 def _status_kib(field_name: str) -> int:
@@ -119,7 +126,9 @@ class SuiteResult:
         }
 
 
-def soak_suite(suite: str, task: str, episodes: int, every: int, seed: int, image_size: int) -> SuiteResult:
+def soak_suite(
+    suite: str, task: str, episodes: int, every: int, seed: int, image_size: int
+) -> SuiteResult:
     """Run ``episodes`` RAPS episodes with pixels on one env, checkpointing every ``every``."""
     gc.collect()
     peak_reset = _reset_peak_rss()
@@ -135,14 +144,18 @@ def soak_suite(suite: str, task: str, episodes: int, every: int, seed: int, imag
         for episode in range(1, episodes + 1):
             td = env.reset()
             while True:
-                td["action"] = torch.from_numpy(rng.uniform(-1.0, 1.0, action_dim).astype(np.float32))
+                td["action"] = torch.from_numpy(
+                    rng.uniform(-1.0, 1.0, action_dim).astype(np.float32)
+                )
                 td = env.step(td)["next"]
                 window_steps += int(td["low_level_steps"])
                 if td["done"].item():
                     break
             if episode % every == 0 or episode == episodes:
                 now = time.perf_counter()
-                done_in_window = episode - (result.checkpoints[-1].episode if result.checkpoints else 0)
+                done_in_window = episode - (
+                    result.checkpoints[-1].episode if result.checkpoints else 0
+                )
                 checkpoint = Checkpoint(
                     episode=episode,
                     rss_mib=_status_kib("VmRSS") / 1024,
@@ -170,7 +183,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "--suites", default="toy,metaworld,robosuite,kitchen", help="comma-separated suites"
     )
     parser.add_argument("--every", type=int, default=100, help="episodes between checkpoints")
-    parser.add_argument("--baseline", type=int, default=100, help="episode the growth is measured from")
+    parser.add_argument(
+        "--baseline", type=int, default=100, help="episode the growth is measured from"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--json", default=None, help="write the summaries to this file")
@@ -182,19 +197,30 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if unknown:
         parser.error(f"unknown suites {unknown}; valid: {list(DEFAULT_TASKS)}")
 
-    print(f"soak: {args.episodes} RAPS episodes per suite, pixels {args.image_size}px, seed {args.seed}")
-    print(f"  python {sys.version.split()[0]}, torch {torch.__version__}, MUJOCO_GL={os.environ['MUJOCO_GL']}")
+    print(
+        f"soak: {args.episodes} RAPS episodes per suite, pixels {args.image_size}px, seed "
+        f"{args.seed}"
+    )
+    print(
+        f"  python {sys.version.split()[0]}, torch {torch.__version__}, "
+        f"MUJOCO_GL={os.environ['MUJOCO_GL']}"
+    )
     summaries = []
     for suite in suites:
-        result = soak_suite(suite, DEFAULT_TASKS[suite], args.episodes, args.every, args.seed, args.image_size)
+        result = soak_suite(
+            suite, DEFAULT_TASKS[suite], args.episodes, args.every, args.seed, args.image_size
+        )
         summary = result.summary(args.baseline)
         summaries.append(summary)
         print(
-            f"{suite} ({summary['task']}): {summary['episodes']} episodes in {summary['wall_s']:.0f} s; "
-            f"peak RSS {summary['peak_rss_mib_baseline']:.1f} MiB at {summary['baseline_episode']} -> "
+            f"{suite} ({summary['task']}): {summary['episodes']} episodes in "
+            f"{summary['wall_s']:.0f} s; "
+            f"peak RSS {summary['peak_rss_mib_baseline']:.1f} MiB at {summary['baseline_episode']} "
+            "-> "
             f"{summary['peak_rss_mib_end']:.1f} MiB at {summary['episodes']} "
             f"({summary['peak_rss_growth_pct']:+.2f}%); RSS {summary['rss_mib_baseline']:.1f} -> "
-            f"{summary['rss_mib_end']:.1f} MiB; fds {summary['fds_baseline']} -> {summary['fds_end']}; "
+            f"{summary['rss_mib_end']:.1f} MiB; fds {summary['fds_baseline']} -> "
+            f"{summary['fds_end']}; "
             f"renderers {summary['renderers_baseline']} -> {summary['renderers_end']}; "
             f"gc objects {summary['gc_objects_baseline']} -> {summary['gc_objects_end']}; "
             f"eps/s {summary['eps_per_s_start']:.2f} (first {args.every}) -> "

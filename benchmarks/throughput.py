@@ -22,6 +22,7 @@ a pipe), and so do A and B; each round gives one ratio, printed as median [min-m
     python benchmarks/throughput.py                  # ~3-4 minutes on 2 cores
     python benchmarks/throughput.py --rounds 11 --seconds 4 --suites kitchen
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,12 +31,11 @@ import multiprocessing
 import os
 import statistics
 import time
-from typing import Callable
+from collections.abc import Callable
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
-from torchrl.envs import ParallelEnv  # noqa: E402
 
 # a sibling script: run as ``python benchmarks/throughput.py``, its folder is on the path
 from primitive_overhead import (  # noqa: E402
@@ -47,6 +47,7 @@ from primitive_overhead import (  # noqa: E402
     run_transform,
     set_clock,
 )
+from torchrl.envs import ParallelEnv  # noqa: E402
 
 from torchrl_raps.envs import make_env, primitive_transform_of  # noqa: E402
 
@@ -71,7 +72,9 @@ class Stepper:
         self.env = env
         self.td = env.reset()
         self.td["action"] = env.action_spec.rand()
-        _, self.td = env.step_and_maybe_reset(self.td)  # warm-up: first-call costs are not throughput
+        _, self.td = env.step_and_maybe_reset(
+            self.td
+        )  # warm-up: first-call costs are not throughput
 
     def rates(self, seconds: float) -> tuple[float, float]:
         """Primitives/s and low-level steps/s over ``seconds`` of stepping (resets included)."""
@@ -130,7 +133,9 @@ def measure(
         single, parallel = Stepper(env, seed), Stepper(penv, seed)
         # the rates, in rounds: x1, x2 / x2, x1 / ...; one ratio per round
         steppers = {"x1": single, "x2": parallel}
-        rates = interleaved({k: functools.partial(v.rates, seconds) for k, v in steppers.items()}, rounds)
+        rates = interleaved(
+            {k: functools.partial(v.rates, seconds) for k, v in steppers.items()}, rounds
+        )
         frame_ms = [ms_per_frame(env.base_env, max(1, frames // rounds)) for _ in range(rounds)]
         ab = interleaved(overhead_rounds(env, episodes, calls, seed), rounds)
     finally:
@@ -156,10 +161,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--seconds", type=float, default=2.0, help="stepping per env per round")
     parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (one ratio each)")
     parser.add_argument("--frames", type=int, default=35, help="frames timed per suite")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes of the A/B overhead per round")
+    parser.add_argument(
+        "--episodes", type=int, default=1, help="episodes of the A/B overhead per round"
+    )
     parser.add_argument("--calls", type=int, default=3, help="primitive calls per A/B episode")
     parser.add_argument(
-        "--clock", default="cpu", choices=list(CLOCKS), help="clock of the A/B overhead (cpu: this thread's CPU time)"
+        "--clock",
+        default="cpu",
+        choices=list(CLOCKS),
+        help="clock of the A/B overhead (cpu: this thread's CPU time)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -178,14 +188,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
             args.rounds,
         )  # fmt: skip
         rows.append(row)
-        print(f"  {row['suite']}: done (ParallelEnv start-up {row['startup']:.1f} s, "
-              f"{time.perf_counter() - begin:.0f} s so far)", flush=True)
+        print(
+            f"  {row['suite']}: done (ParallelEnv start-up {row['startup']:.1f} s, "
+            f"{time.perf_counter() - begin:.0f} s so far)",
+            flush=True,
+        )
 
     print(
         f"\nRAPS envs, random primitives, seed {args.seed}, {os.cpu_count()} cores, "
-        f"{args.rounds} interleaved rounds x {args.seconds:g} s per env, ParallelEnv use_buffers={args.use_buffers}\n"
-        "rates: median over rounds; ratio = 2-env / 1-env low-level steps/s of the same round (goal >= 1.8x), "
-        f"A/B = transform / bare loop ({args.clock} clock, goal <= 1.05): median [min-max] over rounds"
+        f"{args.rounds} interleaved rounds x {args.seconds:g} s per env, ParallelEnv "
+        f"use_buffers={args.use_buffers}\n"
+        "rates: median over rounds; ratio = 2-env / 1-env low-level steps/s of the same round "
+        "(goal >= 1.8x), "
+        f"A/B = transform / bare loop ({args.clock} clock, goal <= 1.05): median [min-max] over "
+        "rounds"
     )
     header = (
         f"{'suite':<22} {'prims/s x1':>10} {'steps/s x1':>10} "
@@ -198,7 +214,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         print(
             f"{r['suite']:<22} {r['prims/s 1']:>10.2f} {r['steps/s 1']:>10.0f} "
             f"{r['prims/s 2']:>10.2f} "
-            f"{r['steps/s 2']:>10.0f} {format_spread(r['ratio']):>20} {r['ms/frame']:>8.2f} {format_spread(r['A/B']):>20}"
+            f"{r['steps/s 2']:>10.0f} {format_spread(r['ratio']):>20} {r['ms/frame']:>8.2f} "
+            f"{format_spread(r['A/B']):>20}"
         )
     return rows
 

@@ -5,6 +5,7 @@ shared by the tests: its batches have the keys and specs of the single-process c
 policy weights reach the workers, and a worker whose env raises makes the collector raise in this
 process (bounded by the test timeout, never a hang).
 """
+
 from __future__ import annotations
 
 import os
@@ -34,7 +35,12 @@ WORKERS = 2
 FRAMES = 4  # per batch, all workers together
 EXPLODE_AFTER = 14  # outer steps of each worker's env before it raises
 SPEC = EnvFactory("metaworld", "drawer-close", make_env_kwargs={"seed": 0})
-KINDS = ["single", "sync", "async", pytest.param("ray", marks=pytest.mark.skipif(not HAS_RAY, reason=NO_RAY))]
+KINDS = [
+    "single",
+    "sync",
+    "async",
+    pytest.param("ray", marks=pytest.mark.skipif(not HAS_RAY, reason=NO_RAY)),
+]
 
 
 class _RaiseAfter(Transform):
@@ -76,13 +82,17 @@ def _stderr_to(path: str):
         os.close(saved)
 
 
-CONSTANT_LOC = 0.5  # the head's output once its weights are replaced: tanh-squashed, the same everywhere
+CONSTANT_LOC = (
+    0.5  # the head's output once its weights are replaced: tanh-squashed, the same everywhere
+)
 
 
 @dataclass
 class Run:
     batches_before: list[TensorDictBase] = field(default_factory=list)  # with the initial weights
-    batches_after: list[TensorDictBase] = field(default_factory=list)  # after update_policy_weights_
+    batches_after: list[TensorDictBase] = field(
+        default_factory=list
+    )  # after update_policy_weights_
     error: BaseException | None = None
     shutdown_error: BaseException | None = None
     stderr: str = ""
@@ -99,7 +109,11 @@ def _collect(kind: str) -> Run:
     start = time.perf_counter()
     with tempfile.NamedTemporaryFile("r", suffix=".log") as log, _stderr_to(log.name):
         collector = make_collector(
-            ExplodingEnv(SPEC, EXPLODE_AFTER), actor, kind=kind, num_workers=num_workers, frames_per_batch=FRAMES
+            ExplodingEnv(SPEC, EXPLODE_AFTER),
+            actor,
+            kind=kind,
+            num_workers=num_workers,
+            frames_per_batch=FRAMES,
         )
         try:
             for i, batch in enumerate(collector):
@@ -115,7 +129,9 @@ def _collect(kind: str) -> Run:
         run.seconds = time.perf_counter() - start
         try:
             collector.shutdown()
-        except Exception as err:  # MultiAsyncCollector cannot close a worker that is still collecting
+        except (
+            Exception
+        ) as err:  # MultiAsyncCollector cannot close a worker that is still collecting
             run.shutdown_error = err
         run.stderr = log.read()
     return run
@@ -152,7 +168,7 @@ def runs(request):
 def _signature(batch: TensorDictBase) -> dict:
     """Per-step view of a batch: key -> (dtype, shape without the batch dims)."""
     return {
-        key: (value.dtype, tuple(value.shape[batch.batch_dims:]))
+        key: (value.dtype, tuple(value.shape[batch.batch_dims :]))
         for key, value in batch.items(include_nested=True, leaves_only=True)
     }
 
@@ -202,7 +218,9 @@ def test_a_worker_error_surfaces_in_the_main_process(runs, kind):
 def test_env_spec_pickles_and_builds_a_raps_env():
     import pickle
 
-    spec = pickle.loads(pickle.dumps(EnvFactory("toy", "lift", make_env_kwargs={"seed": 1, "horizon": 3})))
+    spec = pickle.loads(
+        pickle.dumps(EnvFactory("toy", "lift", make_env_kwargs={"seed": 1, "horizon": 3}))
+    )
     env = spec()
     td = env.rollout(5)
     assert td.shape == (3,)  # horizon=3 reached make_env
@@ -223,14 +241,17 @@ def test_bad_arguments_name_the_valid_values():
 
 
 def test_ray_kind_without_ray_says_how_to_install_it(monkeypatch):
-    monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` sees where Ray is not installed
+    monkeypatch.setitem(
+        sys.modules, "ray", None
+    )  # what `import ray` sees where Ray is not installed
     with pytest.raises(ImportError, match=r'pip install -e "\.\[distributed\]"'):
         make_collector(EnvFactory("toy", "reach"), kind="ray", num_workers=2, frames_per_batch=4)
 
 
 @pytest.mark.skipif(not HAS_RAY, reason=NO_RAY)
 def test_local_ray_cluster_listens_on_loopback_only(ray_cluster):
-    # conftest sets RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 before Ray is imported (see local_ray_init_config)
+    # conftest sets RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 before Ray is imported (see
+    # local_ray_init_config)
     assert ray_cluster.get_runtime_context().gcs_address.startswith("127.0.0.1:")
     assert {node["NodeManagerAddress"] for node in ray_cluster.nodes()} == {"127.0.0.1"}
     assert ray_cluster.cluster_resources()["CPU"] == WORKERS

@@ -6,6 +6,7 @@ state, rewards, low-level step counts, success and done; the parent compares the
 env is seeded by ``make_env(seed=...)``; in a ``ParallelEnv(2)`` its sub-envs are built unseeded
 and seeded through ``set_seed``. ``benchmarks/determinism.py`` runs the same check at 20 episodes.
 """
+
 from __future__ import annotations
 
 import os
@@ -38,9 +39,13 @@ def _require(suite: str) -> None:
 def test_same_seed_two_processes_bit_identical_and_other_seeds_differ(suite, task):
     _require(suite)
     run = dict(suite=suite, task=task, episodes=EPISODES)
-    first = digest_in_subprocess([dict(run, seed=3), dict(run, seed=4), dict(run, seed=3, policy_seed=1)])
+    first = digest_in_subprocess(
+        [dict(run, seed=3), dict(run, seed=4), dict(run, seed=3, policy_seed=1)]
+    )
     (second,) = digest_in_subprocess([dict(run, seed=3)])
-    assert first[0] == second, {k: (first[0][k], second[k]) for k in second if first[0][k] != second[k]}
+    assert first[0] == second, {
+        k: (first[0][k], second[k]) for k in second if first[0][k] != second[k]
+    }
     # another policy seed: other actions, another trajectory
     assert first[2]["low_level_steps"] != first[0]["low_level_steps"]
     assert first[2]["ee_pos"] != first[0]["ee_pos"]
@@ -56,7 +61,10 @@ def test_same_seed_two_processes_bit_identical_and_other_seeds_differ(suite, tas
     "suite, task",
     # worker start-up (a spawned Python importing the simulator, per worker and process) dominates:
     # ~1-3 min per suite on an idle 2-core machine, far more on a busy one
-    [pytest.param(*p.values, id=p.id, marks=[pytest.mark.slow, pytest.mark.timeout(1800)]) for p in SUITES],
+    [
+        pytest.param(*p.values, id=p.id, marks=[pytest.mark.slow, pytest.mark.timeout(1800)])
+        for p in SUITES
+    ],
 )
 def test_parallel_env_seeded_by_set_seed_is_reproducible(suite, task):
     """Sub-envs built unseeded, the ``ParallelEnv(2)`` seeded by ``set_seed``: same bits twice.

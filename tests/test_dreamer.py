@@ -1,5 +1,6 @@
 """The Dreamer recipe (examples/dreamer): short runs on the toy robot and Metaworld pixels, resume,
 bad config, command line."""
+
 from __future__ import annotations
 
 import csv
@@ -29,11 +30,13 @@ def _evaluations(run_dir: Path) -> list[dict]:
 
 
 def _all_scalars_but_wall_clock(run_dir: Path) -> dict[str, str]:
-    """Every CSV-logged scalar file's text (but the wall-clock's), and evaluations.csv without it."""
+    """Every CSV-logged scalar file's text (not the wall-clock's), evaluations.csv without it."""
     (logs,) = (run_dir / "logs").iterdir()
     out = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
     out.pop("scalars/counters/wall_clock.csv")
-    out["evaluations"] = [{k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)]
+    out["evaluations"] = [
+        {k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)
+    ]
     return out
 
 
@@ -51,8 +54,11 @@ def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
     assert summary["low_level_steps"] > 20  # every outer step ran a whole primitive
     rows = _evaluations(run_dir)
     assert [int(r["frames"]) for r in rows] == [15, 20]
-    losses = [v for name in ("loss_model_reco", "loss_model_kl", "loss_actor", "loss_value")
-              for v in _scalar(run_dir, f"losses/{name}")]
+    losses = [
+        v
+        for name in ("loss_model_reco", "loss_model_kl", "loss_actor", "loss_value")
+        for v in _scalar(run_dir, f"losses/{name}")
+    ]
     assert losses and all(math.isfinite(v) for v in losses)
     names = primitive_transform_of(make_env("toy", "reach")).library.names
     usage = [_scalar(run_dir, f"train/primitive_usage/{name}")[-1] for name in names]
@@ -60,24 +66,56 @@ def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
     assert list((run_dir / "videos").glob("*.gif")) and (run_dir / "checkpoint.pt").exists()
     from torchrl_raps.training import plots as plot
 
-    assert list(plot.load_run(run_dir)["updates"]) == [int(r["updates"]) for r in rows]  # plot reads the run
+    assert list(plot.load_run(run_dir)["updates"]) == [
+        int(r["updates"]) for r in rows
+    ]  # plot reads the run
 
 
 def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):
     run_dir = tmp_path / "raw"
-    summary = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir), "--action_space", "raw",
-                            "--horizon", "10", "--total_frames", "20"])
-    assert summary["frames"] == 20 and summary["low_level_steps"] == 20  # one sim step per outer step
+    summary = dreamer.main(
+        [
+            "--preset",
+            "debug",
+            "--run_dir",
+            str(run_dir),
+            "--action_space",
+            "raw",
+            "--horizon",
+            "10",
+            "--total_frames",
+            "20",
+        ]
+    )
+    assert (
+        summary["frames"] == 20 and summary["low_level_steps"] == 20
+    )  # one sim step per outer step
     assert summary["updates"] == 2 + 2
     assert all(math.isfinite(v) for v in _scalar(run_dir, "losses/loss_actor"))
 
 
 def test_one_iteration_on_metaworld_pixels(tmp_path):
     run_dir = tmp_path / "mw"
-    summary = dreamer.main([
-        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-close", "--total_frames", "10",
-        "--prefill_frames", "5", "--eval_every", "10", "--video", "true", "--run_dir", str(run_dir),
-    ])
+    summary = dreamer.main(
+        [
+            "--preset",
+            "debug",
+            "--suite",
+            "metaworld",
+            "--task",
+            "drawer-close",
+            "--total_frames",
+            "10",
+            "--prefill_frames",
+            "5",
+            "--eval_every",
+            "10",
+            "--video",
+            "true",
+            "--run_dir",
+            str(run_dir),
+        ]
+    )
     assert summary["frames"] == 10 and summary["updates"] == 2 + 2
     assert summary["low_level_steps"] > 10
     assert list(run_dir.rglob("*.gif")), "the evaluation video was not written"
@@ -87,23 +125,46 @@ def test_one_iteration_on_metaworld_pixels(tmp_path):
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir)])
-    second = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "30"])
+    second = dreamer.main(
+        ["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "30"]
+    )
     assert second["frames"] == 30  # 20 restored + 2 new episodes, no new prefill
     assert second["updates"] == first["updates"] + 2 * 2  # no new pretraining
-    assert second["low_level_steps"] > first["low_level_steps"] and second["wall_clock"] > first["wall_clock"]
+    assert (
+        second["low_level_steps"] > first["low_level_steps"]
+        and second["wall_clock"] > first["wall_clock"]
+    )
     rows = _evaluations(run_dir)
     assert [int(r["frames"]) for r in rows] == [15, 20, 30]  # every 10 frames, and at the end
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     assert {int(s["step"]) for s in state["optim_model"]["state"].values()} == {second["updates"]}
-    assert int(state["value_loss"]["updates"]) == second["updates"]  # the target-copy clock continues
+    assert (
+        int(state["value_loss"]["updates"]) == second["updates"]
+    )  # the target-copy clock continues
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
-    # RNG states (torch's and the envs', which the pixel transform's spec resets leave alone) come back
+    # RNG states (torch's and the envs', which the pixel transform's spec resets leave alone) come
+    # back
     dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
-    dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed"), "--resume", "true", "--total_frames", "30"])
-    dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "30"])
-    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(tmp_path / "straight")
+    dreamer.main(
+        [
+            "--preset",
+            "debug",
+            "--run_dir",
+            str(tmp_path / "resumed"),
+            "--resume",
+            "true",
+            "--total_frames",
+            "30",
+        ]
+    )
+    dreamer.main(
+        ["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "30"]
+    )
+    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(
+        tmp_path / "straight"
+    )
 
 
 @pytest.mark.parametrize(
@@ -124,9 +185,23 @@ def test_bad_config_fails_at_start(tmp_path, flags, message):
 def test_the_script_runs_from_the_command_line(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(
-        [sys.executable, "examples/dreamer/dreamer.py", "--preset", "debug", "--total_frames", "10",
-         "--prefill_frames", "5", "--run_dir", str(tmp_path / "cli")],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "examples/dreamer/dreamer.py",
+            "--preset",
+            "debug",
+            "--total_frames",
+            "10",
+            "--prefill_frames",
+            "5",
+            "--run_dir",
+            str(tmp_path / "cli"),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert (tmp_path / "cli" / "evaluations.csv").exists()

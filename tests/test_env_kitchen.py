@@ -1,4 +1,5 @@
 """KitchenRobotEnv on the real FrankaKitchen MuJoCo model: specs, 6-DoF control, tasks, pixels."""
+
 from __future__ import annotations
 
 import functools
@@ -86,12 +87,22 @@ def test_unknown_task_lists_valid_names():
 
 def test_tasks_table():
     assert set(KITCHEN_TASKS) == {
-        "microwave", "kettle", "light-switch", "slide-cabinet", "hinge-cabinet",
-        "top-left-burner", "bottom-left-burner", "multitask-1", "multitask-2",
+        "microwave",
+        "kettle",
+        "light-switch",
+        "slide-cabinet",
+        "hinge-cabinet",
+        "top-left-burner",
+        "bottom-left-burner",
+        "multitask-1",
+        "multitask-2",
     }
     assert KITCHEN_TASKS["multitask-1"] == ("microwave", "kettle", "light switch", "top burner")
     assert KITCHEN_TASKS["multitask-2"] == (
-        "hinge cabinet", "slide cabinet", "bottom burner", "light switch"
+        "hinge cabinet",
+        "slide cabinet",
+        "bottom burner",
+        "light switch",
     )
 
 
@@ -202,9 +213,7 @@ def test_scripted_raw_actions_open_the_microwave(env):
         c, s = np.cos(angle), np.sin(angle)
         turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         waypoint = hinge + turn @ radius  # the grasp point carried around the hinge
-        result, step_rewards = drive(
-            env, waypoint, turned(start.ee_quat, [0, 0, 1], angle), 1.0, 8
-        )
+        result, step_rewards = drive(env, waypoint, turned(start.ee_quat, [0, 0, 1], angle), 1.0, 8)
         rewards += step_rewards
         success = success or result.success
     assert data.qpos[MICROWAVE_QPOS] < -0.45

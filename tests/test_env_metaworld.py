@@ -1,4 +1,7 @@
-"""MetaworldRobotEnv on the real Metaworld 3.x simulator: specs, robot state, physics, seeding, pixels."""
+"""MetaworldRobotEnv on the real Metaworld 3.x simulator: specs, robot state, physics, seeding,
+pixels.
+"""
+
 from __future__ import annotations
 
 import pickle
@@ -59,7 +62,9 @@ def test_task_names_with_and_without_suffix():
 
 
 def test_unknown_task_raises_with_valid_names():
-    with pytest.raises(ValueError, match="unknown Metaworld task 'drawer-opn'.*drawer-open.*window-close"):
+    with pytest.raises(
+        ValueError, match="unknown Metaworld task 'drawer-opn'.*drawer-open.*window-close"
+    ):
         MetaworldRobotEnv("drawer-opn")
     with pytest.raises(ValueError, match="unknown Metaworld camera"):
         MetaworldRobotEnv("reach", camera="nope")
@@ -70,7 +75,9 @@ def test_ee_pos_is_metaworlds_hand_position(drawer_close):
     td = env.reset()
     rng = np.random.default_rng(0)
     for _ in range(20):
-        td = step_mdp(env.step(td.set("action", torch.as_tensor(rng.uniform(-1, 1, 4), dtype=torch.float32))))
+        td = step_mdp(
+            env.step(td.set("action", torch.as_tensor(rng.uniform(-1, 1, 4), dtype=torch.float32)))
+        )
     ee = td["robot", "ee_pos"].double().numpy()
     np.testing.assert_allclose(ee, env.sim.get_endeff_pos(), atol=1e-6)
     np.testing.assert_allclose(ee, td["observation"][:3].double().numpy(), atol=1e-6)
@@ -118,7 +125,9 @@ def test_p_control_moves_the_hand_ten_centimetres(direction):
 def test_scripted_raw_actions_close_the_drawer(drawer_close):
     env = drawer_close
     td = env.reset()
-    handle = td["observation"][4:7].double().numpy()  # the test may read the object; primitives never do
+    handle = (
+        td["observation"][4:7].double().numpy()
+    )  # the test may read the object; primitives never do
 
     def go(td, target, steps):
         spec = env.robot_spec
@@ -126,7 +135,9 @@ def test_scripted_raw_actions_close_the_drawer(drawer_close):
         for _ in range(steps):
             error = target - td["robot", "ee_pos"].double().numpy()
             delta = np.clip(spec.position_gain * error / spec.metres_per_unit, -1, 1)
-            out = env.step(td.set("action", torch.tensor([*delta, 1.0], dtype=torch.float32)))["next"]
+            out = env.step(td.set("action", torch.tensor([*delta, 1.0], dtype=torch.float32)))[
+                "next"
+            ]
             assert out["reward"].item() == float(out["success"].item())  # sparse success reward
             success |= bool(out["success"])
             td = out
@@ -185,12 +196,16 @@ def test_images_are_upright_and_follow_the_arm(drawer_close):
     assert env.frames_rendered == 2
 
 
-def test_instability_truncates_with_a_warning_and_reset_recovers(drawer_close, monkeypatch, tmp_path):
+def test_instability_truncates_with_a_warning_and_reset_recovers(
+    drawer_close, monkeypatch, tmp_path
+):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
     warnings = []
     from torchrl_raps.envs import robot_env
 
-    monkeypatch.setattr(robot_env.torchrl_logger, "warning", lambda msg, *a, **k: warnings.append(msg))
+    monkeypatch.setattr(
+        robot_env.torchrl_logger, "warning", lambda msg, *a, **k: warnings.append(msg)
+    )
     env = drawer_close
     start = env.reset()
     env.data.qvel[:] = np.nan

@@ -1,5 +1,6 @@
 """RobosuiteRobotEnv on the real robosuite 1.5 simulator: specs, OSC position control, workspace,
 seeding, other arms, pixels, instability."""
+
 from __future__ import annotations
 
 import functools
@@ -36,7 +37,7 @@ def p_action(env: RobosuiteRobotEnv, target, grip: float) -> np.ndarray:
 
 
 def drive(env: RobosuiteRobotEnv, target, grip: float, steps: int):
-    """P-control toward ``target`` for ``steps`` low-level steps; the ee positions and last result."""
+    """P-control toward ``target`` for ``steps`` low-level steps; ee positions and last result."""
     positions, result = [], None
     for _ in range(steps):
         result = env.step_low_level(p_action(env, target, grip))
@@ -63,7 +64,9 @@ def project(env: RobosuiteRobotEnv, camera: str, point: np.ndarray, size: int) -
     """(row, column) where a world point lands in an upright ``size`` x ``size`` image."""
     model, data = env.model, env.data
     cam = model.camera(camera).id
-    local = data.cam_xmat[cam].reshape(3, 3).T @ (point - data.cam_xpos[cam])  # camera looks along -z
+    local = data.cam_xmat[cam].reshape(3, 3).T @ (
+        point - data.cam_xpos[cam]
+    )  # camera looks along -z
     focal = 0.5 * size / np.tan(np.radians(model.cam_fovy[cam]) / 2)
     return np.array(
         [size / 2 - focal * local[1] / -local[2], size / 2 + focal * local[0] / -local[2]]
@@ -175,7 +178,12 @@ def test_scripted_raw_actions_solve_lift(lift):
     lift.set_seed(0)
     td = lift.reset()
     cube = lift.object_pos  # read only here, by the test script: the env never hands it to a policy
-    plan = [(cube + [0, 0, 0.08], -1.0, 40), (cube, -1.0, 30), (cube, 1.0, 15), (cube + [0, 0, 0.15], 1.0, 40)]
+    plan = [
+        (cube + [0, 0, 0.08], -1.0, 40),
+        (cube, -1.0, 30),
+        (cube, 1.0, 15),
+        (cube + [0, 0, 0.15], 1.0, 40),
+    ]
     successes, rewards = [], []
     for target, grip, steps in plan:
         for _ in range(steps):
@@ -205,8 +213,10 @@ def test_workspace_limits_hold(lift):
         for _ in range(80):
             lift.step_low_level(push)
             ee = lift.robot_state().ee_pos
-            # the target is clipped to the box; a full-speed sweep overshoots a face by up to ~1.6 cm
-            # for a few steps (robosuite's OSC holds no uncommanded axis, and brakes late), then back
+            # the target is clipped to the box; a full-speed sweep overshoots a face by up to ~1.6
+            # cm
+            # for a few steps (robosuite's OSC holds no uncommanded axis, and brakes late), then
+            # back
             assert np.all(ee > low - 0.02) and np.all(ee < high + 0.02), (axis, sign, ee)
         bound = high[axis] if sign > 0 else low[axis]
         # it did go (nearly) all the way: x = 0.3 is at the edge of the Panda's reach there

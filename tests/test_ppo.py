@@ -1,4 +1,5 @@
 """The PPO recipe (examples/ppo): short runs on the toy robot and Metaworld, resume, bad config."""
+
 from __future__ import annotations
 
 import csv
@@ -27,11 +28,13 @@ def _evaluations(run_dir: Path) -> list[dict]:
 
 
 def _all_scalars_but_wall_clock(run_dir: Path) -> dict[str, str]:
-    """Every CSV-logged scalar file's text (but the wall-clock's), and evaluations.csv without it."""
+    """Every CSV-logged scalar file's text (not the wall-clock's), evaluations.csv without it."""
     (logs,) = (run_dir / "logs").iterdir()
     out = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
     out.pop("scalars/counters/wall_clock.csv")
-    out["evaluations"] = [{k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)]
+    out["evaluations"] = [
+        {k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)
+    ]
     return out
 
 
@@ -75,11 +78,26 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
 
 def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"
-    summary = ppo.main([
-        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-close",
-        "--total_frames", "10", "--frames_per_batch", "10", "--eval_every", "10",
-        "--video", "true", "--run_dir", str(run_dir),
-    ])
+    summary = ppo.main(
+        [
+            "--preset",
+            "debug",
+            "--suite",
+            "metaworld",
+            "--task",
+            "drawer-close",
+            "--total_frames",
+            "10",
+            "--frames_per_batch",
+            "10",
+            "--eval_every",
+            "10",
+            "--video",
+            "true",
+            "--run_dir",
+            str(run_dir),
+        ]
+    )
     assert summary["frames"] == 10 and summary["updates"] == 2 * 2
     assert summary["low_level_steps"] > 10
     assert list(run_dir.rglob("*.gif")), "the evaluation video was not written"
@@ -117,9 +135,22 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     # a snapshot restores models, optimizers, counters and the RNG states (torch's and the envs')
     ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
-    ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed"), "--resume", "true", "--total_frames", "60"])
+    ppo.main(
+        [
+            "--preset",
+            "debug",
+            "--run_dir",
+            str(tmp_path / "resumed"),
+            "--resume",
+            "true",
+            "--total_frames",
+            "60",
+        ]
+    )
     ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
-    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(tmp_path / "straight")
+    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(
+        tmp_path / "straight"
+    )
 
 
 @pytest.mark.parametrize(
@@ -144,9 +175,21 @@ def test_bad_config_fails_at_start(tmp_path, flags, message):
 def test_the_script_runs_from_the_command_line(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(
-        [sys.executable, "examples/ppo/ppo.py", "--preset", "debug", "--total_frames", "20",
-         "--run_dir", str(tmp_path / "cli")],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "examples/ppo/ppo.py",
+            "--preset",
+            "debug",
+            "--total_frames",
+            "20",
+            "--run_dir",
+            str(tmp_path / "cli"),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "'frames': 20" in result.stderr + result.stdout

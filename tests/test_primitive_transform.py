@@ -1,4 +1,5 @@
 """PrimitiveTransform: closed loop, stop at done, rewards, layouts, renders, TorchRL composition."""
+
 from __future__ import annotations
 
 import functools
@@ -25,7 +26,9 @@ def _toy():
 
 
 def _toy_raps(**kwargs):
-    return TransformedEnv(ToyRobotEnv("lift"), PrimitiveTransform(full_library(), tolerance=0.005, **kwargs))
+    return TransformedEnv(
+        ToyRobotEnv("lift"), PrimitiveTransform(full_library(), tolerance=0.005, **kwargs)
+    )
 
 
 # ---------------------------------------------------------------- the closed loop
@@ -121,7 +124,10 @@ def test_flat_and_composite_layouts_give_identical_rollouts():
 def test_fast_and_generic_paths_give_the_same_trajectory():
     fast = Script(toy_raps())
     # a transform before the primitive transform forces the generic TensorDict path
-    generic_env = TransformedEnv(ToyRobotEnv("lift", randomize=False), Compose(StepCounter(), PrimitiveTransform(full_library())))
+    generic_env = TransformedEnv(
+        ToyRobotEnv("lift", randomize=False),
+        Compose(StepCounter(), PrimitiveTransform(full_library())),
+    )
     assert not generic_env.transform[1]._fast_robot()
     generic = Script(generic_env)
     for name, args in [("go_to_pose", (0.05, -0.03, -0.04)), ("grasp", (1.0,)), ("lift", (0.05,))]:
@@ -152,11 +158,12 @@ def test_stall_ends_a_grasp_once_the_fingers_stop():
     assert out["low_level_steps"].item() < 50 and out["robot", "gripper"].item() < 0.05
 
 
-# ---------------------------------------------------------------- pixels: rendered once per primitive
+# ---------------------------------------------------------------- pixels: rendered once per
+# primitive
 def test_pixels_rendered_exactly_once_per_primitive():
     env = make_env("toy", "lift", from_pixels=True, seed=0)
     robot = env.base_env
-    env.observation_spec  # building the specs renders a probe frame; count from here
+    _ = env.observation_spec  # building the specs renders a probe frame; count from here
     before_reset = robot.frames_rendered
     td = env.reset()
     assert robot.frames_rendered - before_reset == 1  # the reset frame
@@ -192,9 +199,24 @@ def _qpos(env):
         ("flat", torch.zeros(37, dtype=torch.int64), "floating point"),
         ("flat", torch.full((37,), float("nan")), "finite"),
         ("flat", torch.cat([torch.zeros(36), torch.tensor([float("inf")])]), "finite"),
-        ("composite", {"primitive": torch.zeros(14, dtype=torch.int64), "args": torch.zeros(23)}, "one-hot"),
-        ("composite", {"primitive": torch.eye(14, dtype=torch.int64)[0], "args": torch.zeros(3)}, r"args: Bounded\(-1, 1, \(23,\)\)"),
-        ("composite", {"primitive": torch.eye(14, dtype=torch.int64)[0], "args": torch.full((23,), float("nan"))}, "finite"),
+        (
+            "composite",
+            {"primitive": torch.zeros(14, dtype=torch.int64), "args": torch.zeros(23)},
+            "one-hot",
+        ),
+        (
+            "composite",
+            {"primitive": torch.eye(14, dtype=torch.int64)[0], "args": torch.zeros(3)},
+            r"args: Bounded\(-1, 1, \(23,\)\)",
+        ),
+        (
+            "composite",
+            {
+                "primitive": torch.eye(14, dtype=torch.int64)[0],
+                "args": torch.full((23,), float("nan")),
+            },
+            "finite",
+        ),
     ],
 )
 def test_rejected_action_leaves_the_simulator_untouched(layout, action, match):
@@ -208,8 +230,10 @@ def test_rejected_action_leaves_the_simulator_untouched(layout, action, match):
     np.testing.assert_array_equal(_qpos(env), before)
     assert env.base_env.episode_steps == steps
     # the env still works after the rejection
-    td["action"] = env.transform.library.encode("lift", 0.05) if layout == "flat" else TensorDict(
-        env.transform.library.encode_composite("lift", 0.05), batch_size=[]
+    td["action"] = (
+        env.transform.library.encode("lift", 0.05)
+        if layout == "flat"
+        else TensorDict(env.transform.library.encode_composite("lift", 0.05), batch_size=[])
     )
     assert env.step(td)["next", "low_level_steps"].item() == 100
 
@@ -258,12 +282,17 @@ class TestPrimitiveTransformTemplate:
             env.close()
 
     def test_trans_serial_env_check(self):
-        env = TransformedEnv(SerialEnv(2, _toy), PrimitiveTransform(full_library(), tolerance=0.005))
+        env = TransformedEnv(
+            SerialEnv(2, _toy), PrimitiveTransform(full_library(), tolerance=0.005)
+        )
         check_env_specs(env)
         env.close()
 
     def test_trans_parallel_env_check(self):
-        env = TransformedEnv(ParallelEnv(2, _toy, mp_start_method="spawn"), PrimitiveTransform(full_library(), tolerance=0.005))
+        env = TransformedEnv(
+            ParallelEnv(2, _toy, mp_start_method="spawn"),
+            PrimitiveTransform(full_library(), tolerance=0.005),
+        )
         try:
             check_env_specs(env)
         finally:
@@ -271,7 +300,13 @@ class TestPrimitiveTransformTemplate:
 
     def test_batched_envs_run_their_own_primitive_and_stop_at_their_own_done(self):
         env = TransformedEnv(
-            SerialEnv(2, [functools.partial(ToyRobotEnv, "lift", randomize=False, max_episode_steps=m) for m in (1000, 40)]),
+            SerialEnv(
+                2,
+                [
+                    functools.partial(ToyRobotEnv, "lift", randomize=False, max_episode_steps=m)
+                    for m in (1000, 40)
+                ],
+            ),
             PrimitiveTransform(full_library()),
         )
         lib = env.transform.library
@@ -281,14 +316,20 @@ class TestPrimitiveTransformTemplate:
         assert out["low_level_steps"].squeeze(-1).tolist() == [100, 40]
         assert out["primitive"].squeeze(-1).tolist() == [lib.index("lift"), lib.index("grasp")]
         assert out["done"].squeeze(-1).tolist() == [False, True]
-        assert out["robot", "ee_pos"][0, 2] - td["robot", "ee_pos"][0, 2] == pytest.approx(0.1, abs=0.01)
+        assert out["robot", "ee_pos"][0, 2] - td["robot", "ee_pos"][0, 2] == pytest.approx(
+            0.1, abs=0.01
+        )
         assert out["robot", "gripper"][1].item() < 0.05
         env.close()
 
     def test_transform_compose(self):
         env = TransformedEnv(
             ToyRobotEnv("lift"),
-            Compose(PrimitiveTransform(full_library(), tolerance=0.005), PixelRenderTransform(preproc=lambda x: torch.as_tensor(x).permute(2, 0, 1)), StepCounter(5)),
+            Compose(
+                PrimitiveTransform(full_library(), tolerance=0.005),
+                PixelRenderTransform(preproc=lambda x: torch.as_tensor(x).permute(2, 0, 1)),
+                StepCounter(5),
+            ),
         )
         check_env_specs(env)
         rollout = env.rollout(10, break_when_any_done=True)

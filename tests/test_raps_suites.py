@@ -6,6 +6,7 @@ already check the bare robot envs (raw actions, no pixels, alone and in a ``Para
 robot keys against the simulator, unknown task names at the class level and multitask rewards at
 the low level; this file covers what ``make_env`` adds on top.
 """
+
 from __future__ import annotations
 
 import functools
@@ -126,7 +127,9 @@ def test_primitives_by_name_close_the_metaworld_drawer(seed):
     run = Script(env, env.reset())
     handle = run.td["observation"][4:7].double().numpy()  # a scripted policy may read the object
     out = run("pull", 0.3)  # back off: the hand starts over the open drawer
-    out = run("go_to_pose", *_twice(handle + [0.0, -0.06, 0.045] - run.ee))  # in front of the handle
+    out = run(
+        "go_to_pose", *_twice(handle + [0.0, -0.06, 0.045] - run.ee)
+    )  # in front of the handle
     assert not out["success"].item() and out["reward"].item() == 0.0
     out = run("push", 0.5)  # push it in
     assert out["success"].item() and out["reward"].item() == 1.0
@@ -320,6 +323,8 @@ def test_video_frames_are_rendered_at_their_own_size_apart_from_the_policys_pixe
     out = env.step(td)["next"]
     assert out["video_frame"].shape == (3, 128, 128) and out["video_frame"].float().std() > 5
     assert env.base_env.frames_rendered == before + 1  # one policy-size frame per outer step
-    small = torch.nn.functional.interpolate(out["video_frame"][None].float(), size=64, mode="area")[0]
+    small = torch.nn.functional.interpolate(out["video_frame"][None].float(), size=64, mode="area")[
+        0
+    ]
     assert (small - out["pixels"].float()).abs().mean() < 25  # the same view, at another size
     env.close()

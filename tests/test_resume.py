@@ -5,6 +5,7 @@ The kill tests run ``examples/sac/sac.py --preset debug`` in a subprocess that S
 a named point (``TORCHRL_RAPS_TEST_KILL``, see :func:`torchrl_raps.training.checkpoint.kill_point`),
 resume it, and compare the result with an uninterrupted run of the same seed.
 """
+
 from __future__ import annotations
 
 import csv
@@ -41,7 +42,10 @@ def _run(run_dir: Path, *flags: str, kill: str | None = None) -> subprocess.Comp
         env["TORCHRL_RAPS_TEST_KILL"] = kill
     return subprocess.run(
         [sys.executable, str(SAC), *RUN, "--run_dir", str(run_dir), *flags],
-        env=env, capture_output=True, text=True, timeout=600,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
 
 
@@ -62,7 +66,9 @@ def _scalars(run_dir: Path) -> dict[str, list[list[str]]]:
 
 def _without_wall_clock(run_dir: Path) -> tuple[dict, list[dict]]:
     scalars = {k: v for k, v in _scalars(run_dir).items() if k != "counters/wall_clock.csv"}
-    evaluations = [{k: v for k, v in row.items() if k != "wall_clock"} for row in _evaluations(run_dir)]
+    evaluations = [
+        {k: v for k, v in row.items() if k != "wall_clock"} for row in _evaluations(run_dir)
+    ]
     return scalars, evaluations
 
 
@@ -79,13 +85,17 @@ def reference(tmp_path_factory) -> Path:
 @pytest.mark.parametrize(
     "point, resumed_from",
     [
-        # the 35th env step (train 1-10, eval 11-15, train 16-25, eval 26-30): mid-batch, mid-episode
+        # the 35th env step (train 1-10, eval 11-15, train 16-25, eval 26-30): mid-batch,
+        # mid-episode
         ("env:step@35", 20),
         ("counters@3", 20),  # after the third batch's logs (30 frames), between two snapshots
         ("save:begin@3", 20),  # between the evaluation row at 40 frames and its snapshot
         ("save:state@3", 20),  # mid-checkpoint: state.pt written, replay buffer not
         ("save:buffer@3", 20),  # mid-checkpoint: replay buffer written, manifest not committed
-        ("save:commit@3", 40),  # right after the snapshot at 40 is committed (old one not removed yet)
+        (
+            "save:commit@3",
+            40,
+        ),  # right after the snapshot at 40 is committed (old one not removed yet)
     ],
 )
 def test_killed_run_resumes_as_if_uninterrupted(tmp_path, reference, point, resumed_from):
@@ -105,7 +115,10 @@ def test_killed_run_resumes_as_if_uninterrupted(tmp_path, reference, point, resu
 
     # counters continue; the buffer holds one transition per frame
     snapshot = read_snapshot(run_dir)
-    assert snapshot.manifest["counters"]["frames"] == 60 and snapshot.manifest["counters"]["updates"] == 12
+    assert (
+        snapshot.manifest["counters"]["frames"] == 60
+        and snapshot.manifest["counters"]["updates"] == 12
+    )
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000))
     buffer.loads(snapshot.buffer_path)
     assert len(buffer) == 60
@@ -173,7 +186,9 @@ def test_a_damaged_snapshot_file_is_named_and_nothing_is_loaded(tmp_path, file, 
 def test_an_unreadable_manifest_or_a_legacy_checkpoint_is_an_error(tmp_path):
     model, _, buffer = _small_run(tmp_path)
     RunLog(tmp_path / "run", logger="none").save({"model": model}, buffer)
-    (tmp_path / "run" / "checkpoint.json").write_text('{"format": "torchrl_raps.checkpoint/1", "files": ')
+    (tmp_path / "run" / "checkpoint.json").write_text(
+        '{"format": "torchrl_raps.checkpoint/1", "files": '
+    )
     with pytest.raises(CheckpointError, match="checkpoint.json: unreadable manifest"):
         RunLog(tmp_path / "run", logger="none").resume({"model": model})
     legacy = tmp_path / "legacy"
@@ -205,7 +220,10 @@ def test_resume_restores_rng_and_cuts_the_logs_back(tmp_path):
 
     run2 = RunLog(tmp_path / "run", logger="csv", config={"seed": 0, "resume": True})
     torch.rand(100)  # building models, envs, ... draws numbers before resume
-    assert run2.resume({"model": torch.nn.Linear(3, 2), "optim": optim}, ReplayBuffer(storage=LazyTensorStorage(100)))
+    assert run2.resume(
+        {"model": torch.nn.Linear(3, 2), "optim": optim},
+        ReplayBuffer(storage=LazyTensorStorage(100)),
+    )
     torch.testing.assert_close(torch.rand(3), expected)
     assert [r["success_rate"] for r in _evaluations(tmp_path / "run")] == ["0.5"]
     assert _scalars(tmp_path / "run")["loss.csv"] == [["1", "1.0"]]
@@ -219,31 +237,64 @@ def test_resume_with_a_run_field_changed_is_refused_with_each_field(tmp_path, re
     with pytest.raises(ValueError, match=r"lr: saved 0.0002, new 0.01"):
         sac.main([*RUN, "--run_dir", str(run_dir), "--resume", "true", "--lr", "0.01"])
     with pytest.raises(ValueError) as error:
-        sac.main([*RUN, "--run_dir", str(run_dir), "--resume", "true", "--task", "lift", "--hidden", "64"])
+        sac.main(
+            [
+                *RUN,
+                "--run_dir",
+                str(run_dir),
+                "--resume",
+                "true",
+                "--task",
+                "lift",
+                "--hidden",
+                "64",
+            ]
+        )
     message = str(error.value)
     assert "changes 2 field(s)" in message and str(run_dir) in message
     assert "hidden: saved 32, new 64" in message and "task: saved 'reach', new 'lift'" in message
     assert "total_frames" in message  # the fields that may change are named too
-    assert (run_dir / "config.json").read_text() == config and not (run_dir / "resumes.jsonl").exists()
+    assert (run_dir / "config.json").read_text() == config and not (
+        run_dir / "resumes.jsonl"
+    ).exists()
     assert json.loads((run_dir / "checkpoint.json").read_text())["sequence"] == 4  # no new snapshot
 
 
 def test_resume_applies_and_records_the_fields_that_may_change(tmp_path, reference):
     run_dir = tmp_path / "run"
     shutil.copytree(reference, run_dir)
-    summary = sac.main([
-        *RUN, "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "80", "--eval_every", "10",
-        "--budget_minutes", "30",
-    ])
+    summary = sac.main(
+        [
+            *RUN,
+            "--run_dir",
+            str(run_dir),
+            "--resume",
+            "true",
+            "--total_frames",
+            "80",
+            "--eval_every",
+            "10",
+            "--budget_minutes",
+            "30",
+        ]
+    )
     assert summary["frames"] == 80
-    assert [int(r["frames"]) for r in _evaluations(run_dir)] == [*EVAL_FRAMES, 70, 80]  # every 10 frames now
+    assert [int(r["frames"]) for r in _evaluations(run_dir)] == [
+        *EVAL_FRAMES,
+        70,
+        80,
+    ]  # every 10 frames now
     (record,) = [json.loads(line) for line in (run_dir / "resumes.jsonl").read_text().splitlines()]
     assert record["overrides"]["total_frames"] == {"saved": 60, "new": 80}
     assert record["overrides"]["eval_every"] == {"saved": 20, "new": 10}
     config = json.loads((run_dir / "config.json").read_text())
     assert config["total_frames"] == 60 and config["eval_every"] == 20  # the original ...
     assert config["overrides"] == {  # ... plus the overrides (the copied run's run_dir moved too)
-        "total_frames": 80, "eval_every": 10, "budget_minutes": 30.0, "resume": True, "run_dir": str(run_dir),
+        "total_frames": 80,
+        "eval_every": 10,
+        "budget_minutes": 30.0,
+        "resume": True,
+        "run_dir": str(run_dir),
     }
 
 

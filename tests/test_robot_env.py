@@ -1,4 +1,5 @@
 """The robot contract on the toy robot: keys, raw action, validation, instability, make_env."""
+
 from __future__ import annotations
 
 import logging
@@ -28,7 +29,10 @@ def test_robot_keys_agree_with_the_simulator():
     td = env.reset()
     site = env.model.site("ee").id
     np.testing.assert_allclose(td["robot", "ee_pos"].numpy(), env.data.site_xpos[site], atol=1e-6)
-    assert td["robot", "ee_quat"].shape == (4,) and abs(td["robot", "ee_quat"].norm().item() - 1) < 1e-5
+    assert (
+        td["robot", "ee_quat"].shape == (4,)
+        and abs(td["robot", "ee_quat"].norm().item() - 1) < 1e-5
+    )
     assert td["robot", "gripper"].item() == pytest.approx(1.0, abs=0.01)
     assert td["success"].dtype == torch.bool
 
@@ -98,7 +102,9 @@ def test_instability_truncates_with_a_warning_and_the_next_reset_works():
 
 
 def test_make_env_rejects_unknown_names():
-    with pytest.raises(ValueError, match=r"unknown suite 'mujoco'.*'toy', 'metaworld', 'robosuite', 'kitchen'"):
+    with pytest.raises(
+        ValueError, match=r"unknown suite 'mujoco'.*'toy', 'metaworld', 'robosuite', 'kitchen'"
+    ):
         make_env("mujoco", "lift")
     with pytest.raises(ValueError, match=r"unknown toy task 'stack'.*\['reach', 'lift'\]"):
         make_env("toy", "stack")
@@ -115,7 +121,11 @@ def test_unknown_mujoco_gl_is_rejected(monkeypatch):
 def test_demo_runs_and_lifts_the_block():
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "demo.py")], capture_output=True, text=True, timeout=300, env=env
+        [sys.executable, str(ROOT / "examples" / "demo.py")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     log = result.stdout + result.stderr
@@ -140,7 +150,9 @@ def test_suite_adapters_import_only_the_contract_never_the_transforms(module):
             imported.update(alias.name for alias in node.names)
     ours = {name for name in imported if name.startswith("torchrl_raps")}
     assert "torchrl_raps.contract" in ours
-    assert all(name == "torchrl_raps.contract" or name.startswith("torchrl_raps.envs.") for name in ours), ours
+    assert all(
+        name == "torchrl_raps.contract" or name.startswith("torchrl_raps.envs.") for name in ours
+    ), ours
 
 
 def test_mujoco_base_builds_one_renderer_per_size_and_close_releases_them():

@@ -1,9 +1,9 @@
-"""The SAC recipe (examples/sac): a short run on the toy robot and on Metaworld, resume, bad config."""
+"""The SAC recipe (examples/sac): short runs on the toy robot and Metaworld, resume, bad config."""
+
 from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -23,7 +23,9 @@ def _evaluations(run_dir: Path) -> list[dict]:
 @pytest.mark.parametrize("action_space", ["raps", "raw"])
 def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, action_space):
     run_dir = tmp_path / action_space
-    summary = sac.main(["--preset", "debug", "--action_space", action_space, "--run_dir", str(run_dir)])
+    summary = sac.main(
+        ["--preset", "debug", "--action_space", action_space, "--run_dir", str(run_dir)]
+    )
     assert summary["frames"] == 40
     assert summary["updates"] > 0
     # RAPS: each outer step runs a whole primitive; raw: one simulator step per outer step
@@ -36,10 +38,22 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, action_space
 
 def test_one_iteration_on_metaworld_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"
-    summary = sac.main([
-        "--preset", "debug", "--suite", "metaworld", "--task", "drawer-open", "--total_frames", "20",
-        "--video", "true", "--run_dir", str(run_dir),
-    ])
+    summary = sac.main(
+        [
+            "--preset",
+            "debug",
+            "--suite",
+            "metaworld",
+            "--task",
+            "drawer-open",
+            "--total_frames",
+            "20",
+            "--video",
+            "true",
+            "--run_dir",
+            str(run_dir),
+        ]
+    )
     assert summary["frames"] == 20 and summary["updates"] > 0
     assert list(run_dir.rglob("*.gif")), "the evaluation video was not written"
     usage = list((run_dir / "logs").rglob("primitive_usage*"))
@@ -49,7 +63,9 @@ def test_one_iteration_on_metaworld_with_a_video(tmp_path):
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = sac.main(["--preset", "debug", "--run_dir", str(run_dir)])
-    second = sac.main(["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "60"])
+    second = sac.main(
+        ["--preset", "debug", "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "60"]
+    )
     assert second["frames"] == 60  # 40 restored + 20 new, not 60 new
     assert second["updates"] > first["updates"]
     assert second["low_level_steps"] > first["low_level_steps"]
@@ -61,7 +77,9 @@ def _logs_but_wall_clock(run_dir: Path) -> dict[str, str]:
     (logs,) = (run_dir / "logs").iterdir()
     texts = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
     texts.pop("scalars/counters/wall_clock.csv")
-    texts["evaluations"] = [{k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)]
+    texts["evaluations"] = [
+        {k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)
+    ]
     return texts
 
 
@@ -70,7 +88,9 @@ def test_resume_before_the_random_warm_up_ends_equals_an_uninterrupted_run(tmp_p
     # of them at random too, then continues with the same draws as the uninterrupted run
     flags = ["--preset", "debug", "--init_random_frames", "30"]
     sac.main([*flags, "--run_dir", str(tmp_path / "resumed"), "--total_frames", "20"])
-    sac.main([*flags, "--run_dir", str(tmp_path / "resumed"), "--total_frames", "60", "--resume", "true"])
+    sac.main(
+        [*flags, "--run_dir", str(tmp_path / "resumed"), "--total_frames", "60", "--resume", "true"]
+    )
     sac.main([*flags, "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
     assert _logs_but_wall_clock(tmp_path / "resumed") == _logs_but_wall_clock(tmp_path / "straight")
 

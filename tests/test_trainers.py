@@ -3,8 +3,10 @@
 The recipes of ``examples/trainers`` run unmodified trainers; these tests run them for a few
 batches and check that training moves the losses on a trivial task (reward 1 at every primitive
 call, discount 0.5: the critics have a target they can fit within a few updates), on the toy robot
-and on Metaworld; and that they run with worker-process and Ray collectors and from the command line.
+and on Metaworld; and that they run with worker-process and Ray collectors and from the command
+line.
 """
+
 from __future__ import annotations
 
 import os
@@ -64,9 +66,31 @@ SUITES = [("toy", "reach"), ("metaworld", "drawer-close")]
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("suite,task", SUITES)
 def test_sac_trainer_qvalue_loss_goes_down(suite, task):
-    argv = ["--preset", "debug", "--suite", suite, "--task", task, "--total_frames", "75",
-            "--frames_per_batch", "5", "--init_random_frames", "5", "--updates_per_batch", "10", "--batch_size", "32", "--lr", "1e-3", "--gamma", "0.5"]
-    out = sac_trainer.main(argv, env=TrivialTask(EnvFactory(suite, task, make_env_kwargs={"seed": 0})))
+    argv = [
+        "--preset",
+        "debug",
+        "--suite",
+        suite,
+        "--task",
+        task,
+        "--total_frames",
+        "75",
+        "--frames_per_batch",
+        "5",
+        "--init_random_frames",
+        "5",
+        "--updates_per_batch",
+        "10",
+        "--batch_size",
+        "32",
+        "--lr",
+        "1e-3",
+        "--gamma",
+        "0.5",
+    ]
+    out = sac_trainer.main(
+        argv, env=TrivialTask(EnvFactory(suite, task, make_env_kwargs={"seed": 0}))
+    )
     assert out["frames"] == 75
     assert len(out["losses"]) == 15  # one entry per collected batch of 5 primitive calls
     first, last = _first_last(out["losses"], "loss_qvalue")
@@ -76,9 +100,29 @@ def test_sac_trainer_qvalue_loss_goes_down(suite, task):
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("suite,task", SUITES)
 def test_ppo_trainer_critic_loss_goes_down(suite, task):
-    argv = ["--preset", "debug", "--suite", suite, "--task", task, "--total_frames", "100",
-            "--frames_per_batch", "10", "--minibatch_size", "5", "--epochs", "8", "--lr", "1e-3", "--gamma", "0.5"]
-    out = ppo_trainer.main(argv, env=TrivialTask(EnvFactory(suite, task, make_env_kwargs={"seed": 0})))
+    argv = [
+        "--preset",
+        "debug",
+        "--suite",
+        suite,
+        "--task",
+        task,
+        "--total_frames",
+        "100",
+        "--frames_per_batch",
+        "10",
+        "--minibatch_size",
+        "5",
+        "--epochs",
+        "8",
+        "--lr",
+        "1e-3",
+        "--gamma",
+        "0.5",
+    ]
+    out = ppo_trainer.main(
+        argv, env=TrivialTask(EnvFactory(suite, task, make_env_kwargs={"seed": 0}))
+    )
     assert out["frames"] == 100
     assert len(out["losses"]) == 10
     first, last = _first_last(out["losses"], "loss_critic")
@@ -88,7 +132,9 @@ def test_ppo_trainer_critic_loss_goes_down(suite, task):
 @pytest.mark.timeout(150)
 def test_sac_trainer_with_worker_processes():
     # two worker processes (MultiSyncCollector), the task's own sparse reward
-    out = sac_trainer.main(["--preset", "debug", "--collector", "sync", "--workers", "2", "--total_frames", "40"])
+    out = sac_trainer.main(
+        ["--preset", "debug", "--collector", "sync", "--workers", "2", "--total_frames", "40"]
+    )
     assert out["frames"] == 40
     assert len(out["losses"]) == 4
     assert all(torch.isfinite(torch.tensor(list(batch.values()))).all() for batch in out["losses"])
@@ -97,9 +143,21 @@ def test_sac_trainer_with_worker_processes():
 @pytest.mark.timeout(150)
 @pytest.mark.skipif(not HAS_RAY, reason='ray is not installed (pip install -e ".[distributed]")')
 def test_ppo_trainer_composite_layout_on_ray():
-    # two Ray actors on a local cluster; the composite layout needs log_actions off (see trainer_config.py)
+    # two Ray actors on a local cluster; the composite layout needs log_actions off (see
+    # trainer_config.py)
     out = ppo_trainer.main(
-        ["--preset", "debug", "--collector", "ray", "--workers", "2", "--layout", "composite", "--total_frames", "40"]
+        [
+            "--preset",
+            "debug",
+            "--collector",
+            "ray",
+            "--workers",
+            "2",
+            "--layout",
+            "composite",
+            "--total_frames",
+            "40",
+        ]
     )
     assert out["frames"] == 40
     assert len(out["losses"]) == 2
@@ -110,8 +168,19 @@ def test_ppo_trainer_composite_layout_on_ray():
 def test_sac_trainer_command_line():
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     proc = subprocess.run(
-        [sys.executable, str(TRAINERS / "sac_trainer.py"), "--preset", "debug", "--total_frames", "20"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=110,
+        [
+            sys.executable,
+            str(TRAINERS / "sac_trainer.py"),
+            "--preset",
+            "debug",
+            "--total_frames",
+            "20",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=110,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "sac_trainer singlex1: 20 frames, 2 batches" in proc.stderr + proc.stdout
@@ -121,4 +190,15 @@ def test_bad_config_names_the_valid_values():
     with pytest.raises(ValueError, match="collector must be one of"):
         sac_trainer.main(["--preset", "debug", "--collector", "threads"])
     with pytest.raises(ValueError, match="must be a multiple of workers=2"):
-        ppo_trainer.main(["--preset", "debug", "--collector", "sync", "--workers", "2", "--frames_per_batch", "21"])
+        ppo_trainer.main(
+            [
+                "--preset",
+                "debug",
+                "--collector",
+                "sync",
+                "--workers",
+                "2",
+                "--frames_per_batch",
+                "21",
+            ]
+        )

@@ -1,4 +1,5 @@
 """Shared recipe pieces: evaluation, annotated frames, run log, checkpoint/resume, plot."""
+
 from __future__ import annotations
 
 import csv
@@ -40,7 +41,9 @@ def test_evaluate_counts_success_and_primitive_usage():
 
 def test_evaluate_records_annotated_frames():
     env = make_env("toy", "lift", seed=0, horizon=2, from_pixels=True)
-    result = evaluate(env, RandomPolicy(env.action_spec), episodes=1, max_steps=2, record_frames=True)
+    result = evaluate(
+        env, RandomPolicy(env.action_spec), episodes=1, max_steps=2, record_frames=True
+    )
     assert len(result.frames) == 3  # two primitives + the final frame
     assert result.frames[0].shape == (256, 256, 3) and result.frames[0].dtype == np.uint8
 
@@ -69,7 +72,11 @@ def test_checkpoint_resume_restores_models_optimizers_buffer_and_counters(tmp_pa
     rb2 = ReplayBuffer(storage=LazyTensorStorage(10))
     run2 = RunLog(tmp_path / "run", logger="csv")
     assert run2.resume({"model": model2, "optim": optim2}, rb2)
-    assert (run2.counters.updates, run2.counters.frames, run2.counters.low_level_steps) == (7, 40, 900)
+    assert (run2.counters.updates, run2.counters.frames, run2.counters.low_level_steps) == (
+        7,
+        40,
+        900,
+    )
     torch.testing.assert_close(model2.weight, model.weight)
     assert optim2.state_dict()["state"][0]["step"] == optim.state_dict()["state"][0]["step"]
     assert len(rb2) == 5 and sorted(rb2[:5]["x"].tolist()) == [0, 1, 2, 3, 4]
@@ -88,9 +95,23 @@ def test_evaluation_table_and_plot(tmp_path):
     assert [int(r["updates"]) for r in rows] == [0, 10, 20, 30, 40]
     out = tmp_path / "plot.png"
     result = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "plot.py"), "--group", "raps", str(tmp_path / "raps0"),
-         str(tmp_path / "raps1"), "--group", "raw", str(tmp_path / "raw0"), str(tmp_path / "raw1"), "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "plot.py"),
+            "--group",
+            "raps",
+            str(tmp_path / "raps0"),
+            str(tmp_path / "raps1"),
+            "--group",
+            "raw",
+            str(tmp_path / "raw0"),
+            str(tmp_path / "raw1"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0, result.stderr
     assert out.stat().st_size > 10_000

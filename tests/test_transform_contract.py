@@ -10,6 +10,7 @@ replay-buffer checks assert the documented ``RuntimeError``. The batched checks 
 execution path (each sub-env on its own numpy fast path; the generic TensorDict path around a
 batched env) gives the trajectory of a single env.
 """
+
 from __future__ import annotations
 
 import abc
@@ -34,7 +35,10 @@ SCRIPTS = (
     (("lift", (0.05,)), ("push", (0.05,)), ("release", (1.0,))),
 )
 NO_ENV = "append it to a TransformedEnv"
-COMPARED = ("low_level_steps", "primitive", GRIP_COMMAND_KEY, "reward", "done", "success", "observation", ("robot", "ee_pos"), ("robot", "gripper"))  # fmt: skip
+COMPARED = (
+    "low_level_steps", "primitive", GRIP_COMMAND_KEY, "reward", "done", "success", "observation",
+    ("robot", "ee_pos"), ("robot", "gripper"),
+)  # fmt: skip
 
 
 def _transform(layout: str, exits: bool = True) -> PrimitiveTransform:
@@ -80,12 +84,18 @@ def _run(env: EnvBase, layout: str, scripts) -> list[TensorDictBase]:
 def _assert_same_as_single_envs(
     batched: list[TensorDictBase], layout: str, atol: float, exits: bool = True
 ) -> None:
-    """Env ``i`` of the batch gave the outputs of a single env (fast path) running ``SCRIPTS[i]``."""
+    """Env ``i`` of the batch gave the outputs of one env (fast path) running ``SCRIPTS[i]``."""
     for i, script in enumerate(SCRIPTS[: batched[0].shape[0]]):
         single = _run(_raps(layout, exits), layout, [script])
         for step, (b, s) in enumerate(zip(batched, single)):
             for key in COMPARED:
-                torch.testing.assert_close(b[i][key], s[key], rtol=0, atol=atol, msg=lambda m: f"env {i} step {step} {key}: {m}")
+                torch.testing.assert_close(
+                    b[i][key],
+                    s[key],
+                    rtol=0,
+                    atol=atol,
+                    msg=lambda m, i=i, step=step, key=key: f"env {i} step {step} {key}: {m}",
+                )
         assert (single[-1]["low_level_steps"] >= 1).all()
 
 
@@ -97,7 +107,9 @@ def _check_layout_spec(env: EnvBase, layout: str) -> None:
         assert isinstance(spec, Bounded) and spec.shape == batch + (lib.flat_dim,)
     else:
         assert isinstance(spec, Composite) and spec.shape == batch
-        assert isinstance(spec["primitive"], OneHot) and spec["primitive"].shape == batch + (lib.num_primitives,)
+        assert isinstance(spec["primitive"], OneHot) and spec["primitive"].shape == batch + (
+            lib.num_primitives,
+        )
         assert isinstance(spec["args"], Bounded) and spec["args"].shape == batch + (lib.num_args,)
     assert env.full_state_spec[GRIP_COMMAND_KEY].shape == batch + (1,)
     for key in ("low_level_steps", "primitive", GRIP_COMMAND_KEY):
@@ -105,7 +117,9 @@ def _check_layout_spec(env: EnvBase, layout: str) -> None:
 
 
 class TransformBase(abc.ABC):
-    """TorchRL's transform test template (``test/test_transforms.py``): every check a transform needs."""
+    """TorchRL's transform test template (``test/test_transforms.py``): every check a transform
+    needs.
+    """
 
     @abc.abstractmethod
     def test_single_trans_env_check(self, layout):
@@ -158,7 +172,9 @@ class TestPrimitiveTransform(TransformBase):
         env = _raps(layout)
         check_env_specs(env)
         _check_layout_spec(env, layout)
-        assert primitive_transform_of(env)._fast_robot() is env.base_env  # one env, nothing before: numpy path
+        assert (
+            primitive_transform_of(env)._fast_robot() is env.base_env
+        )  # one env, nothing before: numpy path
 
     def test_serial_trans_env_check(self, layout):
         env = SerialEnv(2, functools.partial(_raps, layout))
@@ -183,7 +199,9 @@ class TestPrimitiveTransform(TransformBase):
         try:
             check_env_specs(env)
             _check_layout_spec(env, layout)
-            assert primitive_transform_of(env)._fast_robot() is None  # batched below: the generic TensorDict path
+            assert (
+                primitive_transform_of(env)._fast_robot() is None
+            )  # batched below: the generic TensorDict path
         finally:
             env.close()
         env = TransformedEnv(SerialEnv(2, _robot), _transform(layout, exits=False))
@@ -194,7 +212,9 @@ class TestPrimitiveTransform(TransformBase):
             env.close()
 
     def test_trans_parallel_env_check(self, layout):
-        env = TransformedEnv(ParallelEnv(2, _robot, mp_start_method="spawn"), _transform(layout, exits=False))
+        env = TransformedEnv(
+            ParallelEnv(2, _robot, mp_start_method="spawn"), _transform(layout, exits=False)
+        )
         try:
             check_env_specs(env)
             _check_layout_spec(env, layout)
@@ -224,7 +244,10 @@ class TestPrimitiveTransform(TransformBase):
         check_env_specs(env)
         assert t._fast_robot() is env.base_env
         (out,) = _run(env, layout, [SCRIPTS[1][:1]])
-        assert out["primitive"].item() == full_library().index("lift") and out["low_level_steps"].item() > 1
+        assert (
+            out["primitive"].item() == full_library().index("lift")
+            and out["low_level_steps"].item() > 1
+        )
 
     def test_transform_env(self, layout):
         env = TransformedEnv(_robot(), Compose(_transform(layout), StepCounter(4)))
@@ -278,7 +301,9 @@ class TestPrimitiveTransform(TransformBase):
         if layout == "flat":
             assert sample["action"].shape == (4, 37)
         else:
-            assert sample["action", "primitive"].shape == (4, 14) and sample["action", "args"].shape == (4, 23)
+            assert sample["action", "primitive"].shape == (4, 14) and sample[
+                "action", "args"
+            ].shape == (4, 23)
         assert sample["next", "low_level_steps"].shape == (4, 1)
 
     def test_transform_inverse(self, layout):
@@ -299,7 +324,10 @@ class TestPrimitiveTransform(TransformBase):
         if layout == "flat":
             td["action"] = torch.zeros(3)
         else:
-            td["action"] = TensorDict({"primitive": _action(layout, "lift", (0.1,))["primitive"], "args": torch.zeros(3)}, [])
+            td["action"] = TensorDict(
+                {"primitive": _action(layout, "lift", (0.1,))["primitive"], "args": torch.zeros(3)},
+                [],
+            )
         with pytest.raises(ValueError, match="expected"):
             env.transform.inv(td)
         assert env.base_env.episode_steps == 0
@@ -312,7 +340,9 @@ def test_a_transform_inserted_before_switches_to_the_generic_path(layout):
     t = primitive_transform_of(env)
     fast = _run(env, layout, [SCRIPTS[0][:1]])
     assert t._fast_robot() is env.base_env
-    env.insert_transform(0, StepCounter())  # now a transform sits before it: every step must pass it
+    env.insert_transform(
+        0, StepCounter()
+    )  # now a transform sits before it: every step must pass it
     assert t._fast_robot() is None
     generic = _run(env, layout, [SCRIPTS[0][:1]])
     assert generic[0]["low_level_steps"].item() == fast[0]["low_level_steps"].item()

@@ -1,4 +1,5 @@
 """torchrl_raps: RAPS (Robot Action Primitives, Dalal et al. 2021) for TorchRL."""
+
 from __future__ import annotations
 
 from torchrl_raps.collectors import EnvFactory, make_collector

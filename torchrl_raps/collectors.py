@@ -9,7 +9,8 @@
 ``"single"``  :class:`~torchrl.collectors.Collector`                 this process (one env)
 ``"sync"``    :class:`~torchrl.collectors.MultiSyncCollector`        one worker process per env
 ``"async"``   :class:`~torchrl.collectors.MultiAsyncCollector`       one worker process per env
-``"ray"``     :class:`~torchrl.collectors.distributed.RayCollector`  one Ray actor per env (any node)
+``"ray"``     :class:`~torchrl.collectors.distributed.RayCollector`  one Ray actor per env (any
+node)
 ============  =====================================================  ===============================
 
 Nothing here re-implements collection: the factory only picks the class and translates the shared
@@ -23,11 +24,13 @@ On a multi-machine Ray cluster the same call runs unchanged: start the cluster w
 (one CPU each) may land on any node, builds its env from the pickled :class:`EnvFactory` and gets
 the policy weights through TorchRL's Ray weight-sync scheme.
 """
+
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal, Mapping
+from typing import Any, Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -43,7 +46,8 @@ _NEVER = 2**62  # "no frame budget" for collectors that have no -1 convention
 
 @dataclass(frozen=True)
 class EnvFactory:
-    """A picklable recipe for one RAPS (or raw-action) env: ``make_env(suite, task, **make_env_kwargs)``.
+    """A picklable recipe for one RAPS (or raw-action) env: ``make_env(suite, task,
+    **make_env_kwargs)``.
 
     Collectors ship the *recipe* to their workers (processes or Ray actors), never an env: MuJoCo
     simulators and renderers do not pickle, and each worker must own its simulator.
@@ -82,7 +86,9 @@ class EnvFactory:
 
         if self.num_threads is not None:
             torch.set_num_threads(self.num_threads)
-        env = make_env(self.suite, self.task, action_space=self.action_space, **dict(self.make_env_kwargs))
+        env = make_env(
+            self.suite, self.task, action_space=self.action_space, **dict(self.make_env_kwargs)
+        )
         if self.reward_sum:
             env.append_transform(RewardSum())
         return env
@@ -132,7 +138,8 @@ def make_collector(
     :class:`~torchrl_raps.envs.batched.WorkerFailedError` carrying the worker's traceback.
 
     Args:
-        env: an :class:`EnvFactory` or any picklable callable returning an env (each worker calls it).
+        env: an :class:`EnvFactory` or any picklable callable returning an env (each worker calls
+            it).
         policy: a TensorDict policy (e.g. :func:`~torchrl_raps.modules.make_actor`); ``None``
             draws uniform random actions from the action spec.
         kind: ``"single"``, ``"sync"``, ``"async"`` or ``"ray"`` (see the module docstring).
@@ -167,11 +174,15 @@ def make_collector(
     if frames_per_batch < 1:
         raise ValueError(f"frames_per_batch must be positive, got {frames_per_batch}")
     if kind == "single" and num_workers != 1:
-        raise ValueError(f"kind='single' runs one env in this process; got num_workers={num_workers} "
-                         "(use kind='sync', 'async' or 'ray' for several)")
+        raise ValueError(
+            f"kind='single' runs one env in this process; got num_workers={num_workers} "
+            "(use kind='sync', 'async' or 'ray' for several)"
+        )
     if kind in ("sync", "ray") and frames_per_batch % num_workers:
-        raise ValueError(f"frames_per_batch={frames_per_batch} must be a multiple of num_workers={num_workers} "
-                         f"for kind={kind!r} (each worker collects the same share)")
+        raise ValueError(
+            f"frames_per_batch={frames_per_batch} must be a multiple of num_workers={num_workers} "
+            f"for kind={kind!r} (each worker collects the same share)"
+        )
     common = dict(
         frames_per_batch=frames_per_batch,
         total_frames=total_frames,
@@ -184,24 +195,33 @@ def make_collector(
     if kind in ("sync", "async"):
         # stock MultiSync/MultiAsyncCollector subclasses: a failed worker raises WorkerFailedError
         # with its traceback in this process (torchrl_raps.envs.batched)
-        from torchrl_raps.envs.batched import ReportingMultiAsyncCollector, ReportingMultiSyncCollector
+        from torchrl_raps.envs.batched import (
+            ReportingMultiAsyncCollector,
+            ReportingMultiSyncCollector,
+        )
 
         cls = ReportingMultiSyncCollector if kind == "sync" else ReportingMultiAsyncCollector
         # one env per worker; worker processes run torch with one thread (num_sub_threads)
         return cls([env] * num_workers, policy, num_sub_threads=1, **common)
     try:
-        from torchrl.collectors.distributed import RayCollector
         import ray  # noqa: F401  (RayCollector imports lazily and fails late without it)
+        from torchrl.collectors.distributed import RayCollector
     except ImportError as err:
         raise ImportError('kind="ray" needs Ray: pip install -e ".[distributed]"') from err
     common.setdefault("sync", True)
-    if total_frames < 0:  # RayCollector stops when collected >= total_frames, so -1 would yield nothing
+    if (
+        total_frames < 0
+    ):  # RayCollector stops when collected >= total_frames, so -1 would yield nothing
         common["total_frames"] = _NEVER
     return RayCollector(
         [env] * num_workers,
         policy,
         collector_class=Collector,
-        ray_init_config=dict(ray_init_config) if ray_init_config is not None else local_ray_init_config(num_workers),
-        remote_configs=dict(ray_remote_config) if ray_remote_config is not None else {"num_cpus": 1},
+        ray_init_config=dict(ray_init_config)
+        if ray_init_config is not None
+        else local_ray_init_config(num_workers),
+        remote_configs=dict(ray_remote_config)
+        if ray_remote_config is not None
+        else {"num_cpus": 1},
         **common,
     )

@@ -13,6 +13,7 @@ compare). Batches are whole primitive episodes (RAPS) or sequences of ``batch_le
     python examples/dreamer/dreamer.py --preset paper        # the paper's batch (GPU-sized)
     python examples/dreamer/dreamer.py --preset debug        # seconds on the toy robot
 """
+
 from __future__ import annotations
 
 import os
@@ -43,6 +44,7 @@ from torchrl_raps.objectives import (
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
 
+
 # Dreamer recipe configuration: the paper's Dreamer-RAPS settings (appendix, Dreamer table and
 # "Dreamer" paragraph), except the batch and buffer, which default to CPU-sized values (see below).
 @dataclass
@@ -53,12 +55,16 @@ class DreamerConfig(RecipeConfig):
     task: str = "drawer-open"
     action_space: str = "raps"
     seed: int = 0
-    device: str | None = None  # learner device; None: cuda when available, else cpu (envs stay on cpu)
+    device: str | None = (
+        None  # learner device; None: cuda when available, else cpu (envs stay on cpu)
+    )
     total_frames: int = 25_000  # outer steps (primitive calls for RAPS)
     budget_minutes: float | None = None  # wall-clock cap, checked after each iteration
     # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
     semantics: str | None = None
-    horizon: int | None = None  # outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)
+    horizon: int | None = (
+        None  # outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)
+    )
     # -- batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5); that is a GPU-sized
     # batch, so the default here is a CPU-sized 50. ``--batch_episodes none`` (or --preset paper)
     # gives the paper's 2500 // H (raw: 50 sequences of batch_length 50).
@@ -90,7 +96,8 @@ class DreamerConfig(RecipeConfig):
     # raw baseline: "dynamics" (DreamerV2's default for continuous actions, what the paper's raw
     # Dreamer used) or "reinforce"; RAPS always uses REINFORCE over the hybrid action.
     raw_gradient: str = "dynamics"
-    # -- sizes (paper): stochastic 50, deterministic 200, RSSM hidden 200, heads 400, conv channels 32
+    # -- sizes (paper): stochastic 50, deterministic 200, RSSM hidden 200, heads 400, conv channels
+    # 32
     stoch: int = 50
     deter: int = 200
     rssm_hidden: int = 200
@@ -105,44 +112,108 @@ class DreamerConfig(RecipeConfig):
     eval_every: int = 1_000  # outer steps between evaluations
     eval_episodes: int = 5
     video: bool = False
-    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
+    video_size: int = (
+        256  # evaluation GIFs are rendered at this size, apart from the policy's input
+    )
     logger: str = "csv"
     run_dir: str = "runs/dreamer"
     resume: bool = False
     save_buffer: bool = True
     progress: bool = True
 
-
     DOMAINS: ClassVar[dict] = dict(
-        suite="any", task="any", action_space=("raps", "raw"), seed="any", device="any", total_frames="positive",
-        budget_minutes="positive", semantics="any", horizon="positive", batch_episodes="positive",
-        batch_length="positive", buffer_size="positive", prefill_frames="non_negative",
-        pretrain_updates="non_negative", collect_episodes="positive", updates_per_iteration="positive",
-        lr_model="positive", lr_actor="positive", lr_value="positive", adam_eps="positive", grad_clip="positive",
-        imagination_horizon="positive", gamma="fraction", lmbda="probability", entropy_coeff="non_negative",
-        target_update_period="positive", kl_balance="probability", free_nats="non_negative",
-        reward_scale="positive", continuation_scale="non_negative", raw_gradient=("dynamics", "reinforce"),
-        stoch="positive", deter="positive", rssm_hidden="positive", hidden="positive", conv_channels="positive",
-        actor_layers="positive", value_layers="positive", explore_prob="probability",
-        explore_noise="non_negative", eval_every="positive", eval_episodes="positive", video="any",
-        video_size="image_size", logger=LOGGERS, run_dir="any", resume="any", save_buffer="any", progress="any",
+        suite="any",
+        task="any",
+        action_space=("raps", "raw"),
+        seed="any",
+        device="any",
+        total_frames="positive",
+        budget_minutes="positive",
+        semantics="any",
+        horizon="positive",
+        batch_episodes="positive",
+        batch_length="positive",
+        buffer_size="positive",
+        prefill_frames="non_negative",
+        pretrain_updates="non_negative",
+        collect_episodes="positive",
+        updates_per_iteration="positive",
+        lr_model="positive",
+        lr_actor="positive",
+        lr_value="positive",
+        adam_eps="positive",
+        grad_clip="positive",
+        imagination_horizon="positive",
+        gamma="fraction",
+        lmbda="probability",
+        entropy_coeff="non_negative",
+        target_update_period="positive",
+        kl_balance="probability",
+        free_nats="non_negative",
+        reward_scale="positive",
+        continuation_scale="non_negative",
+        raw_gradient=("dynamics", "reinforce"),
+        stoch="positive",
+        deter="positive",
+        rssm_hidden="positive",
+        hidden="positive",
+        conv_channels="positive",
+        actor_layers="positive",
+        value_layers="positive",
+        explore_prob="probability",
+        explore_noise="non_negative",
+        eval_every="positive",
+        eval_episodes="positive",
+        video="any",
+        video_size="image_size",
+        logger=LOGGERS,
+        run_dir="any",
+        resume="any",
+        save_buffer="any",
+        progress="any",
     )
-
 
 
 PRESETS = {
     "debug": dict(
-        suite="toy", task="reach", total_frames=20, horizon=None, batch_episodes=4, batch_length=8,
-        buffer_size=2_000, prefill_frames=10, pretrain_updates=2, collect_episodes=1, updates_per_iteration=2,
-        stoch=4, deter=16, rssm_hidden=16, hidden=16, conv_channels=4, actor_layers=2, value_layers=2,
-        imagination_horizon=None, eval_every=10, eval_episodes=1, progress=False,
+        suite="toy",
+        task="reach",
+        total_frames=20,
+        horizon=None,
+        batch_episodes=4,
+        batch_length=8,
+        buffer_size=2_000,
+        prefill_frames=10,
+        pretrain_updates=2,
+        collect_episodes=1,
+        updates_per_iteration=2,
+        stoch=4,
+        deter=16,
+        rssm_hidden=16,
+        hidden=16,
+        conv_channels=4,
+        actor_layers=2,
+        value_layers=2,
+        imagination_horizon=None,
+        eval_every=10,
+        eval_episodes=1,
+        progress=False,
     ),
-    "paper": dict(batch_episodes=None, buffer_size=1_000_000, collect_episodes=12, updates_per_iteration=20),
+    "paper": dict(
+        batch_episodes=None, buffer_size=1_000_000, collect_episodes=12, updates_per_iteration=20
+    ),
 }
 
 #: What the replay buffer keeps of a transition (the rest of the env's output is not learned from).
-KEYS = ["pixels", "action", "episode",
-        ("next", "pixels"), ("next", "reward"), ("next", "done"), ("next", "terminated")]
+KEYS = [
+    "pixels",
+    "action",
+    "episode",
+    ("next", "pixels"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+]
 
 
 class LatentPolicy:
@@ -153,7 +224,9 @@ class LatentPolicy:
     (collection); :func:`~torchrl_raps.training.evaluate` sets ``DETERMINISTIC`` (the mode).
     """
 
-    def __init__(self, world_model, actor, num_primitives: int | None, cfg: DreamerConfig, explore: bool) -> None:
+    def __init__(
+        self, world_model, actor, num_primitives: int | None, cfg: DreamerConfig, explore: bool
+    ) -> None:
         self.world_model, self.actor, self.num_primitives = world_model, actor, num_primitives
         self.cfg, self.explore = cfg, explore
         self.device = next(world_model.parameters()).device
@@ -163,15 +236,22 @@ class LatentPolicy:
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         wm = self.world_model
         if self.latent is None or int(td["step_count"].reshape(-1)[0]) == 0:
-            self.latent = (*wm.rssm.initial(1, device=self.device), torch.zeros(1, wm.action_dim, device=self.device))
+            self.latent = (
+                *wm.rssm.initial(1, device=self.device),
+                torch.zeros(1, wm.action_dim, device=self.device),
+            )
         state, belief, previous = self.latent
         embedding = wm.encode(td["pixels"].unsqueeze(0).to(self.device))
         state, belief = wm.rssm.obs_step(state, belief, previous, embedding)
         action = self.actor(TensorDict(state=state, belief=belief, batch_size=[1]))["action"]
         if self.explore and exploration_type() == ExplorationType.RANDOM:
             if self.num_primitives is not None:
-                action = explore_hybrid(action, self.num_primitives,
-                                        random_prob=self.cfg.explore_prob, noise=self.cfg.explore_noise)
+                action = explore_hybrid(
+                    action,
+                    self.num_primitives,
+                    random_prob=self.cfg.explore_prob,
+                    noise=self.cfg.explore_noise,
+                )
             else:
                 action = (action + self.cfg.explore_noise * torch.randn_like(action)).clamp(-1, 1)
         self.latent = (state, belief, action)
@@ -185,11 +265,20 @@ def main(argv: list[str] | None = None) -> dict:
     device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
-    # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + 64x64 render + step limit)
+    # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + 64x64 render + step
+    # limit)
     def build_env(video_size: int | None = None):
-        return make_env(cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=True, image_size=64,
-                        seed=cfg.seed, horizon=cfg.horizon, video_size=video_size,
-                        semantics=cfg.semantics if cfg.action_space == "raps" else None)
+        return make_env(
+            cfg.suite,
+            cfg.task,
+            action_space=cfg.action_space,
+            from_pixels=True,
+            image_size=64,
+            seed=cfg.seed,
+            horizon=cfg.horizon,
+            video_size=video_size,
+            semantics=cfg.semantics if cfg.action_space == "raps" else None,
+        )
 
     train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)
     raps = cfg.action_space == "raps"
@@ -202,26 +291,49 @@ def main(argv: list[str] | None = None) -> dict:
     seq_len = horizon if raps else min(cfg.batch_length, horizon)
     batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
     torchrl_logger.info(
-        f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, gamma {gamma:.3f}, "
+        f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, gamma "
+        f"{gamma:.3f}, "
         f"imagination {imagination}, batch {batch_seqs} x {seq_len}, learner on {device}"
     )
 
-    # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value + target
+    # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value +
+    # target
     action_dim = train_env.action_spec.shape[-1]
-    world_model = DreamerRAPSWorldModel(action_dim, stoch=cfg.stoch, deter=cfg.deter, rssm_hidden=cfg.rssm_hidden,
-                                        hidden=cfg.hidden, channels=cfg.conv_channels).to(device)
-    actor = make_latent_actor(world_model, num_primitives=num_primitives, hidden=cfg.hidden,
-                              num_layers=cfg.actor_layers).to(device)
-    value_loss = DreamerRAPSValueLoss(make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),
-                                      target_update_period=cfg.target_update_period).to(device)
-    model_loss = DreamerRAPSModelLoss(world_model, gamma=gamma, kl_balance=cfg.kl_balance, free_nats=cfg.free_nats,
-                                      reward_scale=cfg.reward_scale, continuation_scale=cfg.continuation_scale)
+    world_model = DreamerRAPSWorldModel(
+        action_dim,
+        stoch=cfg.stoch,
+        deter=cfg.deter,
+        rssm_hidden=cfg.rssm_hidden,
+        hidden=cfg.hidden,
+        channels=cfg.conv_channels,
+    ).to(device)
+    actor = make_latent_actor(
+        world_model, num_primitives=num_primitives, hidden=cfg.hidden, num_layers=cfg.actor_layers
+    ).to(device)
+    value_loss = DreamerRAPSValueLoss(
+        make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),
+        target_update_period=cfg.target_update_period,
+    ).to(device)
+    model_loss = DreamerRAPSModelLoss(
+        world_model,
+        gamma=gamma,
+        kl_balance=cfg.kl_balance,
+        free_nats=cfg.free_nats,
+        reward_scale=cfg.reward_scale,
+        continuation_scale=cfg.continuation_scale,
+    )
     # RAPS stores the time limit as terminal (the imagined episode ends where the real one does);
     # raw Dreamer does not predict the discount (paper table) and ignores time limits.
     model_loss.set_keys(terminated="done" if raps else "terminated")
     actor_loss = DreamerRAPSActorLoss(
-        actor, world_model, value_loss.target_value_network, horizon=imagination, gamma=gamma, lmbda=cfg.lmbda,
-        entropy_coeff=cfg.entropy_coeff, gradient="reinforce" if raps else cfg.raw_gradient,
+        actor,
+        world_model,
+        value_loss.target_value_network,
+        horizon=imagination,
+        gamma=gamma,
+        lmbda=cfg.lmbda,
+        entropy_coeff=cfg.entropy_coeff,
+        gradient="reinforce" if raps else cfg.raw_gradient,
         predict_continuation=raps,
     )
     optim_model = torch.optim.Adam(world_model.parameters(), lr=cfg.lr_model, eps=cfg.adam_eps)
@@ -234,10 +346,18 @@ def main(argv: list[str] | None = None) -> dict:
         sampler=SliceSampler(slice_len=seq_len, traj_key="episode", strict_length=True),
         batch_size=batch_seqs * seq_len,
     )
-    state = {"world_model": world_model, "actor": actor, "value_loss": value_loss,
-             "optim_model": optim_model, "optim_actor": optim_actor, "optim_value": optim_value}
+    state = {
+        "world_model": world_model,
+        "actor": actor,
+        "value_loss": value_loss,
+        "optim_model": optim_model,
+        "optim_actor": optim_actor,
+        "optim_value": optim_value,
+    }
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
-    resumed = cfg.resume and run.resume(state, replay if cfg.save_buffer else None)  # RNG restored last
+    resumed = cfg.resume and run.resume(
+        state, replay if cfg.save_buffer else None
+    )  # RNG restored last
 
     def random_action(td: TensorDictBase) -> TensorDictBase:
         action = train_env.action_spec.rand()
@@ -250,7 +370,9 @@ def main(argv: list[str] | None = None) -> dict:
         episode["episode"] = torch.full(episode.shape, run.counters.frames, dtype=torch.int64)
         replay.extend(episode.select(*KEYS))
         run.counters.frames += episode.numel()
-        run.counters.low_level_steps += int(episode["next", "low_level_steps"].sum()) if raps else episode.numel()
+        run.counters.low_level_steps += (
+            int(episode["next", "low_level_steps"].sum()) if raps else episode.numel()
+        )
         progress.update(run.counters)
         return episode
 
@@ -284,10 +406,16 @@ def main(argv: list[str] | None = None) -> dict:
         run.counters.updates += 1
         return metrics
 
-    # ---- loop: prefill with random actions, pretrain, then collect / update / evaluate / checkpoint
-    schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
+    # ---- loop: prefill with random actions, pretrain, then collect / update / evaluate /
+    # checkpoint
+    schedule = Schedule(
+        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
+    )
     progress = Progress(  # over the budget when one is set (what ends the run), else the frames
-        cfg.total_frames, cfg.budget_minutes, run.counters.frames, desc=f"dreamer-{cfg.action_space}",
+        cfg.total_frames,
+        cfg.budget_minutes,
+        run.counters.frames,
+        desc=f"dreamer-{cfg.action_space}",
         disable=not cfg.progress,
     )
     if not resumed or len(replay) < seq_len:  # (a resumed run without its buffer refills it)
@@ -304,13 +432,20 @@ def main(argv: list[str] | None = None) -> dict:
         for _ in range(cfg.updates_per_iteration):
             metrics = update()
         batch = torch.cat(episodes)
-        metrics.update({
-            "train/reward": batch["next", "reward"].mean().item(),
-            "train/success_at_end": batch["next", "success"][batch["next", "done"]].float().mean().item(),
-            "train/return": batch["next", "reward"].sum().item() / len(episodes),
-        })
+        metrics.update(
+            {
+                "train/reward": batch["next", "reward"].mean().item(),
+                "train/success_at_end": batch["next", "success"][batch["next", "done"]]
+                .float()
+                .mean()
+                .item(),
+                "train/return": batch["next", "reward"].sum().item() / len(episodes),
+            }
+        )
         if library is not None:
-            metrics.update(primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/"))
+            metrics.update(
+                primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/")
+            )
         run.log(metrics)
         run.log_counters()
 
@@ -318,8 +453,13 @@ def main(argv: list[str] | None = None) -> dict:
         if evaluate_now:
             eval_policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=False)
             result = run.evaluate_and_save(
-                eval_env, eval_policy, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
-                modules=state, replay_buffer=replay if cfg.save_buffer else None,
+                eval_env,
+                eval_policy,
+                episodes=cfg.eval_episodes,
+                max_steps=horizon,
+                record_frames=cfg.video,
+                modules=state,
+                replay_buffer=replay if cfg.save_buffer else None,
             )
         progress.update(run.counters, result.success_rate if evaluate_now else None)
         if finished:

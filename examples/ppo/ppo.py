@@ -10,6 +10,7 @@ horizon, 5 single-task, 15 multitask), 0.99 for raw actions.
     python examples/ppo/ppo.py --workers 4           # MultiSyncCollector, one env per process
     python examples/ppo/ppo.py --preset debug        # a few seconds on the toy robot
 """
+
 from __future__ import annotations
 
 import os
@@ -32,6 +33,7 @@ from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
+
 
 # PPO recipe configuration.
 #
@@ -66,29 +68,58 @@ class PPOConfig(RecipeConfig):
     num_layers: int = 2  # hidden layers of the actor and the critic
     # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
     semantics: str | None = None
-    # early exits are opt-in (the paper uses fixed horizons): e.g. --tolerance 0.005 --stall_window 10
+    # early exits are opt-in (the paper uses fixed horizons): e.g. --tolerance 0.005 --stall_window
+    # 10
     tolerance: float | None = None
     stall_window: int | None = None
     stall_distance: float = 1e-3
     eval_every: int = 2_000  # outer steps between evaluations
     eval_episodes: int = 10
     video: bool = False
-    video_size: int = 256  # evaluation GIFs are rendered at this size, apart from the policy's input
+    video_size: int = (
+        256  # evaluation GIFs are rendered at this size, apart from the policy's input
+    )
     logger: str = "csv"
     run_dir: str = "runs/ppo"
     resume: bool = False
     progress: bool = True
 
-
     DOMAINS: ClassVar[dict] = dict(
-        suite="any", task="any", action_space=("raps", "raw"), layout=("flat", "composite"), from_pixels="any",
-        image_size="image_size", frame_stack="positive", seed="any", total_frames="positive",
-        budget_minutes="positive", workers="positive", frames_per_batch="positive", epochs="positive",
-        minibatches="positive", lr="positive", clip_epsilon="open_unit", entropy_coeff="non_negative",
-        critic_coeff="positive", max_grad_norm="positive", gae_lambda="probability", gamma="fraction",
-        hidden="positive", num_layers="positive", semantics="any", tolerance="positive", stall_window="positive",
-        stall_distance="positive", eval_every="positive", eval_episodes="positive", video="any",
-        video_size="image_size", logger=LOGGERS, run_dir="any", resume="any", progress="any",
+        suite="any",
+        task="any",
+        action_space=("raps", "raw"),
+        layout=("flat", "composite"),
+        from_pixels="any",
+        image_size="image_size",
+        frame_stack="positive",
+        seed="any",
+        total_frames="positive",
+        budget_minutes="positive",
+        workers="positive",
+        frames_per_batch="positive",
+        epochs="positive",
+        minibatches="positive",
+        lr="positive",
+        clip_epsilon="open_unit",
+        entropy_coeff="non_negative",
+        critic_coeff="positive",
+        max_grad_norm="positive",
+        gae_lambda="probability",
+        gamma="fraction",
+        hidden="positive",
+        num_layers="positive",
+        semantics="any",
+        tolerance="positive",
+        stall_window="positive",
+        stall_distance="positive",
+        eval_every="positive",
+        eval_episodes="positive",
+        video="any",
+        video_size="image_size",
+        logger=LOGGERS,
+        run_dir="any",
+        resume="any",
+        progress="any",
     )
 
     def check(self) -> None:
@@ -102,12 +133,25 @@ class PPOConfig(RecipeConfig):
 PRESETS = {
     # the paper's PPO table (12 envs, 84 px, 4 frames) and the authors' batch and network width
     "paper": dict(
-        from_pixels=True, image_size=84, frame_stack=4, workers=12, frames_per_batch=2040, hidden=512,
+        from_pixels=True,
+        image_size=84,
+        frame_stack=4,
+        workers=12,
+        frames_per_batch=2040,
+        hidden=512,
         total_frames=500_000,
     ),
     "debug": dict(
-        suite="toy", task="reach", total_frames=40, frames_per_batch=20, epochs=2, minibatches=2,
-        eval_every=20, eval_episodes=1, hidden=32, progress=False,
+        suite="toy",
+        task="reach",
+        total_frames=40,
+        frames_per_batch=20,
+        epochs=2,
+        minibatches=2,
+        eval_every=20,
+        eval_episodes=1,
+        hidden=32,
+        progress=False,
     ),
 }
 
@@ -127,8 +171,14 @@ def main(argv: list[str] | None = None) -> dict:
                 torch.manual_seed(cfg.seed * 1_000 + worker + 1)
                 torch.set_num_threads(1)
             env = make_env(
-                cfg.suite, cfg.task, action_space=cfg.action_space, from_pixels=from_pixels,
-                image_size=cfg.image_size, video_size=video_size, seed=cfg.seed, layout=cfg.layout,
+                cfg.suite,
+                cfg.task,
+                action_space=cfg.action_space,
+                from_pixels=from_pixels,
+                image_size=cfg.image_size,
+                video_size=video_size,
+                seed=cfg.seed,
+                layout=cfg.layout,
                 tolerance=cfg.tolerance,
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
@@ -136,6 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
             if from_pixels and cfg.frame_stack > 1:  # the paper's 4 stacked frames, as channels
                 env.append_transform(CatFrames(N=cfg.frame_stack, dim=-3, in_keys=["pixels"]))
             return env
+
         return build
 
     train_env = env_maker(cfg.from_pixels)()
@@ -147,12 +198,21 @@ def main(argv: list[str] | None = None) -> dict:
     torchrl_logger.info(f"ppo {cfg.action_space}: episodes of H={horizon} steps, gamma={gamma:.3f}")
 
     # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
-    actor = make_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers)
-    critic = make_critic(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers)
+    actor = make_actor(
+        train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers
+    )
+    critic = make_critic(
+        train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers
+    )
     advantage = GAE(gamma=gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
     loss = ClipPPOLoss(
-        actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coeff,
-        critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
+        actor,
+        critic,
+        clip_epsilon=cfg.clip_epsilon,
+        entropy_coeff=cfg.entropy_coeff,
+        critic_coeff=cfg.critic_coeff,
+        loss_critic_type="l2",
+        normalize_advantage=True,
     )
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=1e-5)
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
@@ -162,22 +222,35 @@ def main(argv: list[str] | None = None) -> dict:
     remaining = max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch)
     if cfg.workers > 1:
         collector = MultiSyncCollector(
-            [env_maker(cfg.from_pixels, worker) for worker in range(cfg.workers)], actor,
-            frames_per_batch=cfg.frames_per_batch, total_frames=remaining, cat_results="stack",
+            [env_maker(cfg.from_pixels, worker) for worker in range(cfg.workers)],
+            actor,
+            frames_per_batch=cfg.frames_per_batch,
+            total_frames=remaining,
+            cat_results="stack",
             auto_register_policy_transforms=False,
         )
     else:
-        with torch.random.fork_rng():  # the collector's policy dry-run: no draw of the run (fresh or resumed)
+        with (
+            torch.random.fork_rng()
+        ):  # the collector's policy dry-run: no draw of the run (fresh or resumed)
             collector = Collector(
-                train_env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=remaining,
+                train_env,
+                actor,
+                frames_per_batch=cfg.frames_per_batch,
+                total_frames=remaining,
                 auto_register_policy_transforms=False,
             )
     minibatch_size = cfg.frames_per_batch // cfg.minibatches
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
-    schedule = Schedule(cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames)
+    schedule = Schedule(
+        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
+    )
     progress = Progress(  # over the budget when one is set (what ends the run), else the frames
-        cfg.total_frames, cfg.budget_minutes, run.counters.frames, desc=f"ppo-{cfg.action_space}",
+        cfg.total_frames,
+        cfg.budget_minutes,
+        run.counters.frames,
+        desc=f"ppo-{cfg.action_space}",
         disable=not cfg.progress,
     )
     result = None
@@ -205,21 +278,29 @@ def main(argv: list[str] | None = None) -> dict:
         }
         metrics["losses/grad_norm"] = float(grad_norm)
         done, success = batch["next", "done"], batch["next", "success"].float()
-        metrics.update({
-            "train/reward": batch["next", "reward"].mean().item(),
-            "train/success_steps": success.mean().item(),
-            "train/episodes": int(done.sum()),
-            "train/success_at_end": success[done].mean().item() if done.any() else 0.0,
-        })
+        metrics.update(
+            {
+                "train/reward": batch["next", "reward"].mean().item(),
+                "train/success_steps": success.mean().item(),
+                "train/episodes": int(done.sum()),
+                "train/success_at_end": success[done].mean().item() if done.any() else 0.0,
+            }
+        )
         if library is not None:
-            metrics.update(primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/"))
+            metrics.update(
+                primitive_usage(count_primitives(library, batch["next", "primitive"]), "train/")
+            )
         run.log(metrics)
         run.log_counters()
 
         evaluate_now, finished = schedule.check(run.counters.frames)
         if evaluate_now:
             result = run.evaluate_and_save(
-                eval_env, actor, episodes=cfg.eval_episodes, max_steps=horizon, record_frames=cfg.video,
+                eval_env,
+                actor,
+                episodes=cfg.eval_episodes,
+                max_steps=horizon,
+                record_frames=cfg.video,
                 modules={"loss": loss, "optim": optim},
             )
         progress.update(run.counters, result.success_rate if evaluate_now else None)

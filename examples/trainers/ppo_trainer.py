@@ -17,18 +17,21 @@ RAPS-specific configuration of the stock trainer:
 * ``weight_update_map={"policy": "loss_module.actor_network"}``: multi-process and Ray collectors
   carry weight-sync schemes, and ``PPOTrainer`` asks which trainer module feeds them.
 
-    python examples/trainers/ppo_trainer.py                                   # Metaworld, 2 worker processes
+    python examples/trainers/ppo_trainer.py                                   # Metaworld, 2 worker
+    processes
     python examples/trainers/ppo_trainer.py --collector ray --workers 2       # the same on Ray
     python examples/trainers/ppo_trainer.py --preset debug                    # seconds, toy robot
 """
+
 from __future__ import annotations
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, ClassVar
+from typing import ClassVar
 
 import torch
 from torchrl._utils import logger as torchrl_logger
@@ -48,6 +51,7 @@ from torchrl_raps.training.config import (
     parse_config,
     resolve_gamma,
 )
+
 
 @dataclass
 class PPOTrainerConfig(RecipeConfig):
@@ -77,22 +81,48 @@ class PPOTrainerConfig(RecipeConfig):
     progress: bool = True
 
     DOMAINS: ClassVar[dict] = dict(
-        suite="any", task="any", seed="any", layout=("flat", "composite"), collector="any", workers="positive",
-        total_frames="positive", frames_per_batch="positive", epochs="positive", minibatch_size="positive",
-        lr="positive", clip_epsilon="open_unit", entropy_coeff="non_negative", critic_coeff="positive",
-        gamma="fraction", gae_lambda="probability", clip_norm="positive", hidden="positive", logger=LOGGERS,
-        run_dir="any", log_interval="positive", progress="any",
+        suite="any",
+        task="any",
+        seed="any",
+        layout=("flat", "composite"),
+        collector="any",
+        workers="positive",
+        total_frames="positive",
+        frames_per_batch="positive",
+        epochs="positive",
+        minibatch_size="positive",
+        lr="positive",
+        clip_epsilon="open_unit",
+        entropy_coeff="non_negative",
+        critic_coeff="positive",
+        gamma="fraction",
+        gae_lambda="probability",
+        clip_norm="positive",
+        hidden="positive",
+        logger=LOGGERS,
+        run_dir="any",
+        log_interval="positive",
+        progress="any",
     )
 
     def check(self) -> None:
         check_collector(self)
         if self.frames_per_batch % self.minibatch_size:
             raise ValueError(
-                f"frames_per_batch={self.frames_per_batch} must be a multiple of minibatch_size={self.minibatch_size}"
+                f"frames_per_batch={self.frames_per_batch} must be a multiple of "
+                f"minibatch_size={self.minibatch_size}"
             )
 
 
-_DEBUG = dict(suite="toy", task="reach", collector="single", workers=1, hidden=32, logger="none", progress=False)
+_DEBUG = dict(
+    suite="toy",
+    task="reach",
+    collector="single",
+    workers=1,
+    hidden=32,
+    logger="none",
+    progress=False,
+)
 PRESETS = {
     "debug": dict(_DEBUG, total_frames=60, frames_per_batch=20, epochs=2, minibatch_size=10),
 }
@@ -103,21 +133,31 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     ``env`` replaces the env recipe built from the config (any picklable env factory).
     """
-    cfg = parse_config(PPOTrainerConfig, argv, PRESETS)  # every field checked (PPOTrainerConfig.DOMAINS)
+    cfg = parse_config(
+        PPOTrainerConfig, argv, PRESETS
+    )  # every field checked (PPOTrainerConfig.DOMAINS)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
     # ---- env recipe: every collector worker calls it (make_env + RewardSum, one thread)
     if env is None:
-        env = EnvFactory(cfg.suite, cfg.task, make_env_kwargs={"seed": cfg.seed, "layout": cfg.layout})
+        env = EnvFactory(
+            cfg.suite, cfg.task, make_env_kwargs={"seed": cfg.seed, "layout": cfg.layout}
+        )
     proof_env = env()  # to size the networks from the specs
 
-    # ---- agent: hybrid actor (exact log-prob of primitive + args), state-value critic, stock ClipPPOLoss
+    # ---- agent: hybrid actor (exact log-prob of primitive + args), state-value critic, stock
+    # ClipPPOLoss
     actor = make_actor(proof_env, hidden=cfg.hidden)
     critic = make_critic(proof_env, hidden=cfg.hidden)
     loss = ClipPPOLoss(
-        actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coeff,
-        critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
+        actor,
+        critic,
+        clip_epsilon=cfg.clip_epsilon,
+        entropy_coeff=cfg.entropy_coeff,
+        critic_coeff=cfg.critic_coeff,
+        loss_critic_type="l2",
+        normalize_advantage=True,
     )
     one_action_tensor = not isinstance(proof_env.action_spec, Composite)  # flat layout (or raw)
     gamma = resolve_gamma(cfg.gamma, proof_env, "raps")
@@ -125,11 +165,16 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     # ---- collector: one RAPS env per worker (process or Ray actor), same arguments for all kinds
     collector = make_collector(
-        env, actor, kind=cfg.collector, num_workers=cfg.workers, frames_per_batch=cfg.frames_per_batch,
+        env,
+        actor,
+        kind=cfg.collector,
+        num_workers=cfg.workers,
+        frames_per_batch=cfg.frames_per_batch,
         total_frames=cfg.total_frames,
     )
 
-    # ---- the stock trainer, configured for RAPS (the module docstring says why each RAPS-specific value)
+    # ---- the stock trainer, configured for RAPS (the module docstring says why each RAPS-specific
+    # value)
     trainer = PPOTrainer(
         collector=collector,
         total_frames=cfg.total_frames,
@@ -144,15 +189,19 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         seed=cfg.seed,
         log_interval=cfg.log_interval,
         replay_buffer=ReplayBuffer(
-            storage=LazyTensorStorage(cfg.frames_per_batch), sampler=SamplerWithoutReplacement(),
+            storage=LazyTensorStorage(cfg.frames_per_batch),
+            sampler=SamplerWithoutReplacement(),
             batch_size=cfg.minibatch_size,
         ),
         gamma=gamma,
         lmbda=cfg.gae_lambda,
         episode_reward_key="episode_reward",
         log_actions=one_action_tensor,  # the action-norm hook needs one action tensor
-        # multi-process / Ray collectors sync weights through schemes: name the module that feeds them
-        weight_update_map={"policy": "loss_module.actor_network"} if collector._weight_sync_schemes else None,
+        # multi-process / Ray collectors sync weights through schemes: name the module that feeds
+        # them
+        weight_update_map={"policy": "loss_module.actor_network"}
+        if collector._weight_sync_schemes
+        else None,
     )
     history = LossHistory()
     trainer.register_op("post_optim_complete_log", history)
@@ -162,7 +211,8 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         first, last = history.losses[0], history.losses[-1]
         torchrl_logger.info(
             f"ppo_trainer {cfg.collector}x{cfg.workers}: {trainer.collected_frames} frames, "
-            f"{len(history.losses)} batches; loss_critic {first['loss_critic']:.4f} -> {last['loss_critic']:.4f}"
+            f"{len(history.losses)} batches; loss_critic {first['loss_critic']:.4f} -> "
+            f"{last['loss_critic']:.4f}"
         )
     return {"losses": history.losses, "frames": trainer.collected_frames}
 

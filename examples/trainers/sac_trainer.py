@@ -11,18 +11,21 @@ RAPS-specific configuration of the stock trainer:
   which writes ``"episode_reward"`` (``SACTrainer``'s default ``"reward_sum"`` is written by
   nothing and its logging hook would raise a ``KeyError``).
 
-    python examples/trainers/sac_trainer.py                                   # Metaworld, 2 worker processes
+    python examples/trainers/sac_trainer.py                                   # Metaworld, 2 worker
+    processes
     python examples/trainers/sac_trainer.py --collector ray --workers 2       # the same on Ray
     python examples/trainers/sac_trainer.py --preset debug                    # seconds, toy robot
 """
+
 from __future__ import annotations
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, ClassVar
+from typing import ClassVar
 
 import torch
 from torchrl._utils import logger as torchrl_logger
@@ -42,6 +45,7 @@ from torchrl_raps.training.config import (
     parse_config,
     resolve_gamma,
 )
+
 
 @dataclass
 class SACTrainerConfig(RecipeConfig):
@@ -70,20 +74,51 @@ class SACTrainerConfig(RecipeConfig):
     progress: bool = True
 
     DOMAINS: ClassVar[dict] = dict(
-        suite="any", task="any", seed="any", collector="any", workers="positive", total_frames="positive",
-        frames_per_batch="positive", init_random_frames="non_negative", updates_per_batch="positive",
-        batch_size="positive", buffer_size="positive", lr="positive", tau="fraction", gamma="fraction",
-        alpha_init="positive", clip_norm="positive", hidden="positive", logger=LOGGERS, run_dir="any",
-        log_interval="positive", progress="any",
+        suite="any",
+        task="any",
+        seed="any",
+        collector="any",
+        workers="positive",
+        total_frames="positive",
+        frames_per_batch="positive",
+        init_random_frames="non_negative",
+        updates_per_batch="positive",
+        batch_size="positive",
+        buffer_size="positive",
+        lr="positive",
+        tau="fraction",
+        gamma="fraction",
+        alpha_init="positive",
+        clip_norm="positive",
+        hidden="positive",
+        logger=LOGGERS,
+        run_dir="any",
+        log_interval="positive",
+        progress="any",
     )
 
     def check(self) -> None:
         check_collector(self)
 
 
-_DEBUG = dict(suite="toy", task="reach", collector="single", workers=1, hidden=32, logger="none", progress=False)
+_DEBUG = dict(
+    suite="toy",
+    task="reach",
+    collector="single",
+    workers=1,
+    hidden=32,
+    logger="none",
+    progress=False,
+)
 PRESETS = {
-    "debug": dict(_DEBUG, total_frames=60, frames_per_batch=10, init_random_frames=10, updates_per_batch=4, batch_size=16),
+    "debug": dict(
+        _DEBUG,
+        total_frames=60,
+        frames_per_batch=10,
+        init_random_frames=10,
+        updates_per_batch=4,
+        batch_size=16,
+    ),
 }
 
 
@@ -92,7 +127,9 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     ``env`` replaces the env recipe built from the config (any picklable env factory).
     """
-    cfg = parse_config(SACTrainerConfig, argv, PRESETS)  # every field checked (SACTrainerConfig.DOMAINS)
+    cfg = parse_config(
+        SACTrainerConfig, argv, PRESETS
+    )  # every field checked (SACTrainerConfig.DOMAINS)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
@@ -105,7 +142,10 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
     actor = make_actor(proof_env, hidden=cfg.hidden, relaxed=True)
     qvalue = make_qvalue(proof_env, hidden=cfg.hidden)
     loss = SACLoss(
-        actor, qvalue, num_qvalue_nets=2, alpha_init=cfg.alpha_init,
+        actor,
+        qvalue,
+        num_qvalue_nets=2,
+        alpha_init=cfg.alpha_init,
         target_entropy=-float(proof_env.action_spec.shape[-1]),
     )
     loss.make_value_estimator(gamma=resolve_gamma(cfg.gamma, proof_env, "raps"))
@@ -113,11 +153,17 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     # ---- collector: one RAPS env per worker (process or Ray actor), same arguments for all kinds
     collector = make_collector(
-        env, actor, kind=cfg.collector, num_workers=cfg.workers, frames_per_batch=cfg.frames_per_batch,
-        total_frames=cfg.total_frames, init_random_frames=cfg.init_random_frames,
+        env,
+        actor,
+        kind=cfg.collector,
+        num_workers=cfg.workers,
+        frames_per_batch=cfg.frames_per_batch,
+        total_frames=cfg.total_frames,
+        init_random_frames=cfg.init_random_frames,
     )
 
-    # ---- the stock trainer, configured for RAPS (the module docstring says why each RAPS-specific value)
+    # ---- the stock trainer, configured for RAPS (the module docstring says why each RAPS-specific
+    # value)
     trainer = SACTrainer(
         collector=collector,
         total_frames=cfg.total_frames,
@@ -130,7 +176,9 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         progress_bar=cfg.progress,
         seed=cfg.seed,
         log_interval=cfg.log_interval,
-        replay_buffer=ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size),
+        replay_buffer=ReplayBuffer(
+            storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size
+        ),
         target_net_updater=SoftUpdate(loss, tau=cfg.tau),
         episode_reward_key="episode_reward",
     )
@@ -142,7 +190,8 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
         first, last = history.losses[0], history.losses[-1]
         torchrl_logger.info(
             f"sac_trainer {cfg.collector}x{cfg.workers}: {trainer.collected_frames} frames, "
-            f"{len(history.losses)} batches; loss_qvalue {first['loss_qvalue']:.4f} -> {last['loss_qvalue']:.4f}"
+            f"{len(history.losses)} batches; loss_qvalue {first['loss_qvalue']:.4f} -> "
+            f"{last['loss_qvalue']:.4f}"
         )
     return {"losses": history.losses, "frames": trainer.collected_frames}
 

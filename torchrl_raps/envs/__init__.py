@@ -2,11 +2,18 @@
 
 Suite adapters are imported lazily by :func:`make_env` (each pulls in a heavy simulator).
 """
+
 from __future__ import annotations
 
 from torchrl_raps.envs.batched import CheckedParallelEnv, WorkerFailedError, make_batched_env
 from torchrl_raps.envs.check import check_robot_env
-from torchrl_raps.envs.make import SUITES, episode_horizon, make_env, primitive_transform_of, suite_tasks
+from torchrl_raps.envs.make import (
+    SUITES,
+    episode_horizon,
+    make_env,
+    primitive_transform_of,
+    suite_tasks,
+)
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.envs.toy import TOY_TASKS, ToyRobotEnv

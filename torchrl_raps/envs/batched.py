@@ -560,7 +560,7 @@ def make_batched_env(
 
 
 def _library_of(env) -> tuple[Any, str]:
-    """The primitive library and layout an :class:`EnvFactory` builds, without building a simulator."""
+    """The library and layout an :class:`EnvFactory` builds, without building a simulator."""
     from torchrl_raps.collectors import EnvFactory
     from torchrl_raps.envs.make import _suite
 

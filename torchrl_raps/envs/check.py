@@ -1,4 +1,5 @@
 """``check_robot_env``: does an env meet the robot contract? (like SB3's ``check_env``)."""
+
 from __future__ import annotations
 
 import math
@@ -258,7 +259,8 @@ def _check_motion(env, td, spec: RobotSpec, steps: int, factor: float, checker) 
     if not expected / factor <= per_step <= expected * factor:
         checker.failures.append(
             f"motion: dx=+1 should move the end effector about metres_per_unit={expected:g} m "
-            f"along world +x per step; it moved {per_step:+.4g} m per step (over steps {half + 1}-{steps}"
+            f"along world +x per step; it moved {per_step:+.4g} m per step (over steps "
+            f"{half + 1}-{steps}"
             f", total {moved.round(4).tolist()} m). Check the action's scale and axes, or set "
             "RobotSpec.metres_per_unit to what one unit does"
         )

@@ -9,6 +9,7 @@ them; :func:`digest_in_subprocess` does so in a fresh interpreter (what reproduc
 processes, same seed, same bits). ``python -m torchrl_raps.envs.determinism RUNS_JSON``
 prints the digests as JSON.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -97,7 +98,10 @@ def trajectory(
     try:
         policy = _NumpyPolicy(env.action_spec.shape, policy_seed)
         rollout = env.rollout(
-            max_steps=horizon * episodes, policy=policy, break_when_any_done=False, auto_cast_to_device=False
+            max_steps=horizon * episodes,
+            policy=policy,
+            break_when_any_done=False,
+            auto_cast_to_device=False,
         )
     finally:
         env.close()
@@ -134,12 +138,15 @@ def max_drift(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, f
         if x.shape != y.shape:
             drift[name] = float("inf")
         else:
-            drift[name] = float(np.abs(x.astype(np.float64) - y.astype(np.float64)).max(initial=0.0))
+            drift[name] = float(
+                np.abs(x.astype(np.float64) - y.astype(np.float64)).max(initial=0.0)
+            )
     return drift
 
 
 def digest_in_subprocess(runs: list[dict], *, timeout: float | None = None) -> list[dict[str, str]]:
-    """:func:`digest` of :func:`trajectory` for each of ``runs``, computed in one fresh Python process.
+    """:func:`digest` of :func:`trajectory` for each of ``runs``, computed in one fresh Python
+    process.
 
     Args:
         runs: keyword arguments of :func:`trajectory` per run (``suite``, ``task``, ``episodes``,
@@ -151,14 +158,20 @@ def digest_in_subprocess(runs: list[dict], *, timeout: float | None = None) -> l
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
     env.setdefault("RL_WARNINGS", "0")
-    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=timeout, check=False)
+    done = subprocess.run(
+        command, capture_output=True, text=True, env=env, timeout=timeout, check=False
+    )
     if done.returncode != 0:
-        raise RuntimeError(f"determinism child failed ({done.returncode}) on {runs}:\n{done.stderr[-4000:]}")
+        raise RuntimeError(
+            f"determinism child failed ({done.returncode}) on {runs}:\n{done.stderr[-4000:]}"
+        )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Print the digests of seeded RAPS trajectories (JSON).")
+    parser = argparse.ArgumentParser(
+        description="Print the digests of seeded RAPS trajectories (JSON)."
+    )
     parser.add_argument("runs", help="a JSON list of trajectory() keyword arguments (and 'save')")
     args = parser.parse_args(argv)
     digests = []

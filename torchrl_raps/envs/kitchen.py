@@ -5,6 +5,7 @@ The kitchen's MuJoCo model is loaded from gymnasium-robotics and driven directly
 switched off and a mocap body is welded to the ``end_effector`` site at load time
 (``mujoco.MjSpec``), as in RAPS' ``franka_kitchen_ee_ctrl.xml``; the finger servos stay.
 """
+
 from __future__ import annotations
 
 import copy
@@ -16,8 +17,8 @@ import numpy as np
 import torch
 from torchrl.data import Binary
 
-from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 
 __all__ = ["KitchenRobotEnv", "KITCHEN_TASKS", "CONTROL_MODES"]
 
@@ -42,12 +43,36 @@ KITCHEN_TASKS = MappingProxyType(
 # KitchenEnv.__init__ (gymnasium-robotics 1.4.2) sets this as the reset state; it is not exported.
 _INIT_QPOS = np.array(
     [
-        1.48388023e-01, -1.76848573e00, 1.84390296e00, -2.47685760e00, 2.60252026e-01,
-        7.12533105e-01, 1.59515394e00, 4.79267505e-02, 3.71350919e-02, -2.66279850e-04,
-        -5.18043486e-05, 3.12877220e-05, -4.51199853e-05, -3.90842156e-06, -4.22629655e-05,
-        6.28065475e-05, 4.04984708e-05, 4.62730939e-04, -2.26906415e-04, -4.65501369e-04,
-        -6.44129196e-03, -1.77048263e-03, 1.08009684e-03, -2.69397440e-01, 3.50383255e-01,
-        1.61944683e00, 1.00618764e00, 4.06395120e-03, -6.62095997e-03, -2.68278933e-04,
+        1.48388023e-01,
+        -1.76848573e00,
+        1.84390296e00,
+        -2.47685760e00,
+        2.60252026e-01,
+        7.12533105e-01,
+        1.59515394e00,
+        4.79267505e-02,
+        3.71350919e-02,
+        -2.66279850e-04,
+        -5.18043486e-05,
+        3.12877220e-05,
+        -4.51199853e-05,
+        -3.90842156e-06,
+        -4.22629655e-05,
+        6.28065475e-05,
+        4.04984708e-05,
+        4.62730939e-04,
+        -2.26906415e-04,
+        -4.65501369e-04,
+        -6.44129196e-03,
+        -1.77048263e-03,
+        1.08009684e-03,
+        -2.69397440e-01,
+        3.50383255e-01,
+        1.61944683e00,
+        1.00618764e00,
+        4.06395120e-03,
+        -6.62095997e-03,
+        -2.68278933e-04,
     ]
 )
 _N_ARM = 7  # arm joints (and their actuators, switched off) come first
@@ -391,4 +416,3 @@ class KitchenRobotEnv(MujocoRobotEnv):
             )
         qpos = self.data.qpos[self._element_index[element]]
         return float(np.linalg.norm(qpos - self._element_goal[element]))
-

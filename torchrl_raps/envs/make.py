@@ -1,9 +1,10 @@
-"""``make_env``: the one place that assembles a suite's robot env with its library and transforms."""
+"""``make_env``: the one place that assembles a suite's robot env, library and transforms."""
+
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import torch
@@ -51,19 +52,39 @@ class _Suite:
 SUITES: dict[str, _Suite] = {
     # the toy is a test fixture, not a paper suite: its 14-primitive library defaults to "tuned"
     "toy": _Suite(
-        "torchrl_raps.envs.toy", "ToyRobotEnv", "TOY_TASKS", full_library, 300, "any",
+        "torchrl_raps.envs.toy",
+        "ToyRobotEnv",
+        "TOY_TASKS",
+        full_library,
+        300,
+        "any",
         default_semantics="tuned",
     ),
     "metaworld": _Suite(
-        "torchrl_raps.envs.metaworld", "MetaworldRobotEnv", "METAWORLD_TASKS", metaworld_library, 500,
-        "any", paper_control="sim_step",
+        "torchrl_raps.envs.metaworld",
+        "MetaworldRobotEnv",
+        "METAWORLD_TASKS",
+        metaworld_library,
+        500,
+        "any",
+        paper_control="sim_step",
     ),
     "robosuite": _Suite(
-        "torchrl_raps.envs.robosuite", "RobosuiteRobotEnv", "ROBOSUITE_TASKS", robosuite_library, 500,
-        "any", library_takes_task=True,
+        "torchrl_raps.envs.robosuite",
+        "RobosuiteRobotEnv",
+        "ROBOSUITE_TASKS",
+        robosuite_library,
+        500,
+        "any",
+        library_takes_task=True,
     ),
     "kitchen": _Suite(
-        "torchrl_raps.envs.kitchen", "KitchenRobotEnv", "KITCHEN_TASKS", kitchen_library, 500, "last",
+        "torchrl_raps.envs.kitchen",
+        "KitchenRobotEnv",
+        "KITCHEN_TASKS",
+        kitchen_library,
+        500,
+        "last",
         paper_control="sim_step",
     ),
 }
@@ -127,7 +148,8 @@ def make_env(
         from_pixels: add ``"pixels"`` uint8 ``(3, image_size, image_size)``.
         image_size: side of the square image.
         video_size: add ``"video_frame"`` uint8 ``(3, video_size, video_size)``, rendered once per
-            outer step apart from the policy's ``"pixels"``, for evaluation videos at a viewing size.
+            outer step apart from the policy's ``"pixels"``, for evaluation videos at a viewing
+            size.
         seed: a non-negative int; seeds the simulator (and, for Metaworld, picks the fixed task
             configuration).
         horizon: outer steps per episode; default 5 primitive calls (15 for Kitchen multitask) for
@@ -140,7 +162,8 @@ def make_env(
         device: device of the output tensors.
         library: override the suite's primitive library (its own semantics then apply; the robot
             env's control follows ``semantics``).
-        reward: override how a primitive aggregates its low-level rewards (``sum``/``any``/``last``).
+        reward: override how a primitive aggregates its low-level rewards
+            (``sum``/``any``/``last``).
             Kitchen multitasks under ``"paper"`` are paid by :class:`SubtaskReward` instead: each
             subtask once, read at the state a primitive ends in (the authors' reward).
         tolerance, stall: opt-in early exits of :class:`PrimitiveTransform`.
@@ -199,7 +222,9 @@ def make_env(
     if video_size is not None:
         robot.video_size = video_size
         transforms.append(
-            PixelRenderTransform(out_keys=[VIDEO_KEY], render_method="render_video", preproc=_hwc_to_chw)
+            PixelRenderTransform(
+                out_keys=[VIDEO_KEY], render_method="render_video", preproc=_hwc_to_chw
+            )
         )
     transforms.append(StepCounter(max_steps=horizon or default_horizon))
     return TransformedEnv(robot, Compose(*transforms))
@@ -220,7 +245,8 @@ def primitive_transform_of(env: EnvBase) -> PrimitiveTransform:
         if isinstance(candidate, PrimitiveTransform):
             return candidate
     raise ValueError(
-        f"{type(env).__name__} has no PrimitiveTransform of its own (a raw-action env, or a batched env "
+        f"{type(env).__name__} has no PrimitiveTransform of its own (a raw-action env, or a "
+        "batched env "
         "whose sub-envs hold it)"
     )
 
@@ -233,4 +259,6 @@ def episode_horizon(env: EnvBase) -> int:
     for candidate in _transforms_of(env):
         if isinstance(candidate, StepCounter) and candidate.max_steps is not None:
             return int(candidate.max_steps)
-    raise ValueError(f"{type(env).__name__} has no StepCounter with max_steps (was it built by make_env?)")
+    raise ValueError(
+        f"{type(env).__name__} has no StepCounter with max_steps (was it built by make_env?)"
+    )

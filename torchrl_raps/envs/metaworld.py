@@ -1,8 +1,10 @@
-"""Metaworld (3.x, v3 tasks) as a :class:`RobotEnv`: the Sawyer arm's mocap hand, one fixed task each.
+"""Metaworld (3.x, v3 tasks) as a :class:`RobotEnv`: the Sawyer arm's mocap hand, one fixed task
+each.
 
 The adapter drives the unwrapped ``SawyerXYZEnv`` directly (no gymnasium wrappers: no
 ``TimeLimit``, no ``RandomTaskSelectWrapper``), so a low-level step costs one bare Metaworld step.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,16 +14,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 
 __all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
 
 #: The 50 MT50 tasks of Metaworld 3.x, without the ``-v3`` suffix (either spelling is accepted).
 METAWORLD_TASKS = (
     "assembly", "basketball", "bin-picking", "box-close", "button-press-topdown",
-    "button-press-topdown-wall", "button-press", "button-press-wall", "coffee-button", "coffee-pull",
-    "coffee-push", "dial-turn", "disassemble", "door-close", "door-lock", "door-open", "door-unlock",
+    "button-press-topdown-wall", "button-press", "button-press-wall", "coffee-button",
+    "coffee-pull", "coffee-push", "dial-turn", "disassemble", "door-close", "door-lock",
+    "door-open", "door-unlock",
     "hand-insert", "drawer-close", "drawer-open", "faucet-open", "faucet-close", "hammer",
     "handle-press-side", "handle-press", "handle-pull-side", "handle-pull", "lever-pull",
     "pick-place-wall", "pick-out-of-hole", "pick-place", "plate-slide", "plate-slide-side",
@@ -120,7 +123,8 @@ class MetaworldRobotEnv(MujocoRobotEnv):
     ``info["success"]`` of each step; the reward is sparse success. At reset success is ``False``
     (Metaworld only evaluates success after a step).
 
-    The task configuration (object and goal positions) is ``metaworld.MT1(task, seed).train_tasks[0]``
+    The task configuration (object and goal positions) is ``metaworld.MT1(task,
+    seed).train_tasks[0]``
     and stays fixed across resets until :meth:`set_seed` picks another.
 
     Args:
@@ -259,7 +263,9 @@ class MetaworldRobotEnv(MujocoRobotEnv):
     # ------------------------------------------------------------------ extras
     @property
     def tcp_center(self) -> np.ndarray:
-        """Metaworld's fingertip centre (4.5 cm below the hand); for tests, primitives never read it."""
+        """Metaworld's fingertip centre (4.5 cm below the hand); for tests, primitives never read
+        it.
+        """
         return np.array(self.sim.tcp_center, copy=True)
 
     def close(self, *, raise_if_closed: bool = True) -> None:

@@ -6,6 +6,7 @@ the first frame asked for, counts the frames rendered at the policy's size, clos
 (and their GL contexts) in :meth:`close`, and checks MuJoCo's warning counters after every
 low-level step (MuJoCo resets a blown-up ``MjData`` itself and only its warnings tell).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -78,7 +79,9 @@ class MujocoRobotEnv(RobotEnv):
         return self._mujoco_warnings() or self._sim_nonfinite()
 
     def _finite_ee_problem(self) -> str | None:
-        """:class:`RobotEnv`'s check that the end-effector state is finite (for :meth:`_sim_nonfinite`)."""
+        """:class:`RobotEnv`'s check that the end-effector state is finite (for
+        :meth:`_sim_nonfinite`).
+        """
         return RobotEnv._sim_instability(self)
 
     # ------------------------------------------------------------------ rendering

@@ -1,4 +1,5 @@
 """One reused ``mujoco.Renderer`` per env, with the costly effects off and the image upright."""
+
 from __future__ import annotations
 
 import os
@@ -14,8 +15,10 @@ _GL_BACKENDS = ("egl", "osmesa", "glfw")
 def ensure_mujoco_gl() -> str:
     """Pick a headless GL backend before MuJoCo's renderer is first imported.
 
-    MuJoCo raises a ``FatalError`` deep inside rendering when ``MUJOCO_GL`` is unset on a machine with
-    no display; we default to ``egl`` (``osmesa`` works too, slower) and reject unknown values early.
+    MuJoCo raises a ``FatalError`` deep inside rendering when ``MUJOCO_GL`` is unset on a machine
+    with
+    no display; we default to ``egl`` (``osmesa`` works too, slower) and reject unknown values
+    early.
     """
     backend = os.environ.get("MUJOCO_GL")
     if backend is None:

@@ -1,16 +1,20 @@
 """Robosuite (1.5) Lift and Door as a :class:`RobotEnv`: OSC position control, the paper's settings.
 
 As in RAPS (Dalal et al. 2021): operational-space *position* control of the end effector (delta
-``[dx, dy, dz]`` plus a gripper command), 40 Hz and 5 cm per unit for Lift, 20 Hz and 10 cm per unit for
+``[dx, dy, dz]`` plus a gripper command), 40 Hz and 5 cm per unit for Lift, 20 Hz and 10 cm per unit
+for
 Door, the end effector kept inside the paper's workspace box, a sparse reward from the suite's own
 ``_check_success``. Any single-arm robosuite robot with a parallel gripper can drive the task
 (``robot="Panda"`` by default).
 
 The simulator is stepped like ``robosuite``'s ``env.step`` (the same ``step1 / controller / step2``
-substeps, bit for bit) but without refreshing robosuite's observables or building its observation dict
-at every substep; the state vector is built from the observables only when it is asked for. Frames are
+substeps, bit for bit) but without refreshing robosuite's observables or building its observation
+dict
+at every substep; the state vector is built from the observables only when it is asked for. Frames
+are
 rendered by a reused ``mujoco.Renderer`` on robosuite's MuJoCo model, never per low-level step.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -18,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.rendering import MujocoFrameRenderer, ensure_mujoco_gl
-from torchrl_raps.contract import RobotSpec, RobotState
 
 __all__ = ["RobosuiteRobotEnv", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
 
@@ -73,10 +77,12 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
     ``robot_spec.metres_per_unit`` metres per unit (0.05 Lift, 0.1 Door) and ``grip = +1`` to close.
     Its target ``ee + delta`` is clipped to the task's workspace box (:attr:`workspace`), as in the
     authors' code, so an end effector outside the box (robosuite's Lift starts at x < 0, z > 1) is
-    pulled in by the first actions and one driven into a face is held there. The observation is robosuite's ``robot0_proprio-state`` followed by its
+    pulled in by the first actions and one driven into a face is held there. The observation is
+    robosuite's ``robot0_proprio-state`` followed by its
     ``object-state``; ``"success"`` and the sparse reward are robosuite's ``_check_success()``.
 
-    Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and the
+    Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and
+    the
     arm's initial joint noise reproducible. The model's own random parts (Lift's cube size) are
     drawn from the seed the model was loaded with; :meth:`set_seed` with another seed (an env built
     unseeded, e.g. in a ``ParallelEnv``) reloads the model from it (a hard reset, ~1-2 s), so that a
@@ -123,7 +129,10 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         supported = tuple(name for name in ROBOSUITE_ROBOTS if name in registered)
         others = [name for name in registered if name not in supported]
         robot = _canonical(
-            robot, supported, "robot", f" (robosuite also registers {others}: not single-arm grippers)"
+            robot,
+            supported,
+            "robot",
+            f" (robosuite also registers {others}: not single-arm grippers)",
         )
         self.task = task
         self.robot = robot
@@ -134,7 +143,9 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             workspace = (config.workspace_low, config.workspace_high)
         low, high = (np.asarray(bound, dtype=np.float64) for bound in workspace)
         if low.shape != (3,) or high.shape != (3,) or not np.all(low < high):
-            raise ValueError(f"workspace must be ((3,) low, (3,) high) with low < high, got {workspace}")
+            raise ValueError(
+                f"workspace must be ((3,) low, (3,) high) with low < high, got {workspace}"
+            )
         self.workspace = (low, high)
 
         self.robosuite_env = robosuite.make(
@@ -185,7 +196,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     # ------------------------------------------------------------------ robosuite plumbing
     def _bind_sim(self) -> None:
-        """Point at robosuite's current ``MjModel`` / ``MjData`` and robot (again after a reload)."""
+        """Point at robosuite's current ``MjModel`` / ``MjData`` and robot (again after reload)."""
         self.model = self.robosuite_env.sim.model._model
         self.data = self.robosuite_env.sim.data._data
         self._robot = self.robosuite_env.robots[0]
@@ -301,11 +312,12 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     @property
     def object_pos(self) -> np.ndarray:
-        """World position of the task object (Lift: the cube, Door: the handle), for tests and demos."""
+        """World position of the task object (Lift: the cube, Door: the handle), for tests and
+        demos.
+        """
         if self.task == "Lift":
             return self.data.xpos[self.robosuite_env.cube_body_id].copy()
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
-
 
 
 def _step_robosuite(env, substeps: int, action: np.ndarray) -> None:
@@ -372,7 +384,9 @@ def _measure_gripper_range(robot: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _osc_position_config(max_action: float) -> dict:
-    """A composite ``BASIC`` config: OSC_POSITION on the arm (world-frame deltas), GRIP on the gripper."""
+    """A composite ``BASIC`` config: OSC_POSITION on the arm (world-frame deltas), GRIP on the
+    gripper.
+    """
     from robosuite.controllers import load_part_controller_config
 
     arm = load_part_controller_config(default_controller="OSC_POSITION")

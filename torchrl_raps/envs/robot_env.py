@@ -1,4 +1,5 @@
 """``RobotEnv``: the TorchRL env every suite adapter implements (the robot contract)."""
+
 from __future__ import annotations
 
 import abc
@@ -22,7 +23,9 @@ __all__ = ["RobotEnv"]
 
 # the robot keys as a nested dict: (group, name) of each of ROBOT_KEYS
 (_ROBOT_GROUP, _EE_POS), (_, _EE_QUAT), (_, _GRIPPER) = (
-    ROBOT_KEYS["ee_pos"], ROBOT_KEYS["ee_quat"], ROBOT_KEYS["gripper"]
+    ROBOT_KEYS["ee_pos"],
+    ROBOT_KEYS["ee_quat"],
+    ROBOT_KEYS["gripper"],
 )
 
 
@@ -41,7 +44,8 @@ class _StepState:
 class RobotEnv(EnvBase):
     """A single (unbatched) robot env with raw end-effector-delta control and a numpy fast path.
 
-    Every step and reset writes ``("robot", "ee_pos")`` (3,), ``("robot", "ee_quat")`` (4,, ``wxyz``),
+    Every step and reset writes ``("robot", "ee_pos")`` (3,), ``("robot", "ee_quat")`` (4,,
+    ``wxyz``),
     ``("robot", "gripper")`` (1,, opening in [0, 1]), ``"observation"``, ``"success"``, a sparse
     ``"reward"`` (the suite's own success metric) and the done flags. The action is the raw ee delta
     ``[dx, dy, dz, (drx, dry, drz), grip]`` in [-1, 1], scaled by :attr:`robot_spec`.
@@ -78,7 +82,9 @@ class RobotEnv(EnvBase):
             and not isinstance(max_episode_steps, bool)
             and max_episode_steps >= 1
         ):
-            raise ValueError(f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}")
+            raise ValueError(
+                f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}"
+            )
         self.robot_spec = robot_spec
         self.max_episode_steps = max_episode_steps
         self.terminate_on_success = terminate_on_success
@@ -162,7 +168,9 @@ class RobotEnv(EnvBase):
         step.success = success
         reward = self._sim_reward(success)
         terminated = self.terminate_on_success and success
-        truncated = self.max_episode_steps is not None and step.episode_steps >= self.max_episode_steps
+        truncated = (
+            self.max_episode_steps is not None and step.episode_steps >= self.max_episode_steps
+        )
         return LowLevelResult(reward, success, terminated, truncated and not terminated)
 
     def robot_output(self) -> dict:
@@ -180,7 +188,8 @@ class RobotEnv(EnvBase):
 
     def render(self, size: int | None = None) -> np.ndarray:
         """One upright uint8 ``(size, size, 3)`` frame of the current state (``size`` defaults to
-        the env's image size); simulators implement it (:class:`~torchrl_raps.envs.mujoco_base.MujocoRobotEnv`
+        the env's image size); simulators implement it
+        (:class:`~torchrl_raps.envs.mujoco_base.MujocoRobotEnv`
         does for MuJoCo)."""
         raise NotImplementedError(f"{type(self).__name__} does not render")
 
@@ -264,4 +273,3 @@ class RobotEnv(EnvBase):
             seed = int(torch.empty((), dtype=torch.int64).random_().item() % (2**31))
         self._sim_seed(int(seed))
         return seed
-

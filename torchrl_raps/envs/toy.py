@@ -3,12 +3,13 @@
 Fast enough for unit tests (a low-level step is ~10 physics substeps), real enough that a grasp
 picks the block up by friction.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 
 __all__ = ["ToyRobotEnv", "TOY_TASKS"]
 
@@ -42,7 +43,8 @@ _TOY_XML = f"""
         <geom type="box" size="0.006 0.015 0.035" mass="0.05" rgba="0.3 0.3 0.3 1"/>
       </body>
       <body name="right_finger" pos="{_FINGER_OFFSET} 0 -0.045">
-        <joint name="right_finger" type="slide" axis="-1 0 0" range="0 {_FINGER_TRAVEL}" damping="5"/>
+        <joint name="right_finger" type="slide" axis="-1 0 0" range="0 {_FINGER_TRAVEL}"
+               damping="5"/>
         <geom type="box" size="0.006 0.015 0.035" mass="0.05" rgba="0.3 0.3 0.3 1"/>
       </body>
     </body>
@@ -113,7 +115,9 @@ class ToyRobotEnv(MujocoRobotEnv):
         self._goal_site = self.model.site("goal").id
         self._block_qpos = self.model.joint("block").qposadr[0]
         self._hand_qpos = self.model.joint("hand").qposadr[0]
-        self._finger_qpos = [self.model.joint(n).qposadr[0] for n in ("left_finger", "right_finger")]
+        self._finger_qpos = [
+            self.model.joint(n).qposadr[0] for n in ("left_finger", "right_finger")
+        ]
         self._image_size = image_size
         self._camera = "front"
         self._block_start_z = _BLOCK_HALF
@@ -200,4 +204,3 @@ class ToyRobotEnv(MujocoRobotEnv):
     @property
     def goal_pos(self) -> np.ndarray:
         return self.model.site_pos[self._goal_site].copy()
-

@@ -23,6 +23,7 @@ naming the file otherwise.
 :data:`MAY_CHANGE_ON_RESUME` (budget, frame target, logging, evaluation cadence, ...) are applied;
 any other difference raises a ``ValueError`` listing each field, saved vs. new.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -67,18 +68,23 @@ BUFFER = "replay_buffer"
 #: Config fields a resumed run may change: they are applied, and recorded in ``resumes.jsonl`` and
 #: under ``"overrides"`` in ``config.json``. Any other field (task, suite, action space, loss,
 #: sizes, learning rates, seeds, semantics, ...) changes the run: resuming with it raises.
-MAY_CHANGE_ON_RESUME = frozenset({
-    "budget_minutes",  # wall-clock cap of the new segment
-    "total_frames",  # where the run ends
-    "eval_every", "eval_episodes",  # evaluation cadence and size
-    "video", "video_size",  # evaluation videos
-    "logger",  # csv / tensorboard / wandb / none
-    "progress", "progress_position",  # the progress bar
-    "save_buffer",  # whether later snapshots hold the replay buffer
-    "run_dir",  # the run directory may have been moved
-    "resume",  # False when the run started, True now
-    "device",  # Dreamer's learner device: a run may move between machines
-})
+MAY_CHANGE_ON_RESUME = frozenset(
+    {
+        "budget_minutes",  # wall-clock cap of the new segment
+        "total_frames",  # where the run ends
+        "eval_every",
+        "eval_episodes",  # evaluation cadence and size
+        "video",
+        "video_size",  # evaluation videos
+        "logger",  # csv / tensorboard / wandb / none
+        "progress",
+        "progress_position",  # the progress bar
+        "save_buffer",  # whether later snapshots hold the replay buffer
+        "run_dir",  # the run directory may have been moved
+        "resume",  # False when the run started, True now
+        "device",  # Dreamer's learner device: a run may move between machines
+    }
+)
 
 
 class CheckpointError(RuntimeError):
@@ -94,7 +100,8 @@ def kill_point(name: str) -> None:
     """A point where tests may kill this process: ``TORCHRL_RAPS_TEST_KILL=<name>[@<n>]``.
 
     The process SIGKILLs itself the ``n``-th time (default 1) it reaches ``name``. Points:
-    ``env:step`` (each step of an env that :class:`EnvRNG` tracks: mid-collection), ``counters`` (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the
+    ``env:step`` (each step of an env that :class:`EnvRNG` tracks: mid-collection), ``counters``
+    (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the
     evaluation row, before the snapshot), ``save:state`` (``state.pt`` written), ``save:buffer``
     (replay buffer written, manifest not yet), ``save:commit`` (manifest replaced, old snapshot not
     yet removed). Without the variable (every run but the tests') this does nothing.
@@ -136,16 +143,24 @@ def compare_configs(
     }
     refused = {k: v for k, v in changed.items() if k not in may_change}
     if refused:
+
         def show(value):
             return "(absent)" if value is missing else repr(value)
 
-        lines = "\n".join(f"  {k}: saved {show(v['saved'])}, new {show(v['new'])}" for k, v in refused.items())
+        lines = "\n".join(
+            f"  {k}: saved {show(v['saved'])}, new {show(v['new'])}" for k, v in refused.items()
+        )
         raise ValueError(
-            f"cannot resume{' ' + context if context else ''}: the new config changes {len(refused)} field(s) that define the run:\n{lines}\n"
-            "Resume with the saved values, or start a new run (another run_dir). Fields that may change "
+            f"cannot resume{' ' + context if context else ''}: the new config changes "
+            f"{len(refused)} field(s) that define the run:\n{lines}\n"
+            "Resume with the saved values, or start a new run (another run_dir). Fields that may "
+            "change "
             f"on resume: {', '.join(sorted(may_change))}."
         )
-    return {k: {side: None if value is missing else value for side, value in v.items()} for k, v in changed.items()}
+    return {
+        k: {side: None if value is missing else value for side, value in v.items()}
+        for k, v in changed.items()
+    }
 
 
 # ---------------------------------------------------------------------- random-number generators
@@ -179,7 +194,8 @@ def find_generators(root: Any, depth: int = 4) -> dict[str, Any]:
 
     Walks instance attributes, dict values and list items up to ``depth`` levels (tensors, arrays
     and specs are skipped); finds numpy ``Generator``/``RandomState``, ``random.Random`` and
-    ``torch.Generator`` objects, e.g. ``base_env._rng`` (the toy robot) or ``base_env.sim._np_random``
+    ``torch.Generator`` objects, e.g. ``base_env._rng`` (the toy robot) or
+    ``base_env.sim._np_random``
     (Metaworld's gymnasium env).
     """
     from tensordict import TensorDictBase
@@ -195,7 +211,12 @@ def find_generators(root: Any, depth: int = 4) -> dict[str, Any]:
         if isinstance(obj, _GENERATORS):
             found.setdefault(path, obj)
             return
-        if level >= depth or isinstance(obj, (*_LEAVES, TensorDictBase, TensorSpec)) or callable(obj) and not hasattr(obj, "__dict__"):
+        if (
+            level >= depth
+            or isinstance(obj, (*_LEAVES, TensorDictBase, TensorSpec))
+            or callable(obj)
+            and not hasattr(obj, "__dict__")
+        ):
             return
         if isinstance(obj, dict):
             items = [(str(k), v) for k, v in obj.items()]
@@ -218,7 +239,8 @@ class EnvRNG:
     It wraps the env's ``_reset`` and ``_step`` (instance attributes, nothing else changes) to keep
     the generators' state from just before the last reset, and a ``TransformedEnv``'s
     ``_make_output_spec`` so that the resets some transforms run to build their specs (TorchRL's
-    ``PixelRenderTransform``, whenever the spec cache is rebuilt) leave the generators as they were. :meth:`state_dict` returns that state
+    ``PixelRenderTransform``, whenever the spec cache is rebuilt) leave the generators as they were.
+    :meth:`state_dict` returns that state
     while an episode is in progress (a collector resets its env right after a ``done``, and a
     resumed run's new collector resets it again: restored to the state before that reset, it draws
     the same start), and the current state once the episode has ended (an evaluation env, or a
@@ -254,8 +276,10 @@ class EnvRNG:
         object.__setattr__(env, "_step", _step)
         make_spec = getattr(env, "_make_output_spec", None)
         if make_spec is not None:  # a TransformedEnv
+
             def _make_output_spec(*args, **kwargs):
-                # e.g. TorchRL's PixelRenderTransform resets the env to build its spec, lazily (when a
+                # e.g. TorchRL's PixelRenderTransform resets the env to build its spec, lazily (when
+                # a
                 # spec is first read after a cache reset): that draw must not shift the env's stream
                 saved, at_reset, in_episode = self._states(), self._at_reset, self._in_episode
                 try:
@@ -278,8 +302,10 @@ class EnvRNG:
         saved = state["generators"]
         if set(saved) != set(self.generators):
             warnings.warn(
-                f"env generators differ from the snapshot's: saved {sorted(saved)}, found {sorted(self.generators)}; "
-                "restoring the common ones", stacklevel=2,
+                f"env generators differ from the snapshot's: saved {sorted(saved)}, found "
+                f"{sorted(self.generators)}; "
+                "restoring the common ones",
+                stacklevel=2,
             )
         self._load(saved)
         self._at_reset, self._in_episode = None, False
@@ -292,7 +318,11 @@ class EnvRNG:
 
 def get_rng_state(envs: dict[str, EnvRNG] | None = None) -> dict[str, Any]:
     """torch (CPU and, once initialized, CUDA), numpy's global, python ``random`` and the envs'."""
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         state["cuda"] = torch.cuda.get_rng_state_all()
     state["envs"] = {name: tracker.state_dict() for name, tracker in (envs or {}).items()}
@@ -300,7 +330,9 @@ def get_rng_state(envs: dict[str, EnvRNG] | None = None) -> dict[str, Any]:
 
 
 def set_rng_state(state: dict[str, Any], envs: dict[str, EnvRNG] | None = None) -> None:
-    """Restore what :func:`get_rng_state` returned (envs that the snapshot lacks are left as they are)."""
+    """Restore what :func:`get_rng_state` returned (envs that the snapshot lacks are left as they
+    are).
+    """
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
@@ -328,7 +360,10 @@ def csv_positions(run_dir: str | Path) -> dict[str, dict[str, int]]:
     for path in _csv_files(run_dir):
         data = path.read_bytes()
         end = data.rfind(b"\n") + 1  # a line still being written is not part of the snapshot
-        positions[path.relative_to(run_dir).as_posix()] = {"bytes": end, "rows": data[:end].count(b"\n")}
+        positions[path.relative_to(run_dir).as_posix()] = {
+            "bytes": end,
+            "rows": data[:end].count(b"\n"),
+        }
     return positions
 
 
@@ -344,10 +379,13 @@ def truncate_csvs(run_dir: str | Path, positions: dict[str, dict[str, int]]) -> 
         data = path.read_bytes()
         keep = positions.get(name, {"bytes": 0, "rows": 0})
         if len(data) < keep["bytes"]:
-            warnings.warn(f"{path} is shorter than at the snapshot ({len(data)} < {keep['bytes']} bytes)", stacklevel=2)
+            warnings.warn(
+                f"{path} is shorter than at the snapshot ({len(data)} < {keep['bytes']} bytes)",
+                stacklevel=2,
+            )
             continue
         if len(data) > keep["bytes"]:
-            removed[name] = data[keep["bytes"]:].count(b"\n") + (not data.endswith(b"\n"))
+            removed[name] = data[keep["bytes"] :].count(b"\n") + (not data.endswith(b"\n"))
             if keep["bytes"]:
                 with path.open("r+b") as f:
                     f.truncate(keep["bytes"])
@@ -411,7 +449,9 @@ def read_manifest(run_dir: str | Path) -> dict | None:
     except (OSError, ValueError) as error:
         raise CheckpointError(f"{path}: unreadable manifest ({error})") from error
     if manifest.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: unknown format {manifest.get('format')!r}, expected {FORMAT!r}")
+        raise CheckpointError(
+            f"{path}: unknown format {manifest.get('format')!r}, expected {FORMAT!r}"
+        )
     return manifest
 
 
@@ -426,7 +466,9 @@ class Snapshot:
     @property
     def buffer_path(self) -> Path | None:
         path = self.directory / BUFFER
-        return path if any(name.startswith(BUFFER + "/") for name in self.manifest["files"]) else None
+        return (
+            path if any(name.startswith(BUFFER + "/") for name in self.manifest["files"]) else None
+        )
 
 
 def write_snapshot(
@@ -461,8 +503,13 @@ def write_snapshot(
     kill_point("save:buffer")
     files = {}
     for path in sorted(p for p in directory.rglob("*") if p.is_file()):
-        files[path.relative_to(directory).as_posix()] = {"bytes": path.stat().st_size, "sha256": _sha256(path, sync=True)}
-    for sub in sorted({p.parent for p in directory.rglob("*")}, key=lambda p: len(p.parts), reverse=True):
+        files[path.relative_to(directory).as_posix()] = {
+            "bytes": path.stat().st_size,
+            "sha256": _sha256(path, sync=True),
+        }
+    for sub in sorted(
+        {p.parent for p in directory.rglob("*")}, key=lambda p: len(p.parts), reverse=True
+    ):
         _fsync_dir(sub)
     manifest = {
         "format": FORMAT,
@@ -493,14 +540,19 @@ def verify_snapshot(run_dir: str | Path, manifest: dict) -> Path:
     for name, entry in manifest["files"].items():
         path = directory / name
         if not path.is_file():
-            raise CheckpointError(f"snapshot file {path} is missing (listed in {Path(run_dir) / MANIFEST})")
+            raise CheckpointError(
+                f"snapshot file {path} is missing (listed in {Path(run_dir) / MANIFEST})"
+            )
         size = path.stat().st_size
         if size != entry["bytes"]:
             raise CheckpointError(
-                f"snapshot file {path} is truncated or overwritten: {size} bytes, the manifest says {entry['bytes']}"
+                f"snapshot file {path} is truncated or overwritten: {size} bytes, the manifest "
+                f"says {entry['bytes']}"
             )
         if _sha256(path) != entry["sha256"]:
-            raise CheckpointError(f"snapshot file {path} is corrupted: its sha256 differs from the manifest's")
+            raise CheckpointError(
+                f"snapshot file {path} is corrupted: its sha256 differs from the manifest's"
+            )
     return directory
 
 
@@ -516,7 +568,8 @@ def read_snapshot(run_dir: str | Path, map_location: Any = None) -> Snapshot | N
     if manifest is None:
         if (run_dir / "checkpoint.pt").exists():
             raise CheckpointError(
-                f"{run_dir / 'checkpoint.pt'} has no manifest ({MANIFEST}): a checkpoint of an older format, whose "
+                f"{run_dir / 'checkpoint.pt'} has no manifest ({MANIFEST}): a checkpoint of an "
+                "older format, whose "
                 "replay buffer and counters may not match; it cannot be resumed consistently"
             )
         return None

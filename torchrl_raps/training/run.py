@@ -1,5 +1,7 @@
-"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table, checkpoints
+"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table,
+checkpoints
 (one consistent snapshot each: :mod:`torchrl_raps.training.checkpoint`)."""
+
 from __future__ import annotations
 
 import csv
@@ -58,7 +60,8 @@ class Schedule:
         total_frames: outer steps to collect in all (resumed segments included).
         eval_every: outer steps between evaluations.
         budget_minutes: wall-clock cap of this segment, or ``None``.
-        frames: the counter at start; a resumed run does not evaluate again at the frames it resumed from.
+        frames: the counter at start; a resumed run does not evaluate again at the frames it resumed
+            from.
 
     Examples:
         >>> schedule = Schedule(total_frames=30, eval_every=20)
@@ -66,7 +69,13 @@ class Schedule:
         [(True, False), (True, False), (True, True)]
     """
 
-    def __init__(self, total_frames: int, eval_every: int, budget_minutes: float | None = None, frames: int = 0) -> None:
+    def __init__(
+        self,
+        total_frames: int,
+        eval_every: int,
+        budget_minutes: float | None = None,
+        frames: int = 0,
+    ) -> None:
         self.total_frames = total_frames
         self.eval_every = eval_every
         self.deadline = time.perf_counter() + 60 * budget_minutes if budget_minutes else None
@@ -74,7 +83,9 @@ class Schedule:
 
     def check(self, frames: int) -> tuple[bool, bool]:
         """``(evaluate_now, finished)`` after a batch brought the counter to ``frames``."""
-        finished = frames >= self.total_frames or (self.deadline is not None and time.perf_counter() > self.deadline)
+        finished = frames >= self.total_frames or (
+            self.deadline is not None and time.perf_counter() > self.deadline
+        )
         index = frames // self.eval_every
         evaluate_now = finished or index != self._last_eval
         if evaluate_now:
@@ -96,13 +107,21 @@ class Progress:
     """
 
     def __init__(
-        self, total_frames: int, budget_minutes: float | None, frames: int = 0, *, desc: str = "",
-        disable: bool = False, position: int = 0,
+        self,
+        total_frames: int,
+        budget_minutes: float | None,
+        frames: int = 0,
+        *,
+        desc: str = "",
+        disable: bool = False,
+        position: int = 0,
     ) -> None:
         import tqdm
 
         self.budget = 60.0 * budget_minutes if budget_minutes else None
-        total, initial, unit = (round(self.budget), 0, "s") if self.budget else (total_frames, frames, "frame")
+        total, initial, unit = (
+            (round(self.budget), 0, "s") if self.budget else (total_frames, frames, "frame")
+        )
         self.bar = tqdm.tqdm(
             total=total, initial=initial, unit=unit, desc=desc, disable=disable, position=position
         )
@@ -111,7 +130,9 @@ class Progress:
         self._success: float | None = None
 
     def update(self, counters: Counters, success: float | None = None) -> None:
-        """Advance to the counters' frames (or the segment's elapsed seconds) and refresh the postfix."""
+        """Advance to the counters' frames (or the segment's elapsed seconds) and refresh the
+        postfix.
+        """
         elapsed = time.perf_counter() - self._start
         if success is not None:
             self._success = success
@@ -134,7 +155,8 @@ class RunLog:
     models, optimizers, replay buffer, counters, RNG states (with the envs of :meth:`track_envs`)
     and the CSV logs' position, committed atomically by ``checkpoint.json``; ``checkpoint.pt``
     holds its models and optimizers for ``torch.load``. :meth:`resume` verifies and restores it,
-    cuts the CSV logs back to it, and checks the config (see :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME`).
+    cuts the CSV logs back to it, and checks the config (see
+    :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME`).
 
     Args:
         run_dir: where everything goes (``<run_dir>/logs``, ``evaluations.csv``, ``config.json``,
@@ -143,22 +165,31 @@ class RunLog:
         config: the run's configuration (``dataclasses.asdict``), written to ``config.json``. When
             it has ``resume=True`` and the run has a snapshot, it is compared with the snapshot's
             config right here (before models are built): a field outside
-            :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME` that differs raises ``ValueError``, listing each one.
+            :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME` that differs raises
+            ``ValueError``, listing each one.
     """
 
-    def __init__(self, run_dir: str | Path, *, logger: str = "csv", config: dict | None = None) -> None:
+    def __init__(
+        self, run_dir: str | Path, *, logger: str = "csv", config: dict | None = None
+    ) -> None:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.config = config
         self._envs: dict[str, EnvRNG] = {}
         self._overrides: dict[str, dict] | None = None
-        manifest = read_manifest(self.run_dir) if config is not None and config.get("resume") else None
+        manifest = (
+            read_manifest(self.run_dir) if config is not None and config.get("resume") else None
+        )
         if manifest is not None and manifest.get("config") is not None:
             self._overrides = compare_configs(manifest["config"], config, context=str(self.run_dir))
         elif config is not None:
             _write_json_atomic(self.run_dir / "config.json", config)
-        self.logger = None if logger == "none" else get_logger(
-            logger, logger_name=str(self.run_dir / "logs"), experiment_name=self.run_dir.name
+        self.logger = (
+            None
+            if logger == "none"
+            else get_logger(
+                logger, logger_name=str(self.run_dir / "logs"), experiment_name=self.run_dir.name
+            )
         )
         self.counters = Counters()
         self._segment_start = time.perf_counter()
@@ -181,7 +212,9 @@ class RunLog:
         self.log({f"counters/{k}": v for k, v in asdict(self.counters).items()})
         kill_point("counters")
 
-    def log_evaluation(self, success_rate: float, mean_return: float, extra: dict[str, float]) -> None:
+    def log_evaluation(
+        self, success_rate: float, mean_return: float, extra: dict[str, float]
+    ) -> None:
         self.counters.wall_clock = self.wall_clock
         path = self.run_dir / "evaluations.csv"
         new = not path.exists()
@@ -190,7 +223,16 @@ class RunLog:
             if new:
                 writer.writerow(EVAL_COLUMNS)
             c = self.counters
-            writer.writerow([c.updates, c.low_level_steps, c.frames, f"{c.wall_clock:.3f}", success_rate, mean_return])
+            writer.writerow(
+                [
+                    c.updates,
+                    c.low_level_steps,
+                    c.frames,
+                    f"{c.wall_clock:.3f}",
+                    success_rate,
+                    mean_return,
+                ]
+            )
         self.log(extra)
 
     def log_video(self, frames, name: str = "eval/video") -> Path | None:
@@ -198,7 +240,10 @@ class RunLog:
 
         if not frames:
             return None
-        return save_video(frames, self.run_dir / "videos" / f"{name.replace('/', '_')}_{self.counters.updates:07d}.gif")
+        return save_video(
+            frames,
+            self.run_dir / "videos" / f"{name.replace('/', '_')}_{self.counters.updates:07d}.gif",
+        )
 
     def evaluate_and_save(
         self,
@@ -218,7 +263,9 @@ class RunLog:
         """
         from torchrl_raps.training.evaluation import evaluate
 
-        result = evaluate(env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames)
+        result = evaluate(
+            env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames
+        )
         self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
         self.log_video(result.frames)
         best = self.best_success is None or result.success_rate >= self.best_success
@@ -243,12 +290,16 @@ class RunLog:
     # ------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_path(self) -> Path:
-        """``checkpoint.pt``: the current snapshot's models, optimizers and counters (``torch.load``)."""
+        """``checkpoint.pt``: the current snapshot's models, optimizers and counters
+        (``torch.load``).
+        """
         return self.run_dir / "checkpoint.pt"
 
     @property
     def manifest_path(self) -> Path:
-        """``checkpoint.json``: the current snapshot's manifest (files, sizes, sha256, counters, ...)."""
+        """``checkpoint.json``: the current snapshot's manifest (files, sizes, sha256, counters,
+        ...).
+        """
         return self.run_dir / MANIFEST
 
     def track_envs(self, **envs) -> None:
@@ -281,11 +332,15 @@ class RunLog:
             "logger": csv_positions(self.run_dir),
             "config": self.config,
         }
-        write_snapshot(self.run_dir, state, replay_buffer=replay_buffer, extra=extra, on_commit=self._export)
+        write_snapshot(
+            self.run_dir, state, replay_buffer=replay_buffer, extra=extra, on_commit=self._export
+        )
         return self.checkpoint_path
 
     def _export(self, manifest: dict) -> None:
-        """Point ``checkpoint.pt`` (and, for the best evaluation, ``best_checkpoint.pt``) at the snapshot."""
+        """Point ``checkpoint.pt`` (and, for the best evaluation, ``best_checkpoint.pt``) at the
+        snapshot.
+        """
         state = self.run_dir / manifest["snapshot"] / STATE
         _link_or_copy(state, self.checkpoint_path)
         if manifest.get("best") or not self.best_checkpoint_path.exists():
@@ -309,24 +364,36 @@ class RunLog:
         if snapshot is None:
             removed = truncate_csvs(self.run_dir, {})
             if removed:
-                torchrl_logger.info(f"no snapshot in {self.run_dir}: removed the logs of the attempt without one")
+                torchrl_logger.info(
+                    f"no snapshot in {self.run_dir}: removed the logs of the attempt without one"
+                )
             return False
         manifest, state = snapshot.manifest, snapshot.state
-        if self.config is not None and self._overrides is None and manifest.get("config") is not None:
-            self._overrides = compare_configs(manifest["config"], self.config, context=str(self.run_dir))
+        if (
+            self.config is not None
+            and self._overrides is None
+            and manifest.get("config") is not None
+        ):
+            self._overrides = compare_configs(
+                manifest["config"], self.config, context=str(self.run_dir)
+            )
         missing = [name for name in modules if name not in state]
         if missing:
             raise CheckpointError(
-                f"the snapshot {snapshot.directory / STATE} has no state for {missing} (it has {manifest.get('modules')})"
+                f"the snapshot {snapshot.directory / STATE} has no state for {missing} (it has "
+                f"{manifest.get('modules')})"
             )
         if replay_buffer is not None:
             if snapshot.buffer_path is None:
-                torchrl_logger.warning(f"the snapshot {snapshot.directory} has no replay buffer: it starts empty")
+                torchrl_logger.warning(
+                    f"the snapshot {snapshot.directory} has no replay buffer: it starts empty"
+                )
             else:
                 replay_buffer.loads(snapshot.buffer_path)
                 if manifest.get("replay_buffer_len") not in (None, len(replay_buffer)):
                     raise CheckpointError(
-                        f"{snapshot.buffer_path}: {len(replay_buffer)} transitions loaded, the manifest says "
+                        f"{snapshot.buffer_path}: {len(replay_buffer)} transitions loaded, the "
+                        "manifest says "
                         f"{manifest['replay_buffer_len']}"
                     )
         for name, module in modules.items():
@@ -334,7 +401,8 @@ class RunLog:
                 module.load_state_dict(state[name])
             except (RuntimeError, KeyError, ValueError) as error:
                 raise ValueError(
-                    f"the snapshot's {name!r} does not fit the {type(module).__name__} built from this config "
+                    f"the snapshot's {name!r} does not fit the {type(module).__name__} built from "
+                    "this config "
                     f"(saved config: {self.manifest_path}): {str(error).splitlines()[0]}"
                 ) from error
         self.counters = Counters(**state["counters"])
@@ -345,7 +413,9 @@ class RunLog:
         self._export({**manifest, "best": False})
         set_rng_state(state["rng"], self._envs)  # last: nothing below draws random numbers
         self._segment_start = time.perf_counter()
-        torchrl_logger.info(f"resumed from {self.run_dir / manifest['snapshot']} at {self.counters}")
+        torchrl_logger.info(
+            f"resumed from {self.run_dir / manifest['snapshot']} at {self.counters}"
+        )
         return True
 
     def _record_resume(self, manifest: dict, removed: dict[str, int]) -> None:
@@ -365,6 +435,11 @@ class RunLog:
         if self.config is None:
             return
         path = self.run_dir / "config.json"
-        original = json.loads(path.read_text()) if path.exists() else dict(manifest.get("config") or {})
-        original["overrides"] = {**original.get("overrides", {}), **{k: v["new"] for k, v in overrides.items()}}
+        original = (
+            json.loads(path.read_text()) if path.exists() else dict(manifest.get("config") or {})
+        )
+        original["overrides"] = {
+            **original.get("overrides", {}),
+            **{k: v["new"] for k, v in overrides.items()},
+        }
         _write_json_atomic(path, original)

@@ -1,4 +1,5 @@
 """The primitive transform, the robot-state adapter, and the robot contract they drive."""
+
 from __future__ import annotations
 
 from torchrl_raps.contract import FastRobot, LowLevelResult, RobotSpec, RobotState

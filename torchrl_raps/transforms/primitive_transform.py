@@ -1,4 +1,7 @@
-"""``PrimitiveTransform``: a hybrid (primitive, args) action becomes a closed-loop controller rollout."""
+"""``PrimitiveTransform``: a hybrid (primitive, args) action becomes a closed-loop controller
+rollout.
+"""
+
 from __future__ import annotations
 
 import math
@@ -44,7 +47,8 @@ class PrimitiveTransform(Transform):
     the primitive computes its target ``s*`` from the robot state, and the end-effector controller
     drives the robot toward it for up to ``H_k`` low-level steps, reading the robot state at every
     step. The loop stops at the first done (it never steps past it). The output is the final state,
-    the reward over the rollout, ``"success"`` if any low-level step succeeded, ``"low_level_steps"``
+    the reward over the rollout, ``"success"`` if any low-level step succeeded,
+    ``"low_level_steps"``
     and the chosen ``"primitive"`` index.
 
     Execution paths. The first low-level action is written by the inverse pass and executed by the
@@ -117,7 +121,8 @@ class PrimitiveTransform(Transform):
         >>> from torchrl_raps.envs import ToyRobotEnv
         >>> from torchrl_raps.primitives import full_library
         >>> from torchrl_raps.transforms import PrimitiveTransform
-        >>> env = TransformedEnv(ToyRobotEnv("lift"), PrimitiveTransform(full_library(), tolerance=0.005))
+        >>> transform = PrimitiveTransform(full_library(), tolerance=0.005)
+        >>> env = TransformedEnv(ToyRobotEnv("lift"), transform)
         >>> td = env.reset()
         >>> td["action"] = env.transform.library.encode("lift", 0.1)
         >>> out = env.step(td)["next"]
@@ -143,9 +148,13 @@ class PrimitiveTransform(Transform):
         if reward not in REWARD_MODES:
             raise ValueError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
         if tolerance is not None and not (
-            isinstance(tolerance, (int, float)) and not isinstance(tolerance, bool) and 0 < tolerance < float("inf")
+            isinstance(tolerance, (int, float))
+            and not isinstance(tolerance, bool)
+            and 0 < tolerance < float("inf")
         ):
-            raise ValueError(f"tolerance must be finite and > 0 (metres / radians) or None, got {tolerance!r}")
+            raise ValueError(
+                f"tolerance must be finite and > 0 (metres / radians) or None, got {tolerance!r}"
+            )
         if stall is not None and not isinstance(stall, Stall):
             if not (isinstance(stall, (tuple, list)) and len(stall) == 2):
                 raise ValueError(f"stall must be a Stall or (window, distance), got {stall!r}")
@@ -189,9 +198,13 @@ class PrimitiveTransform(Transform):
             parent = self.parent
             base = parent.base_env
             transforms_before = parent.transform
-            no_transform_before = isinstance(transforms_before, Compose) and not len(transforms_before)
+            no_transform_before = isinstance(transforms_before, Compose) and not len(
+                transforms_before
+            )
             self._fast = (
-                no_transform_before and isinstance(base, FastRobot) and base.batch_size == torch.Size([])
+                no_transform_before
+                and isinstance(base, FastRobot)
+                and base.batch_size == torch.Size([])
             )
             self._fast_base = base if self._fast else None
         return self._fast_base
@@ -267,11 +280,20 @@ class PrimitiveTransform(Transform):
         batch = raw.shape[:-1]
         lib, device = self.library, raw.device
         if self.layout == "flat":
-            hybrid: TensorSpec = Bounded(-1.0, 1.0, batch + (lib.flat_dim,), dtype=torch.float32, device=device)
+            hybrid: TensorSpec = Bounded(
+                -1.0, 1.0, batch + (lib.flat_dim,), dtype=torch.float32, device=device
+            )
         else:
             hybrid = Composite(
-                primitive=OneHot(lib.num_primitives, shape=batch + (lib.num_primitives,), dtype=torch.int64, device=device),
-                args=Bounded(-1.0, 1.0, batch + (lib.num_args,), dtype=torch.float32, device=device),
+                primitive=OneHot(
+                    lib.num_primitives,
+                    shape=batch + (lib.num_primitives,),
+                    dtype=torch.int64,
+                    device=device,
+                ),
+                args=Bounded(
+                    -1.0, 1.0, batch + (lib.num_args,), dtype=torch.float32, device=device
+                ),
                 shape=batch,
                 device=device,
             )
@@ -307,14 +329,16 @@ class PrimitiveTransform(Transform):
 
     # ------------------------------------------------------------------ decode
     def _decode(self, tensordict: TensorDictBase) -> list[Decision]:
-        """Validate and decode the hybrid action of every env in the batch (raises, no side effect)."""
+        """Validate and decode every env's hybrid action in the batch (raises, no side effect)."""
         device = None if self.parent is None else self.parent.device
         return decode_hybrid_action(self.library, self.layout, tensordict, self.action_key, device)
 
     # ------------------------------------------------------------------ inverse: first action
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._robot_checked:
-            if "_container" not in self.__dict__ or self.parent is None:  # a Compose, a replay buffer
+            if (
+                "_container" not in self.__dict__ or self.parent is None
+            ):  # a Compose, a replay buffer
                 raise RuntimeError(_NO_ENV)
             self._check_robot(self.parent.full_action_spec[self.action_key].shape[-1])
         decisions = self._decode(tensordict)
@@ -339,9 +363,13 @@ class PrimitiveTransform(Transform):
         device = tensordict.device
         if device is not None and raw.device != device:
             raw = raw.to(device)
-        if self.layout != "flat":  # the hybrid action is a sub-tensordict: replace it by the raw one
+        if (
+            self.layout != "flat"
+        ):  # the hybrid action is a sub-tensordict: replace it by the raw one
             tensordict = tensordict.exclude(self.action_key)
-        tensordict.set(self.action_key, raw.reshape(tensordict.batch_size + (self.robot_spec.action_dim,)))
+        tensordict.set(
+            self.action_key, raw.reshape(tensordict.batch_size + (self.robot_spec.action_dim,))
+        )
         return tensordict
 
     def _start_rollout(self, i: int, decision: Decision, state: RobotState, grip: float):
@@ -351,12 +379,20 @@ class PrimitiveTransform(Transform):
             return _HeldRollout(decision, grip, self.robot_spec.action_dim)
         lib = self.library
         return PrimitiveRollout(
-            decision, state, self.robot_spec, grip, self.tolerance, self.stall,
-            lib.position_gain, lib.rotation_gain,
+            decision,
+            state,
+            self.robot_spec,
+            grip,
+            self.tolerance,
+            self.stall,
+            lib.position_gain,
+            lib.rotation_gain,
         )
 
     def _halt(self, i: int, state: RobotState) -> bool:
-        """Whether env ``i``'s robot state is not finite; the first time, warn and mark it truncated."""
+        """Whether env ``i``'s robot state is not finite; the first time, warn and mark it
+        truncated.
+        """
         if i in self._unstable:
             return True
         if _finite(state):
@@ -384,7 +420,8 @@ class PrimitiveTransform(Transform):
             next_tensordict.set(key, mask if value is None else value | mask.reshape(value.shape))
         return next_tensordict
 
-    # ------------------------------------------------------------------ forward: the rest of the loop
+    # ------------------------------------------------------------------ forward: the rest of the
+    # loop
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         if not self._rollouts:
             raise RuntimeError("PrimitiveTransform._step called without a decoded action")
@@ -419,7 +456,7 @@ class PrimitiveTransform(Transform):
         return next_tensordict
 
     def _run_fast(self, robot: FastRobot, next_tensordict: TensorDictBase) -> TensorDictBase:
-        """The rest of the call on numpy; one write of the outputs at its end (batch size ``[]``)."""
+        """The rest of the call on numpy; one write of the outputs at its end (batch ``[]``)."""
         (rollout,) = self._rollouts
         self._rollouts = []
         reward_key = self.parent.reward_key
@@ -436,27 +473,39 @@ class PrimitiveTransform(Transform):
             while not rollout.finished:
                 result = robot.step_low_level(rollout.next_action(state))
                 state = robot.robot_state()
-                rollout.record(state, result.reward, result.success, result.done or self._halt(0, state))
+                rollout.record(
+                    state, result.reward, result.success, result.done or self._halt(0, state)
+                )
             _set_nested(next_tensordict, robot.robot_output())
             for key, value in (
-                ("terminated", result.terminated), ("truncated", result.truncated), ("done", result.done)
+                ("terminated", result.terminated),
+                ("truncated", result.truncated),
+                ("done", result.done),
             ):  # fmt: skip
                 next_tensordict.set(key, torch.full((1,), value, dtype=torch.bool, device=device))
         next_tensordict.set(
-            reward_key, torch.full((1,), rollout.reward(self.reward_mode), dtype=torch.float32, device=device)
+            reward_key,
+            torch.full((1,), rollout.reward(self.reward_mode), dtype=torch.float32, device=device),
         )
         if success is not None:
-            next_tensordict.set("success", torch.full((1,), rollout.success, dtype=torch.bool, device=device))
-        next_tensordict.set("low_level_steps", torch.full((1,), rollout.steps, dtype=torch.int64, device=device))
+            next_tensordict.set(
+                "success", torch.full((1,), rollout.success, dtype=torch.bool, device=device)
+            )
+        next_tensordict.set(
+            "low_level_steps", torch.full((1,), rollout.steps, dtype=torch.int64, device=device)
+        )
         next_tensordict.set(
             "primitive", torch.full((1,), rollout.decision.index, dtype=torch.int64, device=device)
         )
         next_tensordict.set(
-            self.grip_key, torch.full((1,), rollout.grip_command, dtype=torch.float32, device=device)
+            self.grip_key,
+            torch.full((1,), rollout.grip_command, dtype=torch.float32, device=device),
         )
         return next_tensordict
 
-    def _run_generic(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+    def _run_generic(
+        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+    ) -> TensorDictBase:
         """Every low-level step through ``parent._step``; each env stops at its own done."""
         parent = self.parent
         batch = next_tensordict.batch_size
@@ -468,9 +517,18 @@ class PrimitiveTransform(Transform):
             states = _states_from(out)
             rewards = out.get(reward_key).reshape(-1).tolist()
             done = out.get("done").reshape(-1).tolist()
-            success = out.get("success", torch.zeros(len(rollouts), dtype=torch.bool)).reshape(-1).tolist()
+            success = (
+                out.get("success", torch.zeros(len(rollouts), dtype=torch.bool))
+                .reshape(-1)
+                .tolist()
+            )
             for i in np.flatnonzero(mask):
-                rollouts[i].record(states[i], rewards[i], bool(success[i]), bool(done[i]) or self._halt(i, states[i]))
+                rollouts[i].record(
+                    states[i],
+                    rewards[i],
+                    bool(success[i]),
+                    bool(done[i]) or self._halt(i, states[i]),
+                )
             return states
 
         states = record(next_tensordict, np.ones(len(rollouts), dtype=bool))
@@ -488,7 +546,9 @@ class PrimitiveTransform(Transform):
             step_in = carried.clone(False)
             step_in.set(
                 self.action_key,
-                torch.as_tensor(actions, dtype=torch.float32).reshape(batch + (self.robot_spec.action_dim,)),
+                torch.as_tensor(actions, dtype=torch.float32).reshape(
+                    batch + (self.robot_spec.action_dim,)
+                ),
             )
             mask = torch.as_tensor(active).reshape(batch)
             if batch.numel() > 1 and not active.all():
@@ -504,7 +564,9 @@ class PrimitiveTransform(Transform):
                 result[mask] = out[mask]
 
     # ------------------------------------------------------------------ reset
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         batch = tensordict_reset.batch_size
         device = tensordict_reset.device
         grip = torch.full(batch + (1,), _GRIP_AT_RESET, dtype=torch.float32, device=device)
@@ -515,20 +577,26 @@ class PrimitiveTransform(Transform):
             held = held.reshape(batch + (1,)).to(grip)
             grip = torch.where(keep.reshape(batch + (1,)), held, grip)
         tensordict_reset.set(self.grip_key, grip)
-        tensordict_reset.set("low_level_steps", torch.zeros(batch + (1,), dtype=torch.int64, device=device))
-        tensordict_reset.set("primitive", torch.full(batch + (1,), -1, dtype=torch.int64, device=device))
+        tensordict_reset.set(
+            "low_level_steps", torch.zeros(batch + (1,), dtype=torch.int64, device=device)
+        )
+        tensordict_reset.set(
+            "primitive", torch.full(batch + (1,), -1, dtype=torch.int64, device=device)
+        )
         self._rollouts = []
         self._unstable = {}
         return tensordict_reset
 
 
 def _finite(state: RobotState) -> bool:
-    """Whether every robot-state entry is finite (one sum: NaN and inf propagate; ~0.5 us a step)."""
+    """Whether every robot-state entry is finite (one sum: NaN/inf propagate; ~0.5 us a step)."""
     return math.isfinite(sum(state.ee_pos.tolist()) + sum(state.ee_quat.tolist()) + state.gripper)
 
 
 def _set_nested(tensordict: TensorDictBase, values: dict) -> None:
-    """``tensordict.update(values)`` for a nested dict of tensors, without the generic update's checks."""
+    """``tensordict.update(values)`` for a nested dict of tensors, without the generic update's
+    checks.
+    """
     for key, value in values.items():
         if isinstance(value, dict):
             sub = tensordict.get(key, None)

@@ -1,14 +1,15 @@
 """The closed loop of one primitive call, on numpy: phases, exits, reward aggregation."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from torchrl_raps.contract import RobotSpec, RobotState, require_control_period
 from torchrl_raps.primitives import Decision, controller_action, phase_error
 from torchrl_raps.primitives.primitive import phase_steps
 from torchrl_raps.primitives.quaternion import quat_angle_between
-from torchrl_raps.contract import RobotSpec, RobotState, require_control_period
 
 __all__ = ["Stall", "PrimitiveRollout", "REWARD_MODES"]
 
@@ -133,7 +134,7 @@ class PrimitiveRollout:
         return False
 
     def reward(self, mode: str) -> float:
-        """The call's reward over its low-level steps: ``sum``, ``any`` (1 if any > 0) or ``last``."""
+        """The call's reward over its low-level steps: ``sum``, ``any`` (1 if any > 0), ``last``."""
         if mode == "sum":
             return float(sum(self.rewards))
         if mode == "any":
