@@ -63,3 +63,28 @@ def load_recipe(relative_path: str):
         spec.loader.exec_module(module)
         cloudpickle.register_pickle_by_value(module)
     return sys.modules[name]
+
+
+def evaluations(run_dir) -> list[dict]:
+    """The rows of a run's ``evaluations.csv``."""
+    import csv
+    from pathlib import Path
+
+    with (Path(run_dir) / "evaluations.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def logs_but_wall_clock(run_dir) -> dict:
+    """Every CSV-logged scalar file's text and the evaluation rows, without the wall-clock.
+
+    Two runs that did the same work give equal dicts (the wall-clock is the one thing that differs).
+    """
+    from pathlib import Path
+
+    (logs,) = (Path(run_dir) / "logs").iterdir()
+    texts = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
+    texts.pop("scalars/counters/wall_clock.csv")
+    texts["evaluations"] = [
+        {k: v for k, v in row.items() if k != "wall_clock"} for row in evaluations(run_dir)
+    ]
+    return texts

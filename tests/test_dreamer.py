@@ -3,7 +3,6 @@ bad config, command line."""
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import subprocess
@@ -17,27 +16,11 @@ from torchrl_raps.envs import make_env, primitive_transform_of
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from _helpers import load_recipe  # noqa: E402
+from _helpers import evaluations, load_recipe, logs_but_wall_clock  # noqa: E402
 
 dreamer = load_recipe("examples/dreamer/dreamer.py")
 
 torch.set_num_threads(1)
-
-
-def _evaluations(run_dir: Path) -> list[dict]:
-    with (run_dir / "evaluations.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
-def _all_scalars_but_wall_clock(run_dir: Path) -> dict[str, str]:
-    """Every CSV-logged scalar file's text (not the wall-clock's), evaluations.csv without it."""
-    (logs,) = (run_dir / "logs").iterdir()
-    out = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
-    out.pop("scalars/counters/wall_clock.csv")
-    out["evaluations"] = [
-        {k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)
-    ]
-    return out
 
 
 def _scalar(run_dir: Path, name: str) -> list[float]:
@@ -52,7 +35,7 @@ def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
     # of one episode + 2 updates each
     assert summary["frames"] == 20 and summary["updates"] == 2 + 2 * 2
     assert summary["low_level_steps"] > 20  # every outer step ran a whole primitive
-    rows = _evaluations(run_dir)
+    rows = evaluations(run_dir)
     assert [int(r["frames"]) for r in rows] == [15, 20]
     losses = [
         v
@@ -134,7 +117,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
         second["low_level_steps"] > first["low_level_steps"]
         and second["wall_clock"] > first["wall_clock"]
     )
-    rows = _evaluations(run_dir)
+    rows = evaluations(run_dir)
     assert [int(r["frames"]) for r in rows] == [15, 20, 30]  # every 10 frames, and at the end
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     assert {int(s["step"]) for s in state["optim_model"]["state"].values()} == {second["updates"]}
@@ -162,9 +145,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     dreamer.main(
         ["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "30"]
     )
-    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(
-        tmp_path / "straight"
-    )
+    assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
 
 
 @pytest.mark.parametrize(

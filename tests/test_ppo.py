@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -17,25 +16,9 @@ from torchrl_raps.envs import make_env, primitive_transform_of
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from _helpers import load_recipe  # noqa: E402
+from _helpers import evaluations, load_recipe, logs_but_wall_clock  # noqa: E402
 
 ppo = load_recipe("examples/ppo/ppo.py")
-
-
-def _evaluations(run_dir: Path) -> list[dict]:
-    with (run_dir / "evaluations.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
-def _all_scalars_but_wall_clock(run_dir: Path) -> dict[str, str]:
-    """Every CSV-logged scalar file's text (not the wall-clock's), evaluations.csv without it."""
-    (logs,) = (run_dir / "logs").iterdir()
-    out = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
-    out.pop("scalars/counters/wall_clock.csv")
-    out["evaluations"] = [
-        {k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)
-    ]
-    return out
 
 
 def _scalar(run_dir: Path, name: str) -> list[float]:
@@ -63,7 +46,7 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
     # RAPS: each outer step runs a whole primitive; raw: one simulator step per outer step
     assert (summary["low_level_steps"] > 40) == raps
     assert 0.0 <= summary["success_rate"] <= 1.0 and summary["wall_clock"] > 0
-    rows = _evaluations(run_dir)
+    rows = evaluations(run_dir)
     assert [int(r["frames"]) for r in rows] == [20, 40] and int(rows[-1]["updates"]) == 8
     assert (run_dir / "checkpoint.pt").exists()
     assert json.loads((run_dir / "config.json").read_text())["epochs"] == 2
@@ -123,7 +106,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert second["updates"] == first["updates"] + 4
     assert second["low_level_steps"] > first["low_level_steps"]
     assert second["wall_clock"] > first["wall_clock"]
-    rows = _evaluations(run_dir)
+    rows = evaluations(run_dir)
     assert [int(r["frames"]) for r in rows] == [20, 40, 60]
     assert [int(r["updates"]) for r in rows] == [4, 8, 12]
     # the optimizer state came back too (Adam's step count continues)
@@ -148,9 +131,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
         ]
     )
     ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
-    assert _all_scalars_but_wall_clock(tmp_path / "resumed") == _all_scalars_but_wall_clock(
-        tmp_path / "straight"
-    )
+    assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
 
 
 @pytest.mark.parametrize(

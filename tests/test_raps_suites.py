@@ -305,7 +305,7 @@ def test_unset_mujoco_gl_gets_a_working_headless_default():
         ({"horizon": True}, "horizon must be a positive int"),
         ({"horizon": "5"}, "horizon must be a positive int"),
         ({"image_size": 0}, "image_size must be an int >= 8"),
-        ({"seed": "3"}, "seed must be an int or None"),
+        ({"seed": "3"}, "seed must be a non-negative int or None"),
         ({"tolerance": float("inf")}, "tolerance must be finite"),
     ],
 )

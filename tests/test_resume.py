@@ -8,7 +8,6 @@ resume it, and compare the result with an uninterrupted run of the same seed.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import shutil
@@ -26,7 +25,7 @@ from torchrl_raps.training import CheckpointError, RunLog, compare_configs, read
 
 ROOT = Path(__file__).resolve().parents[1]
 SAC = ROOT / "examples" / "sac" / "sac.py"
-from _helpers import load_recipe  # noqa: E402
+from _helpers import evaluations, load_recipe  # noqa: E402
 
 sac = load_recipe("examples/sac/sac.py")
 
@@ -49,11 +48,6 @@ def _run(run_dir: Path, *flags: str, kill: str | None = None) -> subprocess.Comp
     )
 
 
-def _evaluations(run_dir: Path) -> list[dict]:
-    with (run_dir / "evaluations.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
 def _scalars(run_dir: Path) -> dict[str, list[list[str]]]:
     """Every scalar the CSV logger wrote, ``{name: [[step, value], ...]}``."""
     (logs,) = (run_dir / "logs").iterdir()
@@ -66,10 +60,8 @@ def _scalars(run_dir: Path) -> dict[str, list[list[str]]]:
 
 def _without_wall_clock(run_dir: Path) -> tuple[dict, list[dict]]:
     scalars = {k: v for k, v in _scalars(run_dir).items() if k != "counters/wall_clock.csv"}
-    evaluations = [
-        {k: v for k, v in row.items() if k != "wall_clock"} for row in _evaluations(run_dir)
-    ]
-    return scalars, evaluations
+    rows = [{k: v for k, v in row.items() if k != "wall_clock"} for row in evaluations(run_dir)]
+    return scalars, rows
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +117,7 @@ def test_killed_run_resumes_as_if_uninterrupted(tmp_path, reference, point, resu
     assert [p.name for p in (run_dir / "snapshots").iterdir()] == [snapshot.directory.name]
 
     # the CSV logs: no duplicated or missing rows
-    assert [int(r["frames"]) for r in _evaluations(run_dir)] == EVAL_FRAMES
+    assert [int(r["frames"]) for r in evaluations(run_dir)] == EVAL_FRAMES
     frames = _scalars(run_dir)["counters/frames.csv"]
     assert [int(step) for step, _ in frames] == list(range(2, 13, 2))  # step = updates, 2 per batch
     assert [float(value) for _, value in frames] == list(range(10, 61, 10))
@@ -225,7 +217,7 @@ def test_resume_restores_rng_and_cuts_the_logs_back(tmp_path):
         ReplayBuffer(storage=LazyTensorStorage(100)),
     )
     torch.testing.assert_close(torch.rand(3), expected)
-    assert [r["success_rate"] for r in _evaluations(tmp_path / "run")] == ["0.5"]
+    assert [r["success_rate"] for r in evaluations(tmp_path / "run")] == ["0.5"]
     assert _scalars(tmp_path / "run")["loss.csv"] == [["1", "1.0"]]
 
 
@@ -279,7 +271,7 @@ def test_resume_applies_and_records_the_fields_that_may_change(tmp_path, referen
         ]
     )
     assert summary["frames"] == 80
-    assert [int(r["frames"]) for r in _evaluations(run_dir)] == [
+    assert [int(r["frames"]) for r in evaluations(run_dir)] == [
         *EVAL_FRAMES,
         70,
         80,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
@@ -10,14 +9,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from _helpers import load_recipe  # noqa: E402
+from _helpers import evaluations, load_recipe, logs_but_wall_clock  # noqa: E402
 
 sac = load_recipe("examples/sac/sac.py")
-
-
-def _evaluations(run_dir: Path) -> list[dict]:
-    with (run_dir / "evaluations.csv").open() as f:
-        return list(csv.DictReader(f))
 
 
 @pytest.mark.parametrize("action_space", ["raps", "raw"])
@@ -30,7 +24,7 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, action_space
     assert summary["updates"] > 0
     # RAPS: each outer step runs a whole primitive; raw: one simulator step per outer step
     assert (summary["low_level_steps"] > 40) == (action_space == "raps")
-    rows = _evaluations(run_dir)
+    rows = evaluations(run_dir)
     assert len(rows) >= 2 and float(rows[-1]["frames"]) == 40
     assert (run_dir / "checkpoint.pt").exists()
     assert json.loads((run_dir / "config.json").read_text())["action_space"] == action_space
@@ -69,18 +63,8 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert second["frames"] == 60  # 40 restored + 20 new, not 60 new
     assert second["updates"] > first["updates"]
     assert second["low_level_steps"] > first["low_level_steps"]
-    frames = [float(r["frames"]) for r in _evaluations(run_dir)]
+    frames = [float(r["frames"]) for r in evaluations(run_dir)]
     assert frames == sorted(frames) and frames[-1] == 60
-
-
-def _logs_but_wall_clock(run_dir: Path) -> dict[str, str]:
-    (logs,) = (run_dir / "logs").iterdir()
-    texts = {p.relative_to(logs).as_posix(): p.read_text() for p in sorted(logs.rglob("*.csv"))}
-    texts.pop("scalars/counters/wall_clock.csv")
-    texts["evaluations"] = [
-        {k: v for k, v in r.items() if k != "wall_clock"} for r in _evaluations(run_dir)
-    ]
-    return texts
 
 
 def test_resume_before_the_random_warm_up_ends_equals_an_uninterrupted_run(tmp_path):
@@ -92,7 +76,7 @@ def test_resume_before_the_random_warm_up_ends_equals_an_uninterrupted_run(tmp_p
         [*flags, "--run_dir", str(tmp_path / "resumed"), "--total_frames", "60", "--resume", "true"]
     )
     sac.main([*flags, "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
-    assert _logs_but_wall_clock(tmp_path / "resumed") == _logs_but_wall_clock(tmp_path / "straight")
+    assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
 
 
 @pytest.mark.parametrize(
