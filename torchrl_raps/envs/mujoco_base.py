@@ -119,7 +119,11 @@ class MujocoRobotEnv(RobotEnv):
         """Renderers (each with its own GL context) this env holds: one per size rendered."""
         return len(self.__dict__.get("_renderers", {}))
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
+    def _close_renderers(self) -> None:
+        """Close every renderer (their GL contexts); the next :meth:`render` builds anew."""
         for renderer in self.__dict__.pop("_renderers", {}).values():
             renderer.close()
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        self._close_renderers()
         super().close(raise_if_closed=raise_if_closed)

@@ -122,7 +122,6 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         task = _canonical(task, ROBOSUITE_TASKS, "task")
         ensure_mujoco_gl()
         import mujoco
-        import robosuite
         from robosuite.robots import ROBOT_CLASS_MAPPING
 
         registered = sorted(ROBOT_CLASS_MAPPING)
@@ -148,20 +147,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             )
         self.workspace = (low, high)
 
-        self.robosuite_env = robosuite.make(
-            task,
-            robots=robot,
-            controller_configs=_osc_position_config(config.max_action),
-            control_freq=config.control_freq,
-            ignore_done=True,
-            hard_reset=False,
-            reward_shaping=False,
-            use_camera_obs=False,
-            use_object_obs=True,
-            has_renderer=False,
-            has_offscreen_renderer=False,
-            seed=seed,
-        )
+        self.robosuite_env = _make_robosuite(task, robot, seed=seed, use_object_obs=True)
         cameras = list(self.robosuite_env.sim.model.camera_names)
         if camera not in cameras:
             raise ValueError(f"unknown camera {camera!r} in robosuite {task}; cameras: {cameras}")
@@ -222,8 +208,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             env.reset()
         finally:
             env.hard_reset = False
-        for renderer in self.__dict__.pop("_renderers", {}).values():
-            renderer.close()
+        self._close_renderers()
         self._bind_sim()
         self._bind_robot()
         self._model_seed = seed
@@ -342,23 +327,7 @@ def _step_robosuite(env, substeps: int, action: np.ndarray) -> None:
 
 def _measure_gripper_range(robot: str) -> tuple[np.ndarray, np.ndarray]:
     """Open and closed gripper joint positions of ``robot``, on a seeded Lift of its own."""
-    import robosuite
-
-    config = _TASKS["Lift"]
-    env = robosuite.make(
-        "Lift",
-        robots=robot,
-        controller_configs=_osc_position_config(config.max_action),
-        control_freq=config.control_freq,
-        ignore_done=True,
-        hard_reset=False,
-        reward_shaping=False,
-        use_camera_obs=False,
-        use_object_obs=False,
-        has_renderer=False,
-        has_offscreen_renderer=False,
-        seed=0,
-    )
+    env = _make_robosuite("Lift", robot, seed=0, use_object_obs=False)
     try:
         env.reset()
         qpos_index = np.array(env.robots[0]._ref_gripper_joint_pos_indexes["right"])
@@ -381,6 +350,28 @@ def _measure_gripper_range(robot: str) -> tuple[np.ndarray, np.ndarray]:
     if np.linalg.norm(opened - closed) < 1e-3:
         raise RuntimeError(f"{robot}'s gripper did not move when commanded ({opened})")
     return opened, closed
+
+
+def _make_robosuite(task: str, robot: str, *, seed: int | None, use_object_obs: bool):
+    """``robosuite.make`` as this adapter runs it: OSC position control at the task's rate, no
+    rendering, no camera observations, soft resets, sparse reward, no done."""
+    import robosuite
+
+    config = _TASKS[task]
+    return robosuite.make(
+        task,
+        robots=robot,
+        controller_configs=_osc_position_config(config.max_action),
+        control_freq=config.control_freq,
+        ignore_done=True,
+        hard_reset=False,
+        reward_shaping=False,
+        use_camera_obs=False,
+        use_object_obs=use_object_obs,
+        has_renderer=False,
+        has_offscreen_renderer=False,
+        seed=seed,
+    )
 
 
 def _osc_position_config(max_action: float) -> dict:
