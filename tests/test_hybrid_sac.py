@@ -1,6 +1,6 @@
-"""HybridSACLoss (composite layout): a hybrid bandit, both temperatures, K = 1 against stock
-SACLoss,
-gradient routing, the critic's masking, and a stock Collector + ReplayBuffer + SoftUpdate run."""
+"""HybridSACLoss (composite layout): hybrid bandits, both temperatures, K = 1 against stock SACLoss,
+the value target by hand, gradient routing, the critic's masking, reductions, and a stock
+Collector + ReplayBuffer + SoftUpdate run."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import Bounded, Composite, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import ValueOperator
+from torchrl.modules import TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_raps.envs import make_env, primitive_transform_of
@@ -59,8 +59,8 @@ def _networks(library: PrimitiveLibrary, hidden: int = 32):
 
 def _loss(library: PrimitiveLibrary = BANDIT, *, gamma: float = 0.9, **kwargs):
     head, actor, qvalue = _networks(library)
-    loss = HybridSACLoss(actor, qvalue, library=library, **kwargs)
-    loss.make_value_estimator(gamma=gamma)
+    loss = HybridSACLoss(actor, qvalue, arg_mask=arg_mask(library), **kwargs)
+    assert loss.make_value_estimator(gamma=gamma) is loss
     return head, actor, loss
 
 
@@ -137,12 +137,25 @@ def test_default_target_entropies_and_bad_arguments():
     assert float(loss.target_entropy_discrete) == pytest.approx(0.5 * math.log(3))
     torch.testing.assert_close(loss.target_entropy_continuous, torch.tensor([-1.0, -1.0, -3.0]))
     _, actor, qvalue = _networks(BANDIT)
+    mask = arg_mask(BANDIT)
     with pytest.raises(ValueError, match="log K"):
-        HybridSACLoss(actor, qvalue, library=BANDIT, target_entropy_discrete=2.0)  # log 3 = 1.1
+        # log 3 = 1.1
+        HybridSACLoss(actor, qvalue, arg_mask=mask, target_entropy_discrete=2.0)
     with pytest.raises(ValueError, match="alpha_init_continuous must be > 0"):
-        HybridSACLoss(actor, qvalue, library=BANDIT, alpha_init_continuous=0.0)
-    with pytest.raises(TypeError, match="PrimitiveLibrary"):
-        HybridSACLoss(actor, qvalue, library=[0, 1])
+        HybridSACLoss(actor, qvalue, arg_mask=mask, alpha_init_continuous=0.0)
+    with pytest.raises(TypeError, match="arg_mask="):
+        HybridSACLoss(actor, qvalue)
+    with pytest.raises(ValueError, match=r"\(K, A\) bool mask"):
+        HybridSACLoss(actor, qvalue, arg_mask=torch.full((3, 5), 0.5))
+    with pytest.raises(ValueError, match="reduction must be"):
+        HybridSACLoss(actor, qvalue, arg_mask=mask, reduction="max")
+    spec = Composite(primitive=OneHot(3), args=Bounded(-1, 1, (5,)))
+    with pytest.raises(ValueError, match="does not match the action spec"):
+        HybridSACLoss(actor, qvalue, arg_mask=mask[:, :4], action_spec=spec)
+    # a spec without a mask: every primitive reads every arg, and SAC's -dim is -A for each
+    from_spec = HybridSACLoss(actor, qvalue, action_spec=Composite(action=spec))
+    assert from_spec.arg_mask.all() and from_spec.arg_mask.shape == (3, 5)
+    torch.testing.assert_close(from_spec.target_entropy_continuous, torch.full((3,), -5.0))
 
 
 # ---------------------------------------------------------------------- learning
@@ -151,7 +164,8 @@ def test_hybrid_bandit_learns_the_right_primitive_and_an_argument_in_the_band():
     _, actor, loss = _loss(alpha_init_discrete=0.05, alpha_init_continuous=0.05)
     optim = torch.optim.Adam(loss.parameters(), lr=3e-3)
     replay = ReplayBuffer(storage=LazyTensorStorage(20_000), batch_size=256)
-    replay.extend(_random_batch(1000))  # uniform primitives and args: the band is 15% of lift's arg
+    # uniform primitives and args: the band is 15% of lift's arg
+    replay.extend(_random_batch(1000))
     for _ in range(400):
         with torch.no_grad():
             replay.extend(
@@ -184,29 +198,32 @@ def _set_head(head: HybridHead, *, logits: list[float], scale_bias: float) -> No
 @pytest.mark.parametrize("regime", ["spread", "committed"])
 def test_both_temperatures_move_toward_their_targets(regime):
     head, _, loss = _loss(alpha_init_discrete=0.5, alpha_init_continuous=0.5)
-    if regime == "spread":  # uniform over K, pre-tanh std 0.69: both entropies above target
+    if regime == "spread":
+        # uniform over K, pre-tanh std 0.69: both entropies above target
         _set_head(head, logits=[0.0, 0.0, 0.0], scale_bias=0.0)
-    else:  # all mass on lift, std ~1e-4: both entropies below target
+    else:
+        # all mass on lift, std ~1e-4: both entropies below target
         _set_head(head, logits=[30.0, 0.0, 0.0], scale_bias=-30.0)
     batch = _random_batch(64)
     out = loss(batch)
     high = regime == "spread"
     assert (out["entropy_discrete"] > loss.target_entropy_discrete) == high
-    # the continuous target is the chosen primitive's: -1 for lift, -(1 + 1 + 3) / 3 on average if
-    # uniform
+    # the continuous target is the chosen primitive's: -1 for lift, -(1 + 1 + 3) / 3 on average
+    # when uniform
     target_c = -5.0 / 3 if high else -1.0
     assert (out["entropy_continuous"] > target_c) == high
     alphas = [loss.log_alpha_discrete, loss.log_alpha_continuous]
     grads = torch.autograd.grad(out["loss_alpha_discrete"] + out["loss_alpha_continuous"], alphas)
-    # d loss / d log_alpha = entropy - target: positive above target (alpha goes down), negative
-    # below
+    # d loss / d log_alpha = entropy - target: positive above the target (alpha goes down),
+    # negative below it
     assert float(grads[0]) == pytest.approx(
         float(out["entropy_discrete"] - loss.target_entropy_discrete), abs=1e-5
     )
     assert float(grads[1]) == pytest.approx(float(out["entropy_continuous"]) - target_c, abs=1e-3)
     optim = torch.optim.SGD(alphas, lr=0.05)
     before = (float(out["alpha_discrete"]), float(out["alpha_continuous"]))
-    for _ in range(5):  # the policy is fixed: only the temperatures move
+    # the policy is fixed: only the temperatures move
+    for _ in range(5):
         out = loss(batch)
         optim.zero_grad()
         (out["loss_alpha_discrete"] + out["loss_alpha_continuous"]).backward()
@@ -217,9 +234,7 @@ def test_both_temperatures_move_toward_their_targets(regime):
 
 # ---------------------------------------------------------------------- K = 1 is stock SAC
 class _ArgsOnly(nn.Module):
-    """The hybrid network without its (single) logit: ``(loc, scale)`` for a plain tanh-normal
-    actor.
-    """
+    """The hybrid network without its single logit: ``(loc, scale)`` for a tanh-normal actor."""
 
     def __init__(self, net: nn.Module) -> None:
         super().__init__()
@@ -233,7 +248,7 @@ class _ArgsOnly(nn.Module):
 class _FlatCritic(HybridQValueNetwork):
     """The same critic on a flat action: the one-hot of the only primitive is a constant 1."""
 
-    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return super().forward(
             observation, torch.ones_like(action[..., :1], dtype=torch.int64), action
         )
@@ -251,7 +266,9 @@ def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
     stock_q = ValueOperator(stock_critic, in_keys=["observation", "action"])
 
     alpha = 0.3
-    hybrid = HybridSACLoss(hybrid_actor, hybrid_q, library=library, alpha_init_continuous=alpha)
+    hybrid = HybridSACLoss(
+        hybrid_actor, hybrid_q, arg_mask=arg_mask(library), alpha_init_continuous=alpha
+    )
     stock = SACLoss(stock_actor, stock_q, num_qvalue_nets=2, alpha_init=alpha, target_entropy=-3.0)
     for loss in (hybrid, stock):
         loss.make_value_estimator(gamma=0.9)
@@ -297,7 +314,7 @@ def test_a_single_primitive_gives_the_losses_and_gradients_of_stock_sac():
 
     (out_h["loss_actor"] + out_h["loss_qvalue"]).backward()
     (out_s["loss_actor"] + out_s["loss_qvalue"]).backward()
-    # the args rows of the head (loc, scale): row 0 is the single logit, which stock SAC never reads
+    # the args rows of the head (loc, scale); row 0 is the single logit, which stock SAC never reads
     torch.testing.assert_close(
         head.linear.weight.grad[1:], stock_head.linear.weight.grad[1:], **close
     )
@@ -336,7 +353,7 @@ def test_the_critic_sees_only_the_chosen_primitives_args():
     _, _, loss = _loss()
     batch = _random_batch(64)
     noisy = batch.clone()
-    chosen = noisy["action", "primitive"].float() @ arg_mask(BANDIT)
+    chosen = noisy["action", "primitive"].float() @ arg_mask(BANDIT).float()
     noisy["action", "args"] = torch.where(
         chosen.bool(), noisy["action", "args"], torch.randn_like(chosen) * 5
     )
@@ -364,7 +381,8 @@ def test_set_keys_reaches_the_value_target():
     torch.manual_seed(3)
     out = loss(renamed)
     torch.testing.assert_close(out["loss_qvalue"], expected["loss_qvalue"])
-    renamed["next", "bonus"] = renamed["next", "bonus"] + 1.0  # the renamed key is the one read
+    # the renamed key is the one read
+    renamed["next", "bonus"] = renamed["next", "bonus"] + 1.0
     torch.manual_seed(3)
     assert loss(renamed)["loss_qvalue"].item() != expected["loss_qvalue"].item()
 
@@ -375,8 +393,8 @@ def test_runs_with_a_stock_collector_replay_buffer_and_soft_update_on_the_toy_ro
     env = make_env("toy", "reach", layout="composite", seed=0)
     library = primitive_transform_of(env).library
     actor = make_hybrid_sac_actor(env, hidden=32)
-    loss = HybridSACLoss(actor, make_hybrid_qvalue(env, hidden=32), library=library)
-    loss.make_value_estimator(gamma=0.8)
+    qvalue = make_hybrid_qvalue(env, hidden=32, library=library)
+    loss = HybridSACLoss(actor, qvalue, arg_mask=arg_mask(library)).make_value_estimator(gamma=0.8)
     target_update = SoftUpdate(loss, tau=0.5)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
     replay = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
@@ -449,3 +467,192 @@ def test_sac_recipe_rejects_a_bad_loss_at_start(tmp_path, sac_recipe, flags, mes
     with pytest.raises(ValueError, match=message):
         sac_recipe.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
     assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+
+
+# ---------------------------------------------------------------------- the value target by hand
+def _non_terminal_batch(n: int = 32, seed: int = 0) -> TensorDict:
+    batch = _random_batch(n, seed=seed)
+    g = torch.Generator().manual_seed(seed + 1)
+    batch["next", "done"] = torch.rand(n, 1, generator=g) < 0.25
+    batch["next", "terminated"] = batch["next", "done"].clone()
+    batch["next", "reward"] = torch.randn(n, 1, generator=g)
+    return batch
+
+
+def _critic_on(loss: HybridSACLoss, params, td: TensorDict) -> torch.Tensor:
+    """``Q`` of one critic's ``params`` on ``td`` through the critic's plain ``forward``."""
+    with params.to_module(loss.qvalue_network):
+        return loss.qvalue_network(td.clone())["state_action_value"].squeeze(-1)
+
+
+def test_a_non_terminal_value_target_with_two_temperatures_matches_a_hand_computation():
+    torch.manual_seed(0)
+    head, actor, loss = _loss(gamma=0.9, alpha_init_discrete=0.3, alpha_init_continuous=0.7)
+    with torch.no_grad():  # the target critics differ from the online ones, as after updates
+        for value in loss.target_qvalue_network_params.values(True, True):
+            value.add_(0.05 * torch.randn_like(value))
+    batch = _non_terminal_batch()
+    torch.manual_seed(5)
+    out = loss(batch.clone())
+
+    # by hand: the same draw of the args at s' (the loss's first), then the formula spelled out
+    torch.manual_seed(5)
+    n, k = batch.shape[0], BANDIT.num_primitives
+    mask = arg_mask(BANDIT)
+    with torch.no_grad():
+        logits, loc, scale = actor.module[0].module(batch["next", "observation"])
+        args, per_arg = TanhNormal(loc, scale, event_dims=0).rsample_and_log_prob()
+        log_pi = logits.log_softmax(-1)
+        args_lp = (per_arg.unsqueeze(1) * mask).sum(-1)  # (n, K)
+        q = (
+            torch.stack(
+                [
+                    torch.stack(
+                        [
+                            _critic_on(
+                                loss,
+                                loss.target_qvalue_network_params[i],
+                                TensorDict(
+                                    observation=batch["next", "observation"],
+                                    action=TensorDict(
+                                        primitive=F.one_hot(torch.full((n,), j), k),
+                                        args=args * mask[j],
+                                        batch_size=[n],
+                                    ),
+                                    batch_size=[n],
+                                ),
+                            )
+                            for j in range(k)
+                        ],
+                        -1,
+                    )
+                    for i in range(2)
+                ]
+            )
+            .min(0)
+            .values
+        )
+        v_next = (log_pi.exp() * (q - 0.7 * args_lp - 0.3 * log_pi)).sum(-1)
+        not_done = (~batch["next", "terminated"]).float().squeeze(-1)
+        target = batch["next", "reward"].squeeze(-1) + 0.9 * not_done * v_next
+        pred = torch.stack(
+            [_critic_on(loss, loss.qvalue_network_params[i], batch) for i in range(2)]
+        )
+        expected = F.smooth_l1_loss(pred, target.expand_as(pred), reduction="none").sum(0).mean()
+    assert not_done.any() and not_done.lt(1).any()
+    torch.testing.assert_close(out["loss_qvalue"], expected, rtol=1e-6, atol=1e-6)
+
+
+def test_changing_the_target_critics_changes_the_critic_loss_and_not_the_actor_loss():
+    torch.manual_seed(0)
+    _, _, loss = _loss()
+    batch = _non_terminal_batch()
+    torch.manual_seed(3)
+    before = loss(batch.clone())
+    with torch.no_grad():
+        for value in loss.target_qvalue_network_params.values(True, True):
+            value.add_(0.1)
+    torch.manual_seed(3)
+    after = loss(batch.clone())
+    assert abs(float(after["loss_qvalue"]) - float(before["loss_qvalue"])) > 1e-3
+    assert float(after["loss_actor"]) == float(before["loss_actor"])
+
+
+def test_temperature_losses_reach_only_the_temperatures_and_the_others_never_reach_them():
+    torch.manual_seed(0)
+    _, _, loss = _loss(alpha_init_discrete=0.3, alpha_init_continuous=0.7)
+    out = loss(_non_terminal_batch())
+    alphas = {"log_alpha_discrete", "log_alpha_continuous"}
+    names, params = zip(*[(n, p) for n, p in loss.named_parameters() if p.requires_grad])
+
+    def reached(value: torch.Tensor) -> set[str]:
+        grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
+        return {n for n, g in zip(names, grads) if g is not None and g.abs().sum() > 0}
+
+    assert reached(out["loss_alpha_discrete"]) == {"log_alpha_discrete"}
+    assert reached(out["loss_alpha_continuous"]) == {"log_alpha_continuous"}
+    for key in ("loss_actor", "loss_qvalue"):
+        moved = reached(out[key])
+        assert moved and not moved & alphas, (key, moved & alphas)
+
+
+def test_a_minus_inf_logit_contributes_nothing_even_with_a_discrete_temperature_above_one():
+    logits = torch.tensor([1.0, -math.inf, 0.5], requires_grad=True)
+    q = torch.tensor([2.0, 9.0, 1.0], requires_grad=True)
+    log_probs = logits.log_softmax(-1)
+    v = hybrid_soft_value(log_probs, torch.zeros(3), q, alpha_discrete=3.0, alpha_continuous=1.0)
+    p = log_probs.detach().exp()
+    expected = p[0] * (2.0 - 3.0 * p[0].log()) + p[2] * (1.0 - 3.0 * p[2].log())
+    torch.testing.assert_close(v, expected)
+    v.backward()
+    assert torch.isfinite(logits.grad).all() and torch.isfinite(q.grad).all()
+    assert float(q.grad[1]) == 0.0
+
+
+# ---------------------------------------------------------------------- reductions and weights
+def test_reduction_and_priority_weights_follow_sac_loss():
+    torch.manual_seed(0)
+    _, _, loss = _loss()
+    batch = _non_terminal_batch()
+    torch.manual_seed(3)
+    mean = loss(batch.clone())
+    loss.reduction = "none"
+    torch.manual_seed(3)
+    per_sample = loss(batch.clone())
+    assert per_sample.batch_size == batch.batch_size and "alpha_discrete" not in per_sample
+    loss.reduction = "sum"
+    torch.manual_seed(3)
+    total = loss(batch.clone())
+    for key in ("loss_actor", "loss_qvalue", "loss_alpha_discrete", "loss_alpha_continuous"):
+        torch.testing.assert_close(per_sample[key].mean(), mean[key])
+        torch.testing.assert_close(per_sample[key].sum(), total[key])
+    loss.reduction = "mean"
+    weighted = batch.clone()
+    weighted["priority_weight"] = torch.rand(batch.shape[0]) + 0.5
+    torch.manual_seed(3)
+    out = loss(weighted)
+    w = weighted["priority_weight"]
+    for key in ("loss_actor", "loss_qvalue"):
+        torch.testing.assert_close(out[key], (per_sample[key] * w).sum() / w.sum())
+    with pytest.warns(UserWarning, match="scalar_output_mode"):
+        _loss(reduction="none")
+
+
+class _PlainCritic(nn.Module):
+    """A critic without ``every_primitive``: the loss runs it on the K-fold expanded batch."""
+
+    def __init__(self, critic: HybridQValueNetwork) -> None:
+        super().__init__()
+        self.critic = critic
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.critic(*inputs)
+
+
+def test_the_shared_pass_over_every_primitive_gives_the_expanded_batchs_losses_and_gradients():
+    torch.manual_seed(0)
+    _, actor, fast = _loss()
+    plain_q = ValueOperator(
+        _PlainCritic(copy.deepcopy(fast.qvalue_network.module)),
+        in_keys=["observation", *ACTION_KEYS],
+        out_keys=["state_action_value"],
+    )
+    plain = HybridSACLoss(actor, plain_q, arg_mask=arg_mask(BANDIT)).make_value_estimator(gamma=0.9)
+    for name in ("qvalue_network_params", "target_qvalue_network_params"):
+        for (_, src), (_, dst) in zip(
+            getattr(fast, name).items(True, True), getattr(plain, name).items(True, True)
+        ):
+            dst.data.copy_(src.data)
+    batch = _non_terminal_batch()
+    outs = []
+    for loss in (fast, plain):
+        torch.manual_seed(3)
+        out = loss(batch.clone())
+        loss.zero_grad()
+        _total(out).backward()
+        outs.append((out, [p.grad for p in loss.qvalue_network_params.values(True, True)]))
+    (out_fast, grads_fast), (out_plain, grads_plain) = outs
+    for key in out_fast.keys():
+        torch.testing.assert_close(out_fast[key], out_plain[key], rtol=1e-6, atol=1e-6)
+    for a, b in zip(grads_fast, grads_plain):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)

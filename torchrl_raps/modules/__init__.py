@@ -1,9 +1,10 @@
-"""Policy heads for RAPS: the hybrid action distribution, encoders, heads, actor wrappers,
+"""Policy networks for RAPS: the hybrid action distribution, encoders, heads, actor wrappers and
 factories.
 
-Layers, one way: ``distributions``/``encoders``/``heads`` know only tensors; ``actors`` wraps a
-network into a :class:`~torchrl.modules.ProbabilisticActor`; ``factories`` and ``hybrid_sac_heads``
-build networks from an env's specs and a :class:`~torchrl_raps.primitives.PrimitiveLibrary`.
+Layers, one way: ``distributions``, ``encoders`` and ``heads`` know only tensors; ``actors`` wraps a
+network into a :class:`~torchrl.modules.ProbabilisticActor`; ``factories`` and ``hybrid_sac`` build
+networks from an env's specs (and, where the specs cannot say it, a
+:class:`~torchrl_raps.primitives.PrimitiveLibrary` passed in).
 """
 
 from __future__ import annotations
@@ -18,11 +19,11 @@ from torchrl_raps.modules.distributions import (
     TanhNormalWithEntropy,
     tanh_normal_entropy,
 )
-from torchrl_raps.modules.encoders import ConvEncoder, StateEncoder
+from torchrl_raps.modules.encoders import CatInputs, ConvEncoder, StateEncoder
 from torchrl_raps.modules.exploration import explore_hybrid
-from torchrl_raps.modules.factories import library_of, make_actor, make_critic, make_qvalue
+from torchrl_raps.modules.factories import QValueNetwork, make_actor, make_critic, make_qvalue
 from torchrl_raps.modules.heads import HybridHead, TanhNormalHead
-from torchrl_raps.modules.hybrid_sac_heads import (
+from torchrl_raps.modules.hybrid_sac import (
     HybridQValueNetwork,
     arg_mask,
     make_hybrid_qvalue,
@@ -30,6 +31,7 @@ from torchrl_raps.modules.hybrid_sac_heads import (
 )
 
 __all__ = [
+    "CatInputs",
     "ConvEncoder",
     "HybridActionDistribution",
     "HybridHead",
@@ -39,7 +41,6 @@ __all__ = [
     "TanhNormalWithEntropy",
     "arg_mask",
     "explore_hybrid",
-    "library_of",
     "make_actor",
     "make_composite_actor",
     "make_critic",
@@ -48,5 +49,6 @@ __all__ = [
     "make_hybrid_sac_actor",
     "make_qvalue",
     "make_tanh_normal_actor",
+    "QValueNetwork",
     "tanh_normal_entropy",
 ]

@@ -1,4 +1,5 @@
-"""Observation encoders: a DreamerV2-style conv net for pixels and an MLP for state vectors."""
+"""Observation encoders: a DreamerV2-style conv net for pixels, an MLP for state vectors, and a
+wrapper that feeds a network several observation entries concatenated."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-__all__ = ["ConvEncoder", "StateEncoder"]
+__all__ = ["CatInputs", "ConvEncoder", "StateEncoder"]
 
 
 def _conv_out(size: int, kernel: int, stride: int) -> int:
@@ -147,3 +148,24 @@ class StateEncoder(nn.Module):
                 f"{got}"
             )
         return self.net(observation)
+
+
+class CatInputs(nn.Module):
+    """Run ``module`` on its inputs concatenated on the last dim: ``forward(*tensors)``.
+
+    A :class:`~tensordict.nn.TensorDictModule` calls its network with one tensor per ``in_key``;
+    this lets a single-input network read several observation entries (an observation and a desired
+    goal, say), as TorchRL's :class:`~torchrl.envs.CatTensors` does for an env.
+
+    Examples:
+        >>> net = CatInputs(nn.Linear(5, 2))
+        >>> net(torch.zeros(4, 3), torch.zeros(4, 2)).shape
+        torch.Size([4, 2])
+    """
+
+    def __init__(self, module: nn.Module) -> None:
+        super().__init__()
+        self.module = module
+
+    def forward(self, *tensors: torch.Tensor) -> torch.Tensor:
+        return self.module(tensors[0] if len(tensors) == 1 else torch.cat(tensors, -1))

@@ -1,6 +1,7 @@
-"""Dreamer-RAPS loss math as pure functions on tensors (no modules, no TensorDicts).
+"""Loss math as pure functions on tensors (no modules, no TensorDicts): Dreamer-RAPS, and the
+soft value and temperature losses of the hybrid SAC.
 
-Conventions: time is dimension ``-2`` and every per-step quantity carries a trailing singleton
+Dreamer conventions: time is dimension ``-2`` and every per-step quantity carries a trailing singleton
 feature dimension, ``[*batch, T, 1]`` (the TorchRL value-estimator layout). Step ``t`` of an
 imagined trajectory goes from state ``s_t`` with action ``a_t`` to ``s_{t+1}``; ``reward[t]`` and
 ``discount[t]`` are the world model's predictions at ``s_{t+1}``, and ``next_value[t]`` is
@@ -17,10 +18,12 @@ from torchrl.objectives.value.functional import td_lambda_return_estimate
 __all__ = [
     "continuation_weights",
     "gaussian_kl",
+    "hybrid_soft_value",
     "kl_balance_loss",
     "lambda_return",
     "raps_discount",
     "reinforce_actor_loss",
+    "temperature_loss",
     "weighted_value_loss",
 ]
 
@@ -197,3 +200,74 @@ def kl_balance_loss(
     kl_post = gaussian_kl(post_mean, post_std, prior_mean.detach(), prior_std.detach()).mean()
     loss = balance * kl_prior.clamp_min(free_nats) + (1.0 - balance) * kl_post.clamp_min(free_nats)
     return loss, kl_prior.detach()
+
+
+# ---------------------------------------------------------------------- hybrid SAC
+def hybrid_soft_value(
+    log_probs: Tensor,
+    args_log_prob: Tensor,
+    q: Tensor,
+    *,
+    alpha_discrete: Tensor | float,
+    alpha_continuous: Tensor | float,
+) -> Tensor:
+    """``V(s) = sum_k pi(k|s) [Q(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``.
+
+    The soft value of a hybrid policy with the expectation over the discrete choice ``k`` exact and
+    its args ``a_k ~ pi(.|s, k)`` one reparameterised draw per ``k``. SAC's actor loss is ``-V(s)``
+    (with the critic held fixed); its value target is ``V(s')`` (with the target critic). A choice
+    of probability 0 (a ``-inf`` logit) contributes 0, whatever the temperatures.
+
+    Args:
+        log_probs: ``log pi(k|s)``, ``(*batch, K)`` (normalised).
+        args_log_prob: ``log pi(a_k|s, k)`` of choice ``k``'s args only, ``(*batch, K)``.
+        q: ``Q(s, k, a_k)``, ``(*batch, K)``.
+        alpha_discrete: the temperature of the discrete choice.
+        alpha_continuous: the temperature of the args.
+
+    Returns:
+        ``(*batch,)``.
+
+    Examples:
+        >>> log_probs = torch.tensor([0.25, 0.75]).log()
+        >>> v = hybrid_soft_value(log_probs, torch.tensor([1.0, -2.0]), torch.tensor([4.0, 8.0]),
+        ...                       alpha_discrete=0.0, alpha_continuous=0.5)
+        >>> float(v)  # 0.25 (4 - 0.5) + 0.75 (8 + 1)
+        7.625
+    """
+    # log pi = -inf would give 0 * inf = NaN (and a NaN gradient): 0 there, and exp(-inf) = 0
+    # weighs the finite term away
+    finite_log_probs = torch.where(log_probs == -torch.inf, 0.0, log_probs)
+    terms = q - alpha_continuous * args_log_prob - alpha_discrete * finite_log_probs
+    return (log_probs.exp() * terms).sum(-1)
+
+
+def temperature_loss(
+    log_alpha: Tensor, entropy: Tensor, target: Tensor | float, *, reduction: str = "mean"
+) -> Tensor:
+    """``log_alpha * (entropy - target)``, averaged: descending it lowers alpha while the entropy is
+    above target.
+
+    The same as SAC's ``-log_alpha * (log_prob + target_entropy)`` with ``entropy = -log_prob``.
+    The entropy is detached: this loss moves only the temperature.
+
+    Args:
+        log_alpha: the temperature's log.
+        entropy: the policy's entropy, per sample.
+        target: the target entropy (per sample, or one for all).
+        reduction: ``"mean"``, ``"sum"`` or ``"none"`` (per sample).
+
+    Examples:
+        >>> log_alpha = torch.zeros((), requires_grad=True)
+        >>> temperature_loss(log_alpha, torch.tensor([2.0, 1.0]), 0.5).backward()
+        >>> float(log_alpha.grad)  # > 0: a gradient step decreases alpha
+        1.0
+    """
+    loss = log_alpha * (entropy.detach() - target)
+    if reduction == "none":
+        return loss
+    if reduction == "sum":
+        return loss.sum()
+    if reduction == "mean":
+        return loss.mean()
+    raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")

@@ -1,15 +1,18 @@
-"""``HybridSACLoss``: SAC over the RAPS composite action, exact over the primitive, pathwise in its
-args.
+"""``HybridSACLoss``: SAC over a parameterized (hybrid) action, exact over the discrete choice,
+pathwise in its args.
 
-The stock :class:`~torchrl.objectives.SACLoss` on the flat layout is the paper's continuous
+The stock :class:`~torchrl.objectives.SACLoss` on RAPS's flat layout is the paper's continuous
 relaxation (one tanh-Gaussian over K scores and A args). This loss keeps the action hybrid:
-``pi(k, args | s) = pi(k | s) pi(args_k | s, k)`` with the expectation over the ``K`` primitives
-taken exactly (as discrete SAC does) and only the arguments reparameterised.
+``pi(k, args | s) = pi(k | s) pi(args_k | s, k)`` with the expectation over the ``K`` choices
+taken exactly (as discrete SAC does) and only the arguments reparameterised. It serves any env
+whose action is ``Composite(primitive=OneHot(K), args=Bounded(A))``.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -17,6 +20,7 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor
+from torchrl.data import Composite, TensorSpec
 from torchrl.modules.distributions import TanhNormal
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import (
@@ -26,138 +30,122 @@ from torchrl.objectives.utils import (
     distance_loss,
 )
 
-from torchrl_raps.modules.hybrid_sac_heads import arg_mask
-from torchrl_raps.primitives import PrimitiveLibrary
+from torchrl_raps.objectives.functional import hybrid_soft_value, temperature_loss
 
 __all__ = ["HybridSACLoss", "hybrid_soft_value", "temperature_loss"]
 
 
-# ---------------------------------------------------------------------- pure math
-def hybrid_soft_value(
-    log_probs: Tensor,
-    args_log_prob: Tensor,
-    q: Tensor,
-    *,
-    alpha_discrete: Tensor | float,
-    alpha_continuous: Tensor | float,
-) -> Tensor:
-    """``V(s) = sum_k pi(k|s) [Q(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``.
-
-    The soft value of the hybrid policy with the expectation over the primitive ``k`` exact and
-    the args ``a_k ~ pi(.|s, k)`` one reparameterised draw per ``k``. SAC's actor loss is
-    ``-V(s)`` (with the critic held fixed); its value target is ``V(s')`` (with the target critic).
-
-    Args:
-        log_probs: ``log pi(k|s)``, ``(*batch, K)`` (normalised).
-        args_log_prob: ``log pi(a_k|s, k)`` of primitive ``k``'s args only, ``(*batch, K)``.
-        q: ``Q(s, k, a_k)``, ``(*batch, K)``.
-        alpha_discrete, alpha_continuous: the two temperatures.
-
-    Returns:
-        ``(*batch,)``.
-
-    Examples:
-        >>> log_probs = torch.tensor([0.25, 0.75]).log()
-        >>> v = hybrid_soft_value(log_probs, torch.tensor([1.0, -2.0]), torch.tensor([4.0, 8.0]),
-        ...                       alpha_discrete=0.0, alpha_continuous=0.5)
-        >>> float(v)  # 0.25 (4 - 0.5) + 0.75 (8 + 1)
-        7.625
-    """
-    # a primitive of probability 0 contributes 0, not 0 * -inf
-    log_probs = log_probs.clamp(min=torch.finfo(log_probs.dtype).min)
-    terms = q - alpha_continuous * args_log_prob - alpha_discrete * log_probs
-    return (log_probs.exp() * terms).sum(-1)
+def _mask_from(arg_mask: Tensor | None, action_spec: TensorSpec | None) -> Tensor:
+    """The ``(K, A)`` bool mask from ``arg_mask``, or all ``True`` from the action spec's sizes."""
+    if arg_mask is None and action_spec is None:
+        raise TypeError("HybridSACLoss needs arg_mask= (bool (K, A)) or action_spec=")
+    sizes = None
+    if action_spec is not None:
+        spec = action_spec
+        if isinstance(spec, Composite) and set(spec.keys()) == {"action"}:
+            spec = spec["action"]
+        if not isinstance(spec, Composite) or not {"primitive", "args"} <= set(spec.keys()):
+            raise ValueError(
+                "action_spec must be Composite(primitive=OneHot(K), args=Bounded(A)) (or an env's "
+                f"action_spec holding one under 'action'), got {type(spec).__name__}"
+            )
+        sizes = (spec["primitive"].shape[-1], spec["args"].shape[-1])
+    if arg_mask is None:  # a spec says nothing about which args a choice reads: all of them
+        return torch.ones(sizes, dtype=torch.bool)
+    mask = torch.as_tensor(arg_mask)
+    if mask.ndim != 2 or not ((mask == 0) | (mask == 1)).all():
+        raise ValueError(
+            f"arg_mask must be a (K, A) bool mask, got {mask.dtype} {tuple(mask.shape)}"
+        )
+    if sizes is not None and tuple(mask.shape) != sizes:
+        raise ValueError(
+            f"arg_mask {tuple(mask.shape)} does not match the action spec's (K, A) {sizes}"
+        )
+    return mask.bool()
 
 
-def temperature_loss(log_alpha: Tensor, entropy: Tensor, target: Tensor | float) -> Tensor:
-    """``mean(log_alpha * (entropy - target))``: descending it lowers alpha while the entropy is
-    above target.
-
-    The same as SAC's ``-log_alpha * (log_prob + target_entropy)`` with ``entropy = -log_prob``.
-
-    Examples:
-        >>> log_alpha = torch.zeros((), requires_grad=True)
-        >>> temperature_loss(log_alpha, torch.tensor([2.0, 1.0]), 0.5).backward()
-        >>> float(log_alpha.grad)  # > 0: a gradient step decreases alpha
-        1.0
-    """
-    return (log_alpha * (entropy.detach() - target)).mean()
-
-
-# ---------------------------------------------------------------------- the loss
 class HybridSACLoss(LossModule):
-    r"""SAC for the RAPS composite action: a categorical over ``K`` primitives and tanh-normal args.
+    r"""SAC for a parameterized action: a categorical over ``K`` choices and tanh-normal args.
 
-    **Policy.** ``pi(k|s) pi(args|s, k)``. The actor (see
-    :func:`~torchrl_raps.modules.make_hybrid_sac_actor`) has one shared head writing ``K`` logits
-    and
-    the tanh-normal ``(loc, scale)`` of all ``A`` args; the args of primitive ``k`` are its slice
-    ``library.arg_slice(k)``. The slices are disjoint, so each primitive owns its output units: in
-    effect per-primitive argument heads on a shared trunk, with one forward pass for every ``k``
-    (the exact expectation below needs all ``K``), and the composite action the env already takes.
+    **Policy.** ``pi(k|s) pi(args|s, k)``. The actor (e.g.
+    :func:`~torchrl_raps.modules.make_hybrid_sac_actor`) writes ``K`` logits and the tanh-normal
+    ``(loc, scale)`` of all ``A`` args; the args of choice ``k`` are those ``arg_mask[k]`` selects.
+    With disjoint rows each choice owns its output units: in effect per-choice argument heads on a
+    shared trunk, with one forward pass for every ``k`` (the exact expectation below needs all
+    ``K``).
 
-    **Critic.** Twin ``Q(s, onehot k, args * mask_k)``: args outside the chosen primitive's slice
-    are zeroed (here, and again in :class:`~torchrl_raps.modules.HybridQValueNetwork`), so the
-    critic
-    sees only what the env executes. Target copies are made with ``convert_to_functional``, so
-    :class:`~torchrl.objectives.SoftUpdate` updates them.
+    **Critic.** Twin ``Q(s, onehot k, args * mask_k)``: args outside the chosen primitive's mask
+    are zeroed, so the critic sees only what the env executes. Target copies are made with
+    ``convert_to_functional``, so :class:`~torchrl.objectives.SoftUpdate` updates them. A critic
+    whose module has ``every_primitive`` (:class:`~torchrl_raps.modules.HybridQValueNetwork`)
+    scores all ``K`` choices of a state in one pass that shares the observation's part; any other
+    critic is run on the K-fold expanded batch, with the same values.
 
-    **Losses.** One draw ``u ~ N(loc, scale)`` of all ``A`` pre-tanh args, ``a = tanh(u)``, gives an
-    independent draw ``a_k`` of every primitive's args (disjoint slices); ``log pi(a_k|s, k)`` sums
-    the per-arg log-probs over ``k``'s slice. With :func:`hybrid_soft_value`
-    ``V(s) = sum_k pi(k|s) [min_i Q_i(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log
-    pi(k|s)]``:
+    **Losses.** One draw ``u ~ N(loc, scale)`` of all ``A`` pre-tanh args, ``a = tanh(u)``, gives a
+    draw ``a_k`` of every choice's args; ``log pi(a_k|s, k)`` sums the per-arg log-probs over
+    ``k``'s mask. With :func:`~torchrl_raps.objectives.hybrid_soft_value`,
+    ``V(s) = sum_k pi(k|s) [min_i Q_i(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``:
 
-    * ``loss_actor = -mean V(s)`` with the critic's parameters detached: exact in ``k`` (gradient to
-      the logits through ``pi(k|s)``), pathwise in the args (gradient to ``loc``, ``scale``);
-    * ``loss_qvalue = sum_i mean d(Q_i(s, k, args), r + gamma (1 - terminated) V'(s'))``, ``V'``
-      with the target critics, ``d`` the ``loss_function``;
-    * two temperatures, each its own ``log_alpha`` and :func:`temperature_loss`:
-      ``alpha_discrete`` on ``H[pi(.|s)]`` (exact) and ``alpha_continuous`` on the entropy of the
-      chosen primitive's args, ``sum_k pi(k|s) (-log pi(a_k|s, k))``.
+    * ``loss_actor = -V(s)`` with the critic's parameters detached: exact in ``k`` (gradient to
+      the logits through ``pi(k|s)``), pathwise in the args (gradient to ``loc`` and ``scale``);
+    * ``loss_qvalue = sum_i d(Q_i(s, k, args), r + gamma (1 - terminated) V'(s'))``, ``V'`` with
+      the target critics and without autograd, ``d`` the ``loss_function``;
+    * two temperatures, each its own ``log_alpha`` and
+      :func:`~torchrl_raps.objectives.temperature_loss`: ``alpha_discrete`` on ``H[pi(.|s)]``
+      (exact) and ``alpha_continuous`` on the entropy of the chosen args,
+      ``sum_k pi(k|s) (-log pi(a_k|s, k))``.
+
+    Each is averaged over the batch (``reduction``), weighted by the replay buffer's importance
+    weights when the batch has them (``use_prioritized_weights``), as :class:`SACLoss` does.
 
     **Target entropies.** ``target_entropy_discrete="auto"`` is ``0.5 log K``, half the uniform
     policy's entropy: discrete SAC's ``0.98 log K`` keeps the policy near uniform (its alpha grows
     without bound once the policy commits), and 0.5 still lets the policy put most mass on one or
-    two
-    primitives. It must be ``<= log K`` (no policy has more). ``target_entropy_continuous="auto"``
-    is
-    SAC's ``-dim`` rule per primitive, ``-(number of args of k)``, weighted by ``pi(k|s)`` like the
-    entropy it is compared with (a primitive without args has entropy and target 0); a float is one
-    target for whichever primitive is chosen. With ``K = 1`` the discrete terms vanish
-    (``log pi = 0``, target ``0``) and the loss equals stock ``SACLoss`` with ``target_entropy=-A``.
+    two choices. It must be ``<= log K`` (no policy has more). ``target_entropy_continuous="auto"``
+    is SAC's ``-dim`` rule per choice, ``-(number of args of k)``, weighted by ``pi(k|s)`` like the
+    entropy it is compared with (a choice without args has entropy and target 0); a float is one
+    target for whichever choice is made. With ``K = 1`` the discrete terms vanish (``log pi = 0``,
+    target ``0``) and the loss equals stock ``SACLoss`` with ``target_entropy=-A``.
 
     Args:
         actor_network: a :class:`~tensordict.nn.ProbabilisticTensorDictSequential` whose
-            ``get_dist_params`` writes the logits, loc and scale (``tensor_keys.logits`` / ``loc`` /
-            ``scale``), e.g. :func:`~torchrl_raps.modules.make_hybrid_sac_actor`. The args are
-            taken in ``[-1, 1]`` (the composite spec's bounds).
+            ``get_dist_params`` writes the logits, loc and scale (``tensor_keys.logits``, ``loc``,
+            ``scale``). The args are taken in ``[-1, 1]``.
         qvalue_network: ``Q(s, primitive, args)`` writing ``"state_action_value"``, e.g.
             :func:`~torchrl_raps.modules.make_hybrid_qvalue`; copied ``num_qvalue_nets`` times.
-        library: the primitive library (``K``, ``A`` and the arg slices).
+        arg_mask: which args each choice reads, bool ``(K, A)``
+            (:func:`~torchrl_raps.modules.arg_mask` builds it from a RAPS library).
+        action_spec: the composite action spec, for ``K`` and ``A`` when no ``arg_mask`` is given:
+            then every choice reads every arg.
         num_qvalue_nets: critics whose minimum is used.
         loss_function: ``"smooth_l1"`` (SACLoss's default), ``"l2"`` or ``"l1"``.
         alpha_init_discrete, alpha_init_continuous: initial temperatures (> 0).
         target_entropy_discrete, target_entropy_continuous: see above.
         fixed_alpha: keep both temperatures at their initial values.
+        reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` (per-sample losses, batch-shaped
+            output without the scalar entries unless ``scalar_output_mode="non_tensor"``).
+        use_prioritized_weights: ``"auto"``/``True``: weigh the losses by the batch's
+            ``tensor_keys.priority_weight`` when present; ``False``: never.
+        scalar_output_mode: with ``reduction="none"``, ``"exclude"`` or ``"non_tensor"`` (see
+            :class:`~torchrl.objectives.SACLoss`).
 
     The value target is TD(0) by default; :meth:`make_value_estimator` sets ``gamma``
-    (``ValueEstimators.TD1`` / ``TDLambda`` need batches with a time dim).
+    (``ValueEstimators.TD1`` and ``TDLambda`` need batches with a time dim).
 
     Examples:
         >>> from torchrl_raps.envs import make_env, primitive_transform_of
-        >>> from torchrl_raps.modules import make_hybrid_qvalue, make_hybrid_sac_actor
+        >>> from torchrl_raps.modules import arg_mask, make_hybrid_qvalue, make_hybrid_sac_actor
         >>> env = make_env("toy", "reach", layout="composite")
+        >>> library = primitive_transform_of(env).library
         >>> actor = make_hybrid_sac_actor(env, hidden=32)
-        >>> qvalue = make_hybrid_qvalue(env, hidden=32)
-        >>> loss = HybridSACLoss(actor, qvalue, library=primitive_transform_of(env).library)
-        >>> loss.make_value_estimator(gamma=0.8)
+        >>> qvalue = make_hybrid_qvalue(env, hidden=32, library=library)
+        >>> loss = HybridSACLoss(actor, qvalue, arg_mask=arg_mask(library))
+        >>> loss = loss.make_value_estimator(gamma=0.8)
         >>> batch = env.rollout(4, actor).reshape(-1)
         >>> out = loss(batch)
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
         ['loss_actor', 'loss_alpha_continuous', 'loss_alpha_discrete', 'loss_qvalue']
-        >>> total = sum(out[k] for k in out.keys() if k.startswith("loss_"))
-        >>> total.backward()
+        >>> sum(out[k] for k in out.keys() if k.startswith("loss_")).backward()
     """
 
     @dataclass
@@ -165,17 +153,18 @@ class HybridSACLoss(LossModule):
         """Tensordict keys the loss reads and writes (``set_keys(name=key)`` changes them).
 
         Attributes:
-            primitive: the one-hot primitive of the stored action. Defaults to ``("action",
-                "primitive")``.
+            primitive: the one-hot choice of the stored action. Defaults to
+                ``("action", "primitive")``.
             args: the args of the stored action. Defaults to ``("action", "args")``.
-            logits: the primitive logits the actor writes. Defaults to ``("params", "primitive",
-                "logits")``.
+            logits: the logits the actor writes. Defaults to ``("params", "primitive", "logits")``.
             loc: the args' pre-tanh mean. Defaults to ``("params", "args", "loc")``.
             scale: the args' pre-tanh std. Defaults to ``("params", "args", "scale")``.
             state_action_value: the critic's output. Defaults to ``"state_action_value"``.
             value: the soft value of ``"next"`` handed to the value estimator. Defaults to
                 ``"state_value"``.
             priority: where the TD error is written. Defaults to ``"td_error"``.
+            priority_weight: the replay buffer's importance weights. Defaults to
+                ``"priority_weight"``.
             reward, done, terminated: the transition's, under ``"next"``.
         """
 
@@ -187,6 +176,7 @@ class HybridSACLoss(LossModule):
         state_action_value: NestedKey = "state_action_value"
         value: NestedKey = "state_value"
         priority: NestedKey = "td_error"
+        priority_weight: NestedKey = "priority_weight"
         reward: NestedKey = "reward"
         done: NestedKey = "done"
         terminated: NestedKey = "terminated"
@@ -199,15 +189,13 @@ class HybridSACLoss(LossModule):
         ValueEstimators.TD1,
         ValueEstimators.TDLambda,
     )
+    _SCALARS = ("alpha_discrete", "alpha_continuous", "entropy_discrete", "entropy_continuous")
     out_keys = [
         "loss_actor",
         "loss_qvalue",
         "loss_alpha_discrete",
         "loss_alpha_continuous",
-        "alpha_discrete",
-        "alpha_continuous",
-        "entropy_discrete",
-        "entropy_continuous",
+        *_SCALARS,
     ]
 
     actor_network: ProbabilisticTensorDictSequential
@@ -222,7 +210,8 @@ class HybridSACLoss(LossModule):
         actor_network: ProbabilisticTensorDictSequential,
         qvalue_network: TensorDictModule,
         *,
-        library: PrimitiveLibrary,
+        arg_mask: Tensor | None = None,
+        action_spec: TensorSpec | None = None,
         num_qvalue_nets: int = 2,
         loss_function: str = "smooth_l1",
         alpha_init_discrete: float = 1.0,
@@ -230,12 +219,28 @@ class HybridSACLoss(LossModule):
         target_entropy_discrete: float | str = "auto",
         target_entropy_continuous: float | str = "auto",
         fixed_alpha: bool = False,
+        reduction: str | None = None,
+        use_prioritized_weights: str | bool = "auto",
+        scalar_output_mode: str | None = None,
     ) -> None:
         super().__init__()
-        if not isinstance(library, PrimitiveLibrary):
-            raise TypeError(f"library must be a PrimitiveLibrary, got {type(library).__name__}")
+        mask = _mask_from(arg_mask, action_spec)
         if num_qvalue_nets < 1:
             raise ValueError(f"num_qvalue_nets must be >= 1, got {num_qvalue_nets}")
+        reduction = "mean" if reduction is None else reduction
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        if reduction == "none" and scalar_output_mode is None:
+            warnings.warn(
+                "HybridSACLoss with reduction='none' leaves the scalar entries (alphas, entropies) "
+                "out of its batch-shaped output; pass scalar_output_mode='exclude' to silence "
+                "this, or 'non_tensor' to keep them as non-tensor data",
+                UserWarning,
+                stacklevel=2,
+            )
+        self.reduction = reduction
+        self.scalar_output_mode = scalar_output_mode or "exclude"
+        self.use_prioritized_weights = use_prioritized_weights
         alpha_inits = {"discrete": alpha_init_discrete, "continuous": alpha_init_continuous}
         for kind, value in alpha_inits.items():
             if not value > 0:
@@ -246,11 +251,10 @@ class HybridSACLoss(LossModule):
         )
         self.num_qvalue_nets = num_qvalue_nets
         self.loss_function = loss_function
-        self.num_primitives = library.num_primitives
+        self.num_primitives = mask.shape[0]
         device = next(self.parameters()).device
 
-        mask = arg_mask(library).to(device)
-        self.register_buffer("arg_mask", mask)
+        self.register_buffer("arg_mask", mask.to(device))
         max_entropy = math.log(self.num_primitives)
         if target_entropy_discrete == "auto":
             target_entropy_discrete = 0.5 * max_entropy
@@ -264,7 +268,8 @@ class HybridSACLoss(LossModule):
                 f"(the uniform policy's entropy), got {target_entropy_discrete!r}"
             )
         if target_entropy_continuous == "auto":
-            per_primitive = -mask.sum(-1)  # SAC's -dim, per primitive
+            # SAC's -dim, per choice
+            per_primitive = -mask.sum(-1).to(device, torch.get_default_dtype())
         elif isinstance(target_entropy_continuous, (int, float)):
             per_primitive = torch.full(
                 (self.num_primitives,), float(target_entropy_continuous), device=device
@@ -302,11 +307,11 @@ class HybridSACLoss(LossModule):
 
     def make_value_estimator(
         self, value_type: ValueEstimators | None = None, **hyperparams
-    ) -> None:
+    ) -> HybridSACLoss:
         """Build the value target's estimator (TD(0) by default); ``gamma=`` sets the discount."""
         value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
         if value_type is None:
-            return
+            return self
         dispatch_value_estimator(
             self,
             value_type,
@@ -321,6 +326,7 @@ class HybridSACLoss(LossModule):
             value_network=None,
             **hp,
         )
+        return self
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -352,8 +358,8 @@ class HybridSACLoss(LossModule):
 
     # ------------------------------------------------------------------ pieces
     def _policy(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
-        """``log pi(k|s)`` (*B, K), one reparameterised draw of all args (*B, A), ``log pi(a_k|s,
-        k)`` (*B, K).
+        """``log pi(k|s)`` ``(*B, K)``, one reparameterised draw of all args ``(*B, A)``, and
+        ``log pi(a_k|s, k)`` ``(*B, K)``.
 
         The draw is pathwise (``rsample``): gradients reach ``loc`` and ``scale`` through ``a``.
         """
@@ -367,18 +373,40 @@ class HybridSACLoss(LossModule):
                 f"expected {self.num_primitives} primitive logits, got shape {tuple(logits.shape)}"
             )
         loc, scale = params.get(self.tensor_keys.loc), params.get(self.tensor_keys.scale)
-        # event_dims=0: per-arg log-probs, summed below over each primitive's own slice
-        args_dist = TanhNormal(loc, scale, event_dims=0)
-        args, per_arg_log_prob = args_dist.rsample_and_log_prob()
-        return logits.log_softmax(-1), args, per_arg_log_prob @ self.arg_mask.T
+        # event_dims=0: per-arg log-probs, summed below over each choice's own args (a masked sum,
+        # not a matmul: a non-finite log-prob stays in its own choice's sum)
+        args, per_arg_log_prob = TanhNormal(loc, scale, event_dims=0).rsample_and_log_prob()
+        args_log_prob = torch.where(self.arg_mask, per_arg_log_prob.unsqueeze(-2), 0.0).sum(-1)
+        return logits.log_softmax(-1), args, args_log_prob
+
+    def _every_primitive_fn(self) -> Callable | None:
+        """The critics' ``every_primitive`` under vmap, or ``None`` if the critic has none."""
+        network = self.qvalue_network
+        in_keys = [unravel_key(k) for k in network.in_keys]
+        action_keys = [unravel_key(self.tensor_keys.primitive), unravel_key(self.tensor_keys.args)]
+        module = getattr(network, "module", None)
+        if not hasattr(module, "every_primitive") or in_keys[-2:] != action_keys:
+            return None
+
+        def every_primitive(*inputs_and_params):
+            *inputs, params = inputs_and_params
+            with params.to_module(network, preserve_module_state=False):
+                return module.every_primitive(*inputs)
+
+        num_observations = len(in_keys) - 2
+        in_dims = (None,) * (num_observations + 1) + (0,)
+        return torch.vmap(every_primitive, in_dims, randomness=self.vmap_randomness)
 
     def _q_every_primitive(
         self, tensordict: TensorDictBase, args: Tensor, params: TensorDictBase
     ) -> Tensor:
-        """``Q_i(s, k, a_k)`` for every critic ``i`` and primitive ``k``: ``(num_qvalue_nets, *B,
-        K)``.
-        """
+        """``Q_i(s, k, a_k)`` for every critic ``i`` and choice ``k``: ``(num_qvalue_nets, *B, K)``."""
         k = self.num_primitives
+        per_primitive_args = args.unsqueeze(-2) * self.arg_mask  # row k: k's args, the others 0
+        every_primitive = self._every_primitive_fn()
+        if every_primitive is not None:
+            observations = [tensordict.get(key) for key in self._observation_keys()]
+            return every_primitive(*observations, per_primitive_args, params).squeeze(-1)
         batch = tensordict.batch_size
         td = (
             tensordict.select(*self._observation_keys(), strict=False)
@@ -387,7 +415,7 @@ class HybridSACLoss(LossModule):
         )
         onehot = torch.eye(k, dtype=torch.int64, device=args.device).expand(*batch, k, k)
         td.set(self.tensor_keys.primitive, onehot)
-        td.set(self.tensor_keys.args, args.unsqueeze(-2) * self.arg_mask)
+        td.set(self.tensor_keys.args, per_primitive_args)
         return self._critics(td, params).squeeze(-1)
 
     def _critics(self, td: TensorDictBase, params: TensorDictBase) -> Tensor:
@@ -396,32 +424,38 @@ class HybridSACLoss(LossModule):
         if value is None:
             raise ValueError(
                 f"the qvalue network must write {self.tensor_keys.state_action_value!r} (its "
-                "out_keys are "
-                f"{self.qvalue_network.out_keys}): build it with out_keys=['state_action_value'] "
-                "or "
-                "set_keys(state_action_value=...)"
+                f"out_keys are {self.qvalue_network.out_keys}): build it with "
+                "out_keys=['state_action_value'] or set_keys(state_action_value=...)"
             )
         return value
 
+    def _soft_value(self, tensordict: TensorDictBase, params: TensorDictBase) -> tuple:
+        """``V(s)`` with the critics ``params``, and the policy's ``(log pi(k|s), log pi(a_k|s, k))``."""
+        log_probs, args, args_log_prob = self._policy(tensordict)
+        q = self._q_every_primitive(tensordict, args, params).min(0).values
+        value = hybrid_soft_value(
+            log_probs,
+            args_log_prob,
+            q,
+            alpha_discrete=self.alpha_discrete,
+            alpha_continuous=self.alpha_continuous,
+        )
+        return value, log_probs, args_log_prob
+
     def _value_target(self, tensordict: TensorDictBase) -> Tensor:
         with torch.no_grad():
-            next_td = tensordict.get("next")
-            log_probs, args, args_log_prob = self._policy(next_td)
-            q = (
-                self._q_every_primitive(next_td, args, self.target_qvalue_network_params)
-                .min(0)
-                .values
+            next_value, _, _ = self._soft_value(
+                tensordict.get("next"), self.target_qvalue_network_params
             )
-            next_value = hybrid_soft_value(
-                log_probs,
-                args_log_prob,
-                q,
-                alpha_discrete=self.alpha_discrete,
-                alpha_continuous=self.alpha_continuous,
-            )
-            td = tensordict.clone(False)
+            td = tensordict.clone(False)  # shallow: the estimator's input, not the caller's batch
             td.set(("next", self.tensor_keys.value), next_value.unsqueeze(-1))
             return self.value_estimator.value_estimate(td).squeeze(-1)
+
+    def _reduce(self, loss: Tensor, tensordict: TensorDictBase) -> Tensor:
+        weights = self._maybe_get_priority_weight(tensordict)
+        if weights is not None and weights.shape != loss.shape:
+            weights = weights.reshape(loss.shape)
+        return self._reduce_loss(loss, tensordict=tensordict, weights=weights)
 
     def qvalue_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
         """The critics' loss on the stored transitions and the TD error ``max_i |Q_i - target|``."""
@@ -436,28 +470,20 @@ class HybridSACLoss(LossModule):
             )
         td = tensordict.select(*self._observation_keys(), strict=False)
         td.set(self.tensor_keys.primitive, primitive)
-        td.set(self.tensor_keys.args, args * (primitive.to(args.dtype) @ self.arg_mask))
+        td.set(
+            self.tensor_keys.args, args * (primitive.to(args.dtype) @ self.arg_mask.to(args.dtype))
+        )
         pred = self._critics(td, self.qvalue_network_params).squeeze(-1)
         loss = distance_loss(pred, target.expand_as(pred), loss_function=self.loss_function).sum(0)
-        return loss.mean(), (pred - target).abs().max(0).values.detach()
+        return self._reduce(loss, tensordict), (pred - target).abs().max(0).values.detach()
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict[str, Tensor]]:
-        """``-mean V(s)`` with the critics held fixed, and the policy's temperature terms."""
-        log_probs, args, args_log_prob = self._policy(tensordict)
-        q = (
-            self._q_every_primitive(tensordict, args, self.qvalue_network_params.detach())
-            .min(0)
-            .values
-        )
-        value = hybrid_soft_value(
-            log_probs,
-            args_log_prob,
-            q,
-            alpha_discrete=self.alpha_discrete,
-            alpha_continuous=self.alpha_continuous,
+        """``-V(s)`` (reduced) with the critics held fixed, and the policy's entropy terms."""
+        value, log_probs, args_log_prob = self._soft_value(
+            tensordict, self.qvalue_network_params.detach()
         )
         probs = log_probs.exp().detach()
-        return -value.mean(), {
+        return self._reduce(-value, tensordict), {
             "entropy_discrete": -(probs * log_probs.detach()).sum(-1),
             "entropy_continuous": -(probs * args_log_prob.detach()).sum(-1),
             "target_entropy_continuous": (probs * self.target_entropy_continuous).sum(-1),
@@ -466,28 +492,42 @@ class HybridSACLoss(LossModule):
     # ------------------------------------------------------------------ forward
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         # the critics' loss first (it draws the args at s'), then the actor's (at s): SACLoss's
-        # order
+        # order, so that both draw the same numbers from the same seed
         loss_qvalue, td_error = self.qvalue_loss(tensordict)
         tensordict.set(self.tensor_keys.priority, td_error)
         loss_actor, terms = self.actor_loss(tensordict)
-        loss_alpha_discrete = temperature_loss(
-            self.log_alpha_discrete, terms["entropy_discrete"], self.target_entropy_discrete
-        )
-        loss_alpha_continuous = temperature_loss(
-            self.log_alpha_continuous,
-            terms["entropy_continuous"],
-            terms["target_entropy_continuous"],
-        )
-        return TensorDict(
-            {
-                "loss_actor": loss_actor,
-                "loss_qvalue": loss_qvalue,
-                "loss_alpha_discrete": loss_alpha_discrete,
-                "loss_alpha_continuous": loss_alpha_continuous,
-                "alpha_discrete": self.alpha_discrete,
-                "alpha_continuous": self.alpha_continuous,
-                "entropy_discrete": terms["entropy_discrete"].mean(),
-                "entropy_continuous": terms["entropy_continuous"].mean(),
-            },
-            batch_size=[],
-        )
+        losses = {
+            "loss_actor": loss_actor,
+            "loss_qvalue": loss_qvalue,
+            "loss_alpha_discrete": self._reduce(
+                temperature_loss(
+                    self.log_alpha_discrete,
+                    terms["entropy_discrete"],
+                    self.target_entropy_discrete,
+                    reduction="none",
+                ),
+                tensordict,
+            ),
+            "loss_alpha_continuous": self._reduce(
+                temperature_loss(
+                    self.log_alpha_continuous,
+                    terms["entropy_continuous"],
+                    terms["target_entropy_continuous"],
+                    reduction="none",
+                ),
+                tensordict,
+            ),
+        }
+        scalars = {
+            "alpha_discrete": self.alpha_discrete,
+            "alpha_continuous": self.alpha_continuous,
+            "entropy_discrete": terms["entropy_discrete"].mean(),
+            "entropy_continuous": terms["entropy_continuous"].mean(),
+        }
+        if self.reduction != "none":
+            return TensorDict({**losses, **scalars}, batch_size=[])
+        out = TensorDict(losses, batch_size=tensordict.batch_size)
+        if self.scalar_output_mode == "non_tensor":
+            for key, value in scalars.items():
+                out.set_non_tensor(key, value)
+        return out
