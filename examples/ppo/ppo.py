@@ -199,7 +199,11 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
     actor = make_actor(
-        train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers
+        train_env,
+        library=library,
+        from_pixels=cfg.from_pixels,
+        hidden=cfg.hidden,
+        num_layers=cfg.num_layers,
     )
     critic = make_critic(
         train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers

@@ -28,7 +28,13 @@ from torchrl.envs import CatFrames
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
-from torchrl_raps.modules import make_actor, make_hybrid_qvalue, make_hybrid_sac_actor, make_qvalue
+from torchrl_raps.modules import (
+    arg_mask,
+    make_actor,
+    make_hybrid_qvalue,
+    make_hybrid_sac_actor,
+    make_qvalue,
+)
 from torchrl_raps.objectives import HybridSACLoss
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
@@ -227,11 +233,13 @@ def main(argv: list[str] | None = None) -> dict:
         # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); one temperature
         # each
         actor = make_hybrid_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
-        qvalue = make_hybrid_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+        qvalue = make_hybrid_qvalue(
+            train_env, library=library, from_pixels=cfg.from_pixels, hidden=cfg.hidden
+        )
         loss = HybridSACLoss(
             actor,
             qvalue,
-            library=library,
+            arg_mask=arg_mask(library),
             alpha_init_discrete=cfg.alpha_init,
             alpha_init_continuous=cfg.alpha_init,
         )

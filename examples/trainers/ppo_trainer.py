@@ -42,6 +42,7 @@ from torchrl.record.loggers import get_logger
 from torchrl.trainers.algorithms import PPOTrainer
 
 from torchrl_raps.collectors import EnvFactory, make_collector
+from torchrl_raps.envs import primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
 from torchrl_raps.training import LossHistory
 from torchrl_raps.training.config import (
@@ -148,7 +149,9 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
 
     # ---- agent: hybrid actor (exact log-prob of primitive + args), state-value critic, stock
     # ClipPPOLoss
-    actor = make_actor(proof_env, hidden=cfg.hidden)
+    actor = make_actor(
+        proof_env, hidden=cfg.hidden, library=primitive_transform_of(proof_env).library
+    )
     critic = make_critic(proof_env, hidden=cfg.hidden)
     loss = ClipPPOLoss(
         actor,

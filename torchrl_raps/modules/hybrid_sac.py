@@ -21,14 +21,14 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from torchrl_raps.modules.actors import make_composite_actor
-from torchrl_raps.modules.factories import (
+from torchrl_raps.modules.heads import HybridHead
+from torchrl_raps.modules.specs import (
     action_layout,
     hybrid_action_spec,
     observation_encoder,
     observation_features,
     observation_keys,
 )
-from torchrl_raps.modules.heads import HybridHead
 from torchrl_raps.primitives import PrimitiveLibrary
 
 __all__ = ["HybridQValueNetwork", "arg_mask", "make_hybrid_qvalue", "make_hybrid_sac_actor"]

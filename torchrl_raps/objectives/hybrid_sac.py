@@ -12,16 +12,14 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor
-from torchrl.data import Composite, TensorSpec
-from torchrl.modules.distributions import TanhNormal
+from torchrl.data import TensorSpec
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import (
     ValueEstimators,
@@ -30,38 +28,20 @@ from torchrl.objectives.utils import (
     distance_loss,
 )
 
-from torchrl_raps.objectives.functional import hybrid_soft_value, temperature_loss
+from torchrl_raps.objectives.functional import (
+    hybrid_arg_mask,
+    hybrid_policy_sample,
+    hybrid_soft_value,
+    hybrid_target_entropies,
+    temperature_loss,
+)
+from torchrl_raps.objectives.hybrid_critics import (
+    critic_values,
+    critic_values_every_choice,
+    observation_keys_of,
+)
 
 __all__ = ["HybridSACLoss", "hybrid_soft_value", "temperature_loss"]
-
-
-def _mask_from(arg_mask: Tensor | None, action_spec: TensorSpec | None) -> Tensor:
-    """The ``(K, A)`` bool mask from ``arg_mask``, or all ``True`` from the action spec's sizes."""
-    if arg_mask is None and action_spec is None:
-        raise TypeError("HybridSACLoss needs arg_mask= (bool (K, A)) or action_spec=")
-    sizes = None
-    if action_spec is not None:
-        spec = action_spec
-        if isinstance(spec, Composite) and set(spec.keys()) == {"action"}:
-            spec = spec["action"]
-        if not isinstance(spec, Composite) or not {"primitive", "args"} <= set(spec.keys()):
-            raise ValueError(
-                "action_spec must be Composite(primitive=OneHot(K), args=Bounded(A)) (or an env's "
-                f"action_spec holding one under 'action'), got {type(spec).__name__}"
-            )
-        sizes = (spec["primitive"].shape[-1], spec["args"].shape[-1])
-    if arg_mask is None:  # a spec says nothing about which args a choice reads: all of them
-        return torch.ones(sizes, dtype=torch.bool)
-    mask = torch.as_tensor(arg_mask)
-    if mask.ndim != 2 or not ((mask == 0) | (mask == 1)).all():
-        raise ValueError(
-            f"arg_mask must be a (K, A) bool mask, got {mask.dtype} {tuple(mask.shape)}"
-        )
-    if sizes is not None and tuple(mask.shape) != sizes:
-        raise ValueError(
-            f"arg_mask {tuple(mask.shape)} does not match the action spec's (K, A) {sizes}"
-        )
-    return mask.bool()
 
 
 class HybridSACLoss(LossModule):
@@ -83,8 +63,9 @@ class HybridSACLoss(LossModule):
 
     **Losses.** One draw ``u ~ N(loc, scale)`` of all ``A`` pre-tanh args, ``a = tanh(u)``, gives a
     draw ``a_k`` of every choice's args; ``log pi(a_k|s, k)`` sums the per-arg log-probs over
-    ``k``'s mask. With :func:`~torchrl_raps.objectives.hybrid_soft_value`,
-    ``V(s) = sum_k pi(k|s) [min_i Q_i(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``:
+    ``k``'s mask. With :func:`~torchrl_raps.objectives.hybrid_soft_value`, the soft value is
+    ``V(s) = sum_k pi(k|s) [min_i Q_i(s, k, a_k) - alpha_c log pi(a_k|s, k) - alpha_d log pi(k|s)]``
+    and the losses are:
 
     * ``loss_actor = -V(s)`` with the critic's parameters detached: exact in ``k`` (gradient to
       the logits through ``pi(k|s)``), pathwise in the args (gradient to ``loc`` and ``scale``);
@@ -98,14 +79,12 @@ class HybridSACLoss(LossModule):
     Each is averaged over the batch (``reduction``), weighted by the replay buffer's importance
     weights when the batch has them (``use_prioritized_weights``), as :class:`SACLoss` does.
 
-    **Target entropies.** ``target_entropy_discrete="auto"`` is ``0.5 log K``, half the uniform
-    policy's entropy: discrete SAC's ``0.98 log K`` keeps the policy near uniform (its alpha grows
-    without bound once the policy commits), and 0.5 still lets the policy put most mass on one or
-    two choices. It must be ``<= log K`` (no policy has more). ``target_entropy_continuous="auto"``
-    is SAC's ``-dim`` rule per choice, ``-(number of args of k)``, weighted by ``pi(k|s)`` like the
-    entropy it is compared with (a choice without args has entropy and target 0); a float is one
-    target for whichever choice is made. With ``K = 1`` the discrete terms vanish (``log pi = 0``,
-    target ``0``) and the loss equals stock ``SACLoss`` with ``target_entropy=-A``.
+    **Target entropies** (:func:`~torchrl_raps.objectives.hybrid_target_entropies`). ``"auto"``
+    is ``0.5 log K`` for the discrete one: discrete SAC's ``0.98 log K`` keeps the policy near
+    uniform (its alpha grows without bound once the policy commits), and 0.5 still lets it put most
+    mass on one or two choices. The continuous one is SAC's ``-dim`` per choice, weighted by
+    ``pi(k|s)`` like the entropy it is compared with. With ``K = 1`` the discrete terms vanish and
+    the loss equals stock ``SACLoss`` with ``target_entropy=-A``.
 
     Args:
         actor_network: a :class:`~tensordict.nn.ProbabilisticTensorDictSequential` whose
@@ -152,20 +131,11 @@ class HybridSACLoss(LossModule):
     class _AcceptedKeys:
         """Tensordict keys the loss reads and writes (``set_keys(name=key)`` changes them).
 
-        Attributes:
-            primitive: the one-hot choice of the stored action. Defaults to
-                ``("action", "primitive")``.
-            args: the args of the stored action. Defaults to ``("action", "args")``.
-            logits: the logits the actor writes. Defaults to ``("params", "primitive", "logits")``.
-            loc: the args' pre-tanh mean. Defaults to ``("params", "args", "loc")``.
-            scale: the args' pre-tanh std. Defaults to ``("params", "args", "scale")``.
-            state_action_value: the critic's output. Defaults to ``"state_action_value"``.
-            value: the soft value of ``"next"`` handed to the value estimator. Defaults to
-                ``"state_value"``.
-            priority: where the TD error is written. Defaults to ``"td_error"``.
-            priority_weight: the replay buffer's importance weights. Defaults to
-                ``"priority_weight"``.
-            reward, done, terminated: the transition's, under ``"next"``.
+        ``primitive`` and ``args`` are the stored action's; ``logits``, ``loc`` and ``scale`` the
+        actor's outputs; ``state_action_value`` the critic's; ``value`` the soft value of
+        ``"next"`` handed to the value estimator; ``priority`` where the TD error is written;
+        ``priority_weight`` the replay buffer's importance weights; ``reward``, ``done`` and
+        ``terminated`` the transition's, under ``"next"``.
         """
 
         primitive: NestedKey = ("action", "primitive")
@@ -198,13 +168,6 @@ class HybridSACLoss(LossModule):
         *_SCALARS,
     ]
 
-    actor_network: ProbabilisticTensorDictSequential
-    qvalue_network: TensorDictModule
-    actor_network_params: TensorDictParams
-    qvalue_network_params: TensorDictParams
-    target_actor_network_params: TensorDictParams | None
-    target_qvalue_network_params: TensorDictParams
-
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
@@ -224,19 +187,16 @@ class HybridSACLoss(LossModule):
         scalar_output_mode: str | None = None,
     ) -> None:
         super().__init__()
-        mask = _mask_from(arg_mask, action_spec)
+        mask = hybrid_arg_mask(arg_mask, action_spec)
         if num_qvalue_nets < 1:
             raise ValueError(f"num_qvalue_nets must be >= 1, got {num_qvalue_nets}")
         reduction = "mean" if reduction is None else reduction
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         if reduction == "none" and scalar_output_mode is None:
+            message = "reduction='none' leaves the alphas and entropies out of the output"
             warnings.warn(
-                "HybridSACLoss with reduction='none' leaves the scalar entries (alphas, entropies) "
-                "out of its batch-shaped output; pass scalar_output_mode='exclude' to silence "
-                "this, or 'non_tensor' to keep them as non-tensor data",
-                UserWarning,
-                stacklevel=2,
+                f"{message}: pass scalar_output_mode='exclude' or 'non_tensor'", stacklevel=2
             )
         self.reduction = reduction
         self.scalar_output_mode = scalar_output_mode or "exclude"
@@ -255,34 +215,11 @@ class HybridSACLoss(LossModule):
         device = next(self.parameters()).device
 
         self.register_buffer("arg_mask", mask.to(device))
-        max_entropy = math.log(self.num_primitives)
-        if target_entropy_discrete == "auto":
-            target_entropy_discrete = 0.5 * max_entropy
-        elif (
-            not isinstance(target_entropy_discrete, (int, float))
-            or target_entropy_discrete > max_entropy + 1e-6
-        ):
-            # a target no policy reaches would grow alpha_discrete without bound
-            raise ValueError(
-                f"target_entropy_discrete must be 'auto' or a float <= log K = {max_entropy:.3f} "
-                f"(the uniform policy's entropy), got {target_entropy_discrete!r}"
-            )
-        if target_entropy_continuous == "auto":
-            # SAC's -dim, per choice
-            per_primitive = -mask.sum(-1).to(device, torch.get_default_dtype())
-        elif isinstance(target_entropy_continuous, (int, float)):
-            per_primitive = torch.full(
-                (self.num_primitives,), float(target_entropy_continuous), device=device
-            )
-        else:
-            raise ValueError(
-                "target_entropy_continuous must be 'auto' or a float, got "
-                f"{target_entropy_continuous!r}"
-            )
-        self.register_buffer(
-            "target_entropy_discrete", torch.tensor(float(target_entropy_discrete), device=device)
+        target_discrete, target_continuous = hybrid_target_entropies(
+            mask, target_entropy_discrete, target_entropy_continuous
         )
-        self.register_buffer("target_entropy_continuous", per_primitive)
+        self.register_buffer("target_entropy_discrete", target_discrete.to(device))
+        self.register_buffer("target_entropy_continuous", target_continuous.to(device))
 
         self.fixed_alpha = fixed_alpha
         for kind, init in alpha_inits.items():
@@ -343,8 +280,8 @@ class HybridSACLoss(LossModule):
         return list(dict.fromkeys(unravel_key(k) for k in keys))
 
     def _observation_keys(self) -> list[NestedKey]:
-        action_keys = {unravel_key(self.tensor_keys.primitive), unravel_key(self.tensor_keys.args)}
-        return [k for k in self.qvalue_network.in_keys if unravel_key(k) not in action_keys]
+        keys = self.tensor_keys
+        return observation_keys_of(self.qvalue_network, keys.primitive, keys.args)
 
     @property
     def alpha_discrete(self) -> Tensor:
@@ -358,88 +295,32 @@ class HybridSACLoss(LossModule):
 
     # ------------------------------------------------------------------ pieces
     def _policy(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
-        """``log pi(k|s)`` ``(*B, K)``, one reparameterised draw of all args ``(*B, A)``, and
-        ``log pi(a_k|s, k)`` ``(*B, K)``.
-
-        The draw is pathwise (``rsample``): gradients reach ``loc`` and ``scale`` through ``a``.
-        """
+        """:func:`~torchrl_raps.objectives.hybrid_policy_sample` of the actor's outputs."""
         with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
             params = self.actor_network.get_dist_params(
                 tensordict.select(*self.actor_network.in_keys, strict=False)
             )
-        logits = params.get(self.tensor_keys.logits)
-        if logits.shape[-1] != self.num_primitives:
-            raise ValueError(
-                f"expected {self.num_primitives} primitive logits, got shape {tuple(logits.shape)}"
-            )
-        loc, scale = params.get(self.tensor_keys.loc), params.get(self.tensor_keys.scale)
-        # event_dims=0: per-arg log-probs, summed below over each choice's own args (a masked sum,
-        # not a matmul: a non-finite log-prob stays in its own choice's sum)
-        args, per_arg_log_prob = TanhNormal(loc, scale, event_dims=0).rsample_and_log_prob()
-        args_log_prob = torch.where(self.arg_mask, per_arg_log_prob.unsqueeze(-2), 0.0).sum(-1)
-        return logits.log_softmax(-1), args, args_log_prob
-
-    def _every_primitive_fn(self) -> Callable | None:
-        """The critics' ``every_primitive`` under vmap, or ``None`` if the critic has none."""
-        network = self.qvalue_network
-        in_keys = [unravel_key(k) for k in network.in_keys]
-        action_keys = [unravel_key(self.tensor_keys.primitive), unravel_key(self.tensor_keys.args)]
-        module = getattr(network, "module", None)
-        if not hasattr(module, "every_primitive") or in_keys[-2:] != action_keys:
-            return None
-
-        def every_primitive(*inputs_and_params):
-            *inputs, params = inputs_and_params
-            with params.to_module(network, preserve_module_state=False):
-                return module.every_primitive(*inputs)
-
-        num_observations = len(in_keys) - 2
-        in_dims = (None,) * (num_observations + 1) + (0,)
-        return torch.vmap(every_primitive, in_dims, randomness=self.vmap_randomness)
-
-    def _q_every_primitive(
-        self, tensordict: TensorDictBase, args: Tensor, params: TensorDictBase
-    ) -> Tensor:
-        """``Q_i(s, k, a_k)`` for every critic ``i`` and choice ``k``: ``(num_qvalue_nets, *B, K)``."""
-        k = self.num_primitives
-        per_primitive_args = args.unsqueeze(-2) * self.arg_mask  # row k: k's args, the others 0
-        every_primitive = self._every_primitive_fn()
-        if every_primitive is not None:
-            observations = [tensordict.get(key) for key in self._observation_keys()]
-            return every_primitive(*observations, per_primitive_args, params).squeeze(-1)
-        batch = tensordict.batch_size
-        td = (
-            tensordict.select(*self._observation_keys(), strict=False)
-            .unsqueeze(-1)
-            .expand(*batch, k)
+        keys = self.tensor_keys
+        return hybrid_policy_sample(
+            params.get(keys.logits), params.get(keys.loc), params.get(keys.scale), self.arg_mask
         )
-        onehot = torch.eye(k, dtype=torch.int64, device=args.device).expand(*batch, k, k)
-        td.set(self.tensor_keys.primitive, onehot)
-        td.set(self.tensor_keys.args, per_primitive_args)
-        return self._critics(td, params).squeeze(-1)
-
-    def _critics(self, td: TensorDictBase, params: TensorDictBase) -> Tensor:
-        """Every critic on ``td``: ``(num_qvalue_nets, *td.batch_size, 1)``."""
-        value = self._vmap_qvalue(td, params).get(self.tensor_keys.state_action_value, None)
-        if value is None:
-            raise ValueError(
-                f"the qvalue network must write {self.tensor_keys.state_action_value!r} (its "
-                f"out_keys are {self.qvalue_network.out_keys}): build it with "
-                "out_keys=['state_action_value'] or set_keys(state_action_value=...)"
-            )
-        return value
 
     def _soft_value(self, tensordict: TensorDictBase, params: TensorDictBase) -> tuple:
-        """``V(s)`` with the critics ``params``, and the policy's ``(log pi(k|s), log pi(a_k|s, k))``."""
+        """``V(s)`` with the critics ``params``; and ``log pi(k|s)``, ``log pi(a_k|s, k)``."""
         log_probs, args, args_log_prob = self._policy(tensordict)
-        q = self._q_every_primitive(tensordict, args, params).min(0).values
-        value = hybrid_soft_value(
-            log_probs,
-            args_log_prob,
-            q,
-            alpha_discrete=self.alpha_discrete,
-            alpha_continuous=self.alpha_continuous,
+        q = critic_values_every_choice(
+            self.qvalue_network,
+            self._vmap_qvalue,
+            tensordict,
+            args.unsqueeze(-2) * self.arg_mask,  # row k: k's args, the others 0
+            params,
+            primitive_key=self.tensor_keys.primitive,
+            args_key=self.tensor_keys.args,
+            value_key=self.tensor_keys.state_action_value,
+            randomness=self.vmap_randomness,
         )
+        alphas = {"alpha_discrete": self.alpha_discrete, "alpha_continuous": self.alpha_continuous}
+        value = hybrid_soft_value(log_probs, args_log_prob, q.min(0).values, **alphas)
         return value, log_probs, args_log_prob
 
     def _value_target(self, tensordict: TensorDictBase) -> Tensor:
@@ -462,18 +343,19 @@ class HybridSACLoss(LossModule):
         target = self._value_target(tensordict)
         primitive = tensordict.get(self.tensor_keys.primitive)
         args = tensordict.get(self.tensor_keys.args)
-        if primitive.shape[-1] != self.num_primitives or args.shape[-1] != self.arg_mask.shape[-1]:
+        if (primitive.shape[-1], args.shape[-1]) != tuple(self.arg_mask.shape):
             raise ValueError(
-                f"expected {self.tensor_keys.primitive} (..., {self.num_primitives}) and "
-                f"{self.tensor_keys.args} (..., {self.arg_mask.shape[-1]}), got shapes "
-                f"{tuple(primitive.shape)} and {tuple(args.shape)}"
+                f"expected {self.tensor_keys.primitive} and {self.tensor_keys.args} of sizes "
+                f"(K, A) = {tuple(self.arg_mask.shape)}, got shapes {tuple(primitive.shape)} and "
+                f"{tuple(args.shape)}"
             )
         td = tensordict.select(*self._observation_keys(), strict=False)
         td.set(self.tensor_keys.primitive, primitive)
-        td.set(
-            self.tensor_keys.args, args * (primitive.to(args.dtype) @ self.arg_mask.to(args.dtype))
-        )
-        pred = self._critics(td, self.qvalue_network_params).squeeze(-1)
+        chosen_args = primitive.to(args.dtype) @ self.arg_mask.to(args.dtype)
+        td.set(self.tensor_keys.args, args * chosen_args)
+        pred = critic_values(
+            self._vmap_qvalue, td, self.qvalue_network_params, self.tensor_keys.state_action_value
+        ).squeeze(-1)
         loss = distance_loss(pred, target.expand_as(pred), loss_function=self.loss_function).sum(0)
         return self._reduce(loss, tensordict), (pred - target).abs().max(0).values.detach()
 
@@ -496,28 +378,13 @@ class HybridSACLoss(LossModule):
         loss_qvalue, td_error = self.qvalue_loss(tensordict)
         tensordict.set(self.tensor_keys.priority, td_error)
         loss_actor, terms = self.actor_loss(tensordict)
-        losses = {
-            "loss_actor": loss_actor,
-            "loss_qvalue": loss_qvalue,
-            "loss_alpha_discrete": self._reduce(
-                temperature_loss(
-                    self.log_alpha_discrete,
-                    terms["entropy_discrete"],
-                    self.target_entropy_discrete,
-                    reduction="none",
-                ),
-                tensordict,
-            ),
-            "loss_alpha_continuous": self._reduce(
-                temperature_loss(
-                    self.log_alpha_continuous,
-                    terms["entropy_continuous"],
-                    terms["target_entropy_continuous"],
-                    reduction="none",
-                ),
-                tensordict,
-            ),
-        }
+        losses = {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue}
+        targets = {"discrete": self.target_entropy_discrete}
+        targets["continuous"] = terms["target_entropy_continuous"]
+        for kind, target in targets.items():
+            log_alpha, entropy = getattr(self, f"log_alpha_{kind}"), terms[f"entropy_{kind}"]
+            per_sample = temperature_loss(log_alpha, entropy, target, reduction="none")
+            losses[f"loss_alpha_{kind}"] = self._reduce(per_sample, tensordict)
         scalars = {
             "alpha_discrete": self.alpha_discrete,
             "alpha_continuous": self.alpha_continuous,
