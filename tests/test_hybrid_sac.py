@@ -14,8 +14,9 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.data import Bounded, Composite, LazyTensorStorage, OneHot, ReplayBuffer
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.data import Bounded, Composite, LazyTensorStorage, OneHot, ReplayBuffer, Unbounded
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 from torchrl.modules import TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
@@ -656,3 +657,115 @@ def test_the_shared_pass_over_every_primitive_gives_the_expanded_batchs_losses_a
         torch.testing.assert_close(out_fast[key], out_plain[key], rtol=1e-6, atol=1e-6)
     for a, b in zip(grads_fast, grads_plain):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+# ---------------------------------------------------------------------- a plain TorchRL env
+class PickANumberEnv(EnvBase):
+    """A one-step parameterized-action bandit built from plain TorchRL pieces, no robot.
+
+    The action is ``Composite(primitive=OneHot(3), args=Bounded(-1, 1, (3,)))``: pick one of three
+    choices and a number for each; choice ``k`` reads ``args[k]``. Choice 0 pays 1 when its number
+    is in ``(0.45, 0.75)``, choice 1 always pays 0.1 (a trap), choice 2 pays 0. The observation is
+    noise; with ``goal=True`` a ``"desired_goal"`` entry (noise too) is observed beside it.
+    """
+
+    def __init__(self, batch: int = 32, goal: bool = False) -> None:
+        super().__init__(batch_size=[batch])
+        observations = {"observation": Unbounded((batch, OBS))}
+        if goal:
+            observations["desired_goal"] = Unbounded((batch, 2))
+        self.observation_spec = Composite(observations, shape=(batch,))
+        self.full_action_spec = Composite(
+            action=Composite(
+                primitive=OneHot(3, shape=(batch, 3), dtype=torch.int64),
+                args=Bounded(-1.0, 1.0, (batch, 3)),
+                shape=(batch,),
+            ),
+            shape=(batch,),
+        )
+        self.reward_spec = Unbounded((batch, 1))
+        self.goal = goal
+
+    def _observe(self) -> TensorDict:
+        n = self.batch_size[0]
+        td = TensorDict(observation=torch.randn(n, OBS), batch_size=self.batch_size)
+        if self.goal:
+            td["desired_goal"] = torch.randn(n, 2)
+        return td
+
+    def _reset(self, tensordict=None) -> TensorDict:
+        td = self._observe()
+        td["done"] = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        td["terminated"] = td["done"].clone()
+        return td
+
+    def _step(self, tensordict: TensorDict) -> TensorDict:
+        k = tensordict["action", "primitive"].argmax(-1)
+        in_band = ((tensordict["action", "args"][..., 0] - 0.6).abs() < 0.15).float()
+        reward = torch.where(k == 0, in_band, torch.where(k == 1, 0.1, 0.0)).unsqueeze(-1)
+        td = self._observe()
+        td["reward"] = reward
+        td["done"] = torch.ones(*self.batch_size, 1, dtype=torch.bool)
+        td["terminated"] = td["done"].clone()
+        return td
+
+    def _set_seed(self, seed: int | None) -> None:
+        torch.manual_seed(seed)
+
+
+PICK_MASK = torch.eye(3, dtype=torch.bool)
+
+
+def test_learns_a_parameterized_action_bandit_built_from_plain_torchrl_pieces():
+    torch.manual_seed(0)
+    env = PickANumberEnv()
+    check_env_specs(env)
+    actor = make_hybrid_sac_actor(env, hidden=32)
+    qvalue = make_hybrid_qvalue(env, hidden=32, arg_mask=PICK_MASK)
+    loss = HybridSACLoss(
+        actor,
+        qvalue,
+        arg_mask=PICK_MASK,
+        action_spec=env.full_action_spec,
+        alpha_init_discrete=0.05,
+        alpha_init_continuous=0.05,
+    ).make_value_estimator(gamma=0.9)
+    optim = torch.optim.Adam(loss.parameters(), lr=3e-3)
+    replay = ReplayBuffer(storage=LazyTensorStorage(20_000), batch_size=256)
+    for _ in range(30):  # uniform choices and numbers first
+        replay.extend(env.rollout(1).reshape(-1))
+    for _ in range(400):
+        with torch.no_grad():
+            replay.extend(env.rollout(1, actor).reshape(-1).exclude("params"))
+        out = loss(replay.sample())
+        optim.zero_grad()
+        _total(out).backward()
+        optim.step()
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        mode = actor(env.reset())
+    chosen = mode["action", "primitive"].argmax(-1)
+    assert (chosen == 0).all(), f"mode picked {chosen.bincount(minlength=3).tolist()}"
+    number = mode["action", "args"][:, 0]
+    assert ((number - 0.6).abs() < 0.15).all(), f"in [{number.min():.3f}, {number.max():.3f}]"
+
+
+def test_the_factories_alone_build_the_agent_for_a_goal_conditioned_env():
+    torch.manual_seed(0)
+    env = PickANumberEnv(batch=8, goal=True)
+    keys = ["observation", "desired_goal"]
+    actor = make_hybrid_sac_actor(env, in_keys=keys, hidden=16)
+    qvalue = make_hybrid_qvalue(env, in_keys=keys, hidden=16)
+    assert qvalue.out_keys == ["state_action_value"]
+    loss = HybridSACLoss(actor, qvalue, action_spec=env.action_spec).make_value_estimator(gamma=0.9)
+    assert loss.arg_mask.all()  # a spec alone: every choice reads every arg
+    batch = env.rollout(1, actor).reshape(-1)
+    out = loss(batch)
+    _total(out).backward()
+    head = actor.module[0].module.module[-1]
+    assert head.linear.weight.grad.abs().sum() > 0
+    # the goal is read: another goal, another value
+    first = qvalue.module.encoder(batch["observation"], batch["desired_goal"])
+    assert first.shape[-1] == OBS + 2
+    moved = batch.clone()
+    moved["desired_goal"] = moved["desired_goal"] + 1.0
+    assert not torch.equal(qvalue(moved)["state_action_value"], qvalue(batch)["state_action_value"])

@@ -236,10 +236,10 @@ TOY_CASES = [
 ]
 
 
-def _check_factories(env, from_pixels):
-    actor = make_actor(env, hidden=32, conv_channels=8)
+def _check_factories(env, from_pixels, library=None):
+    actor = make_actor(env, hidden=32, conv_channels=8, library=library)
     critic = make_critic(env, hidden=32, conv_channels=8)
-    qvalue = make_qvalue(env, hidden=32, conv_channels=8)
+    qvalue = make_qvalue(env, hidden=32, conv_channels=8, library=library)
     obs_key = "pixels" if from_pixels else "observation"
     assert actor.module[0].in_keys == [obs_key]
     td = actor(env.reset())
@@ -257,12 +257,13 @@ def _check_factories(env, from_pixels):
 @pytest.mark.parametrize("kwargs", TOY_CASES, ids=lambda k: "-".join(map(str, k.values())))
 def test_factories_on_toy(kwargs):
     env = make_env("toy", "lift", seed=0, **kwargs)
-    actor = _check_factories(env, kwargs.get("from_pixels", False))
+    raps = kwargs["action_space"] == "raps"
+    library = primitive_transform_of(env).library if raps else None
+    actor = _check_factories(env, kwargs.get("from_pixels", False), library)
     with torch.no_grad():
         rollout = env.rollout(3, actor)
     assert rollout.shape == (3,)
-    if kwargs["action_space"] == "raps":
-        library = primitive_transform_of(env).library
+    if raps:
         # the transform executed the primitive the actor chose
         if kwargs.get("layout") == "composite":
             chosen = rollout["action", "primitive"].argmax(-1)
@@ -281,7 +282,9 @@ def test_factories_on_toy(kwargs):
 )
 def test_factories_on_metaworld(kwargs):
     env = make_env("metaworld", "drawer-close", seed=0, **kwargs)
-    _check_factories(env, kwargs.get("from_pixels", False))
+    raps = kwargs["action_space"] == "raps"
+    library = primitive_transform_of(env).library if raps else None
+    _check_factories(env, kwargs.get("from_pixels", False), library)
     sac = make_actor(env, hidden=32, conv_channels=8, relaxed=True)
     assert env.action_spec.is_in(sac(env.reset())["action"])
     env.close()

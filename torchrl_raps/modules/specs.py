@@ -142,7 +142,8 @@ def observation_encoder(
         >>> type(encoder).__name__, size
         ('Identity', 18)
     """
-    shapes = [env.observation_spec[key].shape for key in keys]
+    batch_dims = len(env.batch_size)  # a batched env's specs lead with its batch dims
+    shapes = [env.observation_spec[key].shape[batch_dims:] for key in keys]
     if len(shapes) == 1 and len(shapes[0]) >= 3:
         shape = shapes[0]
         if shape[-2] != shape[-1]:
