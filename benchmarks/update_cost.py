@@ -13,7 +13,9 @@ An update is the loss's forward, the backward of the summed ``loss_*`` terms and
 replayed batch of random transitions of the env's shapes. One torch thread. The agents are timed in
 interleaved rounds (each round runs every agent's updates back to back), so that whatever else loads
 the machine loads them alike; the script prints each agent's median [min-max] milliseconds per
-update over the rounds, and the median [min-max] of each round's ratio to ``stock``.
+update over the rounds, and the median [min-max] of each round's ratio to ``stock``. The ``floor``
+row times :class:`KFoldFloor`, the part of a hybrid update that no exact implementation of the
+expectation over ``k`` with this critic can avoid.
 
     python benchmarks/update_cost.py                       # 5 rounds x 10 updates, batch 512
     python benchmarks/update_cost.py --rounds 3 --updates 5
@@ -28,6 +30,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import argparse
 import statistics
 import time
+from functools import partial
 
 import torch
 import torch.nn.functional as F
@@ -100,6 +103,33 @@ def build_agents(suite: str, task: str, batch: int, hidden: int) -> dict[str, tu
     return out
 
 
+class KFoldFloor:
+    """The work no exact K-fold update can skip: the twin critics' hidden layers on ``B x K`` rows.
+
+    The target pass (forward, no autograd) and the actor's pass (forward, and backward to the
+    inputs) of the critics' ``hidden x hidden`` layer and ELUs and of the output layer, on random
+    first-layer activations: what :class:`HybridSACLoss` costs beyond stock SAC's one row per
+    state, whatever the implementation.
+    """
+
+    def __init__(self, batch: int, num_primitives: int, hidden: int, num_critics: int = 2) -> None:
+        rows = batch * num_primitives
+        self.first = torch.randn(num_critics, rows, hidden)
+        self.weight = torch.randn(num_critics, hidden, hidden) / hidden**0.5
+        self.bias = torch.zeros(num_critics, 1, hidden)
+        self.out = torch.randn(num_critics, hidden, 1) / hidden**0.5
+
+    def _q(self, first: torch.Tensor) -> torch.Tensor:
+        hidden = F.elu(torch.baddbmm(self.bias, F.elu(first), self.weight))
+        return torch.bmm(hidden, self.out)
+
+    def __call__(self) -> None:
+        with torch.no_grad():
+            self._q(self.first)
+        first = self.first.clone().requires_grad_(True)
+        self._q(first).sum().backward()
+
+
 def update(loss, optim, data: TensorDict) -> None:
     out = loss(data.clone(False))
     total = sum(value for key, value in out.items() if key.startswith("loss_"))
@@ -122,16 +152,19 @@ def main(argv: list[str] | None = None) -> dict[str, list[float]]:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     agents = build_agents(args.suite, args.task, args.batch, args.hidden)
-    for loss, optim, data in agents.values():  # warm-up: first-call allocations and caches
+    steps = {name: partial(update, *agent) for name, agent in agents.items()}
+    num_primitives = agents["hybrid"][0].num_primitives
+    steps["floor"] = KFoldFloor(args.batch, num_primitives, args.hidden)
+    for step in steps.values():  # warm-up: first-call allocations and caches
         for _ in range(2):
-            update(loss, optim, data)
-    wall: dict[str, list[float]] = {name: [] for name in agents}
-    cpu: dict[str, list[float]] = {name: [] for name in agents}
+            step()
+    wall: dict[str, list[float]] = {name: [] for name in steps}
+    cpu: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(args.rounds):
-        for name, (loss, optim, data) in agents.items():
+        for name, step in steps.items():
             start_wall, start_cpu = time.perf_counter(), time.process_time()
             for _ in range(args.updates):
-                update(loss, optim, data)
+                step()
             wall[name].append((time.perf_counter() - start_wall) / args.updates * 1e3)
             cpu[name].append((time.process_time() - start_cpu) / args.updates * 1e3)
 
@@ -146,7 +179,7 @@ def main(argv: list[str] | None = None) -> dict[str, list[float]]:
     print(
         f"{'agent':8s} {'wall ms/update':>22s} {'cpu ms/update':>22s} {'ratio to stock (cpu)':>24s}"
     )
-    for name in agents:
+    for name in steps:
         ratios = [c / s for c, s in zip(cpu[name], cpu["stock"])]
         print(
             f"{name:8s} {spread(wall[name], '.1f'):>22s} {spread(cpu[name], '.1f'):>22s} "

@@ -316,3 +316,23 @@ def test_batched_raps_env_needs_the_library_and_is_never_mistaken_for_raw():
     assert raw.action_spec.is_in(make_actor(raw, hidden=16)(raw.reset())["action"])
     env.close()
     raw.close()
+
+
+def test_factories_read_several_observation_entries_concatenated():
+    torch.manual_seed(0)
+    env = make_env("toy", "reach", action_space="raw", seed=0)
+    keys = ["observation", ("robot", "ee_pos")]
+    actor = make_actor(env, in_keys=keys, hidden=16)
+    critic = make_critic(env, in_keys=keys, hidden=16)
+    qvalue = make_qvalue(env, in_keys=keys, hidden=16)
+    td = actor(env.reset())
+    assert actor.module[0].in_keys == keys and qvalue.in_keys == [*keys, "action"]
+    assert env.action_spec.is_in(td["action"])
+    moved = td.clone()
+    moved["robot", "ee_pos"] = moved["robot", "ee_pos"] + 1.0
+    for net, out in ((critic, "state_value"), (qvalue, "state_action_value")):
+        assert net(td.clone())[out].shape == (1,)
+        assert not torch.equal(net(td.clone())[out], net(moved.clone())[out]), out
+    with pytest.raises(ValueError, match="no 'goal' observation"):
+        make_critic(env, in_keys=["observation", "goal"])
+    env.close()

@@ -1,5 +1,4 @@
-"""Policy networks for RAPS: the hybrid action distribution, encoders, heads, actor wrappers and
-factories.
+"""Policy networks for RAPS: hybrid action distributions, encoders, heads, actors, factories.
 
 Layers, one way: ``distributions``, ``encoders`` and ``heads`` know only tensors; ``actors`` wraps a
 network into a :class:`~torchrl.modules.ProbabilisticActor`; ``factories`` and ``hybrid_sac`` build

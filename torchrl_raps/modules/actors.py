@@ -1,5 +1,6 @@
-"""Actor wrappers: a network's outputs -> a :class:`~torchrl.modules.ProbabilisticActor` over an
-action layout.
+"""Actor wrappers: a network's outputs -> a :class:`~torchrl.modules.ProbabilisticActor`.
+
+Each wraps the network for one action layout.
 
 :func:`make_hybrid_actor` (RAPS, flat layout), :func:`make_composite_actor` (RAPS, composite layout)
 and :func:`make_tanh_normal_actor` (raw actions). They know nothing of envs; the factories of
@@ -146,8 +147,9 @@ def make_tanh_normal_actor(
     action_key: NestedKey = "action",
     return_log_prob: bool = True,
 ) -> ProbabilisticActor:
-    """A :class:`~torchrl.modules.ProbabilisticActor` with a :class:`TanhNormalWithEntropy` (raw
-    actions).
+    """A :class:`~torchrl.modules.ProbabilisticActor` for raw actions: a tanh-normal.
+
+    The distribution is :class:`TanhNormalWithEntropy`.
 
     Args:
         network: maps the ``in_keys`` tensors to ``(loc, scale)``, e.g. :class:`TanhNormalHead`.

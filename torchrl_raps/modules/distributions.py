@@ -1,6 +1,4 @@
-"""Distributions over RAPS hybrid actions: which primitive (one-hot) and all primitives' args
-(tanh-normal).
-"""
+"""Distributions over RAPS hybrid actions: which primitive (one-hot), and all args (tanh-normal)."""
 
 from __future__ import annotations
 
@@ -45,8 +43,8 @@ def tanh_normal_entropy(
     closed form; it is computed by Gauss-Hermite quadrature with ``points`` nodes: deterministic and
     differentiable in ``loc`` and ``scale``. With 32 nodes the absolute error is below 1e-7 for
     ``scale <= 1``, about 3e-3 at ``scale = 3`` and 3e-2 at ``scale = 5`` (where the entropy is
-    about
-    -6 nats per dimension), growing with ``scale`` because ``log cosh`` is analytic only in a strip.
+    about -6 nats per dimension), growing with ``scale`` because ``log cosh`` is analytic only in a
+    strip.
 
     Args:
         loc: pre-tanh mean.
@@ -130,8 +128,7 @@ class HybridActionDistribution(D.Distribution):
     """Distribution over the RAPS **flat** hybrid action: ``K`` primitive scores, then ``A`` args.
 
     * Which primitive: a categorical over ``K`` (``logits``). A sample is written into the K scores
-    as
-      a signed one-hot: ``high`` (+1) at the chosen primitive, ``low`` (-1) elsewhere, the same
+      as a signed one-hot: ``high`` (+1) at the chosen primitive, ``low`` (-1) elsewhere, the same
       layout as :meth:`~torchrl_raps.primitives.PrimitiveLibrary.encode`, so the transform's argmax
       picks the sampled primitive and the action stays inside ``Bounded(low, high, (K + A,))``.
     * The args of all primitives: a :class:`TanhNormalWithEntropy` over ``A`` values in
@@ -140,13 +137,12 @@ class HybridActionDistribution(D.Distribution):
 
     ``rsample`` is straight-through for the primitive: the scores are
     ``low + (high - low) * (onehot + (probs - probs.detach()))``, so their value is the signed
-    one-hot
-    and their gradient flows to ``logits`` through ``softmax(logits)``; the args are
+    one-hot and their gradient flows to ``logits`` through ``softmax(logits)``; the args are
     reparameterised.
 
-    ``log_prob(action)`` is exact and returns one tensor of batch shape:
-    ``log softmax(logits)[argmax(action[..., :K])] + TanhNormal(loc, scale).log_prob(action[...,
-    K:])``
+    ``log_prob(action)`` is exact and returns one tensor of batch shape, the primitive's
+    ``log softmax(logits)[argmax(action[..., :K])]`` plus the args'
+    ``TanhNormal(loc, scale).log_prob(action[..., K:])``
     (the args of all ``A`` dims are scored, as in the authors' Dreamer; ``action`` may be any flat
     action, e.g. from a replay buffer or ``library.encode``; args at exactly ``low``/``high`` are
     clamped inside by TorchRL's safe ``atanh``).
@@ -275,8 +271,7 @@ class HybridActionDistribution(D.Distribution):
         """``rsample`` and the log-prob of that very draw (args scored from their pre-tanh value).
 
         Used by TorchRL's ``rsample_and_log_prob`` helper (SAC, MC entropy); exact even where the
-        tanh
-        saturates, unlike ``log_prob(rsample())``.
+        tanh saturates, unlike ``log_prob(rsample())``.
         """
         sample_shape = torch.Size(sample_shape)
         index = self._sample_index(sample_shape)
@@ -310,9 +305,7 @@ class HybridActionDistribution(D.Distribution):
 
     # ------------------------------------------------------------------ scoring
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
-        """Exact log-prob of flat actions ``(*sample, *batch, K + A)``: primitive (argmax) + all
-        args.
-        """
+        """Exact log-prob of flat actions ``(*sample, *batch, K + A)``: primitive plus args."""
         expected = self.num_primitives + self.num_args
         if not isinstance(value, torch.Tensor) or value.ndim < 1 or value.shape[-1] != expected:
             raise ValueError(

@@ -17,15 +17,15 @@ def _conv_out(size: int, kernel: int, stride: int) -> int:
 
 
 class ConvEncoder(nn.Module):
-    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU), channels ``channels * [1,
-    2, 4, 8]``.
+    """DreamerV2's image encoder: 4 conv layers (kernel 4, stride 2, ELU).
+
+    The layers have ``channels * [1, 2, 4, 8]`` channels.
 
     A 64x64 image becomes ``8 * channels`` channels of 2x2, flattened: a 1024-dim embedding for the
     default ``channels=32``. ``uint8`` pixels (``0..255``) are scaled to ``[0, 1]``; floating pixels
-    are
-    taken as already in ``[0, 1]`` (what TorchRL's ``ToTensorImage`` writes); both are then centred
-    by ``-0.5``. Any leading batch dims are accepted: ``(*batch, C, H, W) -> (*batch,
-    out_features)``.
+    are taken as already in ``[0, 1]`` (what TorchRL's ``ToTensorImage`` writes); both are then
+    centred by ``-0.5``. Any leading batch dims are accepted:
+    ``(*batch, C, H, W) -> (*batch, out_features)``.
 
     Args:
         in_channels: image channels.
@@ -93,8 +93,7 @@ class StateEncoder(nn.Module):
     """An MLP embedding of a state vector, activated at every layer (the output included).
 
     ``num_layers`` hidden layers of ``hidden`` units, then a layer to ``out_features``, each
-    followed by
-    ``activation``; ``(*batch, in_features) -> (*batch, out_features)``.
+    followed by ``activation``; ``(*batch, in_features) -> (*batch, out_features)``.
 
     Args:
         in_features: size of the state vector.

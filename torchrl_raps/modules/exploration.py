@@ -1,6 +1,4 @@
-"""Exploration on the policy side: RAPS' primitive-resampling and argument noise for flat hybrid
-actions.
-"""
+"""Exploration on the policy side: RAPS' primitive resampling and argument noise (flat layout)."""
 
 from __future__ import annotations
 

@@ -110,6 +110,7 @@ def make_actor(
     if return_log_prob is None:
         return_log_prob = not relaxed
     spec = env.action_spec
+    keys = observation_keys(env, in_keys, from_pixels)
     if relaxed:
         if isinstance(spec, Composite):
             raise ValueError(
@@ -120,7 +121,6 @@ def make_actor(
         layout, num_primitives, num_args = "raw", None, None
     else:
         layout, num_primitives, num_args = action_layout(env, library)
-    keys = observation_keys(env, in_keys, from_pixels)
     params = {"mean_scale": mean_scale, "min_std": min_std, "std_bias": std_bias}
     if layout == "raw":
         low, high = _bounds(spec)

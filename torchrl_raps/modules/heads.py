@@ -1,6 +1,4 @@
-"""Policy heads: ``features -> (loc, scale)`` (raw actions) and ``features -> (logits, loc, scale)``
-(RAPS).
-"""
+"""Policy heads: ``features -> (loc, scale)`` (raw), ``features -> (logits, loc, scale)`` (RAPS)."""
 
 from __future__ import annotations
 
@@ -56,8 +54,7 @@ class TanhNormalHead(nn.Module):
 
 
 class HybridHead(nn.Module):
-    """``features -> (logits, loc, scale)``: ``K`` primitive logits and the tanh-normal of all ``A``
-    args.
+    """``features -> (logits, loc, scale)``: ``K`` logits and the tanh-normal of all ``A`` args.
 
     One linear layer ``[K logits | A means | A stds]`` as in the authors' Dreamer actor (the args do
     not depend on the chosen primitive); ``loc`` and ``scale`` as :class:`TanhNormalHead`.

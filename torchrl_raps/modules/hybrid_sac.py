@@ -1,5 +1,6 @@
-"""Actor and twin-critic factories for :class:`~torchrl_raps.objectives.HybridSACLoss` (composite
-layout), and the critic network itself.
+"""The networks of :class:`~torchrl_raps.objectives.HybridSACLoss`: its critic, and factories.
+
+The factories build the actor and the twin critics' template for the composite layout.
 
 The actor writes the composite action a stock :class:`~torchrl.collectors.Collector` hands to a
 ``make_env(..., layout="composite")`` env (or any env with a
@@ -230,8 +231,7 @@ def make_hybrid_qvalue(
     conv_channels: int = 32,
     action_key: NestedKey = "action",
 ) -> ValueOperator:
-    """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a
-    :class:`HybridQValueNetwork`.
+    """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a HybridQValueNetwork.
 
     Reads the observation entries, ``(action_key, "primitive")`` and ``(action_key, "args")``;
     writes ``"state_action_value"`` (1,). The loss makes the twin copies and their targets.

@@ -122,8 +122,8 @@ def observation_keys(
     missing = [key for key in keys if key not in available]
     if not keys or missing:
         raise ValueError(
-            f"{type(env).__name__} has no observation {missing or keys} to read; its observations "
-            f"are {sorted(map(str, available))}"
+            f"{type(env).__name__} has no {', '.join(map(repr, missing or keys))} observation to "
+            f"read; its observations are {sorted(map(str, available))}"
         )
     return keys
 

@@ -1,5 +1,4 @@
-"""``HybridSACLoss``: SAC over a parameterized (hybrid) action, exact over the discrete choice,
-pathwise in its args.
+"""``HybridSACLoss``: SAC over a parameterized action, exact in the choice, pathwise in its args.
 
 The stock :class:`~torchrl.objectives.SACLoss` on RAPS's flat layout is the paper's continuous
 relaxation (one tanh-Gaussian over K scores and A args). This loss keeps the action hybrid:
@@ -15,7 +14,7 @@ import warnings
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor
@@ -154,19 +153,16 @@ class HybridSACLoss(LossModule):
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
     default_value_estimator = ValueEstimators.TD0
-    SUPPORTED_VALUE_ESTIMATORS = (
-        ValueEstimators.TD0,
-        ValueEstimators.TD1,
-        ValueEstimators.TDLambda,
-    )
-    _SCALARS = ("alpha_discrete", "alpha_continuous", "entropy_discrete", "entropy_continuous")
-    out_keys = [
-        "loss_actor",
-        "loss_qvalue",
-        "loss_alpha_discrete",
-        "loss_alpha_continuous",
-        *_SCALARS,
-    ]
+    SUPPORTED_VALUE_ESTIMATORS = tuple(ValueEstimators[name] for name in ("TD0", "TD1", "TDLambda"))
+    out_keys = ["loss_actor", "loss_qvalue", "loss_alpha_discrete", "loss_alpha_continuous"]
+    out_keys += ["alpha_discrete", "alpha_continuous", "entropy_discrete", "entropy_continuous"]
+
+    actor_network: ProbabilisticTensorDictSequential
+    qvalue_network: TensorDictModule
+    actor_network_params: TensorDictParams
+    qvalue_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams | None
+    target_qvalue_network_params: TensorDictParams
 
     def __init__(
         self,
@@ -194,10 +190,8 @@ class HybridSACLoss(LossModule):
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         if reduction == "none" and scalar_output_mode is None:
-            message = "reduction='none' leaves the alphas and entropies out of the output"
-            warnings.warn(
-                f"{message}: pass scalar_output_mode='exclude' or 'non_tensor'", stacklevel=2
-            )
+            message = "reduction='none' leaves the alphas and entropies out: pass"
+            warnings.warn(f"{message} scalar_output_mode='exclude' or 'non_tensor'", stacklevel=2)
         self.reduction = reduction
         self.scalar_output_mode = scalar_output_mode or "exclude"
         self.use_prioritized_weights = use_prioritized_weights
