@@ -716,6 +716,7 @@ class PickANumberEnv(EnvBase):
 PICK_MASK = torch.eye(3, dtype=torch.bool)
 
 
+@pytest.mark.slow  # about a minute: 400 updates
 def test_learns_a_parameterized_action_bandit_built_from_plain_torchrl_pieces():
     torch.manual_seed(0)
     env = PickANumberEnv()

@@ -24,7 +24,14 @@ from torchrl_raps.objectives.functional import (
     reinforce_actor_loss,
     weighted_value_loss,
 )
-from torchrl_raps.objectives.hybrid_sac import HybridSACLoss, hybrid_soft_value, temperature_loss
+from torchrl_raps.objectives.hybrid_sac import (
+    HybridSACLoss,
+    hybrid_arg_mask,
+    hybrid_policy_sample,
+    hybrid_soft_value,
+    hybrid_target_entropies,
+    temperature_loss,
+)
 from torchrl_raps.objectives.world_model import (
     RSSM,
     DreamerRAPSModelLoss,
@@ -43,7 +50,10 @@ __all__ = [
     "PixelDecoder",
     "RSSM",
     "continuation_weights",
+    "hybrid_arg_mask",
+    "hybrid_policy_sample",
     "hybrid_soft_value",
+    "hybrid_target_entropies",
     "imagine",
     "kl_balance_loss",
     "lambda_return",

@@ -40,7 +40,14 @@ from torchrl_raps.objectives.hybrid_critics import (
     observation_keys_of,
 )
 
-__all__ = ["HybridSACLoss", "hybrid_soft_value", "temperature_loss"]
+__all__ = [
+    "HybridSACLoss",
+    "hybrid_arg_mask",
+    "hybrid_policy_sample",
+    "hybrid_soft_value",
+    "hybrid_target_entropies",
+    "temperature_loss",
+]
 
 
 class HybridSACLoss(LossModule):
@@ -207,14 +214,12 @@ class HybridSACLoss(LossModule):
         self.loss_function = loss_function
         self.num_primitives = mask.shape[0]
         device = next(self.parameters()).device
-
         self.register_buffer("arg_mask", mask.to(device))
         target_discrete, target_continuous = hybrid_target_entropies(
             mask, target_entropy_discrete, target_entropy_continuous
         )
         self.register_buffer("target_entropy_discrete", target_discrete.to(device))
         self.register_buffer("target_entropy_continuous", target_continuous.to(device))
-
         self.fixed_alpha = fixed_alpha
         for kind, init in alpha_inits.items():
             value = torch.tensor(math.log(init), device=device)
