@@ -70,13 +70,11 @@ def _step(loss, params, optim, clip=100.0):
 
 
 def build_ours(batch: int, horizon: int, num_primitives: int, action_dim: int):
+    from torchrl_raps.modules import DreamerRAPSWorldModel, make_latent_actor, make_latent_value
     from torchrl_raps.objectives import (
         DreamerRAPSActorLoss,
         DreamerRAPSModelLoss,
         DreamerRAPSValueLoss,
-        DreamerRAPSWorldModel,
-        make_latent_actor,
-        make_latent_value,
         raps_discount,
     )
 

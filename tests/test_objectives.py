@@ -1,23 +1,28 @@
-"""Dreamer-RAPS losses: loss math against hand-computed values, gradient isolation, REINFORCE on a
-bandit, continuation weighting, a tiny end-to-end learner, shapes for horizons 5 and 15."""
+"""Dreamer-RAPS losses: loss math against hand-computed values, gradient isolation, LossModule
+conventions (parameters and state_dict, make_value_estimator, reduction), REINFORCE on a bandit,
+continuation weighting, a tiny end-to-end learner, shapes for horizons 5 and 15."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.objectives.utils import ValueEstimators
 
-from torchrl_raps.modules import HybridActionDistribution, explore_hybrid
+from torchrl_raps.modules import (
+    DreamerRAPSWorldModel,
+    HybridActionDistribution,
+    explore_hybrid,
+    make_latent_actor,
+    make_latent_value,
+)
 from torchrl_raps.objectives import (
     DreamerRAPSActorLoss,
     DreamerRAPSModelLoss,
     DreamerRAPSValueLoss,
-    DreamerRAPSWorldModel,
     continuation_weights,
     kl_balance_loss,
     lambda_return,
-    make_latent_actor,
-    make_latent_value,
     raps_discount,
     reinforce_actor_loss,
 )
@@ -125,9 +130,8 @@ def test_explore_hybrid_random_primitive_rate_and_arg_noise():
     action = torch.cat([torch.tensor([1.0, -1.0, -1.0]), torch.zeros(A)]).expand(20_000, K + A)
     out = explore_hybrid(action, K, random_prob=0.3, noise=0.3)
     changed = (out[:, :K].argmax(-1) != 0).float().mean()
-    assert changed == pytest.approx(
-        0.3 * 2 / 3, abs=0.02
-    )  # a random primitive is the same one 1/3 of the time
+    # a random primitive is the same one 1/3 of the time
+    assert changed == pytest.approx(0.3 * 2 / 3, abs=0.02)
     assert out[:, K:].std() == pytest.approx(0.3, abs=0.02)
     assert ((out[:, :K] == 1).sum(-1) == 1).all()
 
@@ -168,12 +172,25 @@ def test_actor_loss_gives_no_gradient_to_the_world_model_or_value(gradient):
     _model_loss(wm, 0.8)(batch)
     losses, _ = actor_loss(batch)
     losses["loss_actor"].backward()
-    assert all(p.grad is None or not p.grad.any() for p in wm.parameters())
+    # The loss lists the world model among its parameters (a submodule it reads), but only the
+    # actor's get a gradient.
+    reached = {name for name, p in actor_loss.named_parameters() if p.grad is not None}
+    assert reached == {"actor." + name for name, _ in actor.named_parameters()}
+    assert all(p.grad.any() for p in actor.parameters())
+    assert all(p.grad is None for p in wm.parameters())
     assert all(p.grad is None for p in value_loss.parameters())
-    assert all(p.grad is None for p in value_loss.target_value_network.parameters())
-    assert all(p.grad is not None and p.grad.any() for p in actor.parameters())
     # and the world model is trainable again after the loss held it out
     assert all(p.requires_grad for p in wm.parameters())
+
+
+def test_value_loss_gives_gradient_to_the_value_network_only():
+    torch.manual_seed(0)
+    wm, actor, actor_loss, value_loss = _agent()
+    start = TensorDict(state=torch.randn(4, 4), belief=torch.randn(4, 8), batch_size=[4])
+    _, imagined = actor_loss(start)
+    value_loss(imagined)["loss_value"].backward()
+    assert all(p.grad is not None and p.grad.any() for p in value_loss.value_network.parameters())
+    assert all(p.grad is None for p in [*actor.parameters(), *wm.parameters()])
 
 
 def test_reinforce_actor_gradient_is_the_score_function_at_stopped_latents():
@@ -233,12 +250,73 @@ def test_value_target_is_copied_every_period():
         for p in value_loss.value_network.parameters():
             p.add_(1.0)
     online = next(iter(value_loss.value_network.parameters()))
-    target = next(iter(value_loss.target_value_network.parameters()))
+    target = next(iter(value_loss.target_value_network.buffers()))
+    assert not torch.equal(online, target)
     copies = [value_loss.step() for _ in range(100)]
     assert copies.count(True) == 1 and copies[-1]
     torch.testing.assert_close(online, target)
     assert not target.requires_grad
     assert len(list(value_loss.parameters())) == len(list(value_loss.value_network.parameters()))
+
+
+# ---------------------------------------------------------------------- LossModule conventions
+def test_parameters_named_parameters_and_state_dict_agree():
+    wm, actor, actor_loss, value_loss = _agent()
+    model_loss = _model_loss(wm, 0.8)
+    for loss in (model_loss, actor_loss, value_loss):
+        named = dict(loss.named_parameters())
+        assert list(loss.parameters()) == list(named.values())
+        state = loss.state_dict()
+        assert set(named) <= set(state)
+        for name, param in named.items():
+            assert state[name].data_ptr() == param.data_ptr()
+    # The value loss trains the online network; its target is saved but is not a parameter.
+    online = {"value_network." + n for n, _ in value_loss.value_network.named_parameters()}
+    assert set(dict(value_loss.named_parameters())) == online
+    target = {n.replace("value_network.", "target_value_network.", 1) for n in online}
+    assert target <= set(value_loss.state_dict())
+    # The actor loss holds the actor, the world model and the target as ordinary submodules.
+    assert dict(actor_loss.named_children()).keys() >= {"actor", "world_model", "target_value"}
+    assert {id(p) for p in actor_loss.parameters()} == {
+        id(p) for p in [*actor.parameters(), *wm.parameters()]
+    }
+
+
+def test_make_value_estimator_returns_self_and_sets_the_lambda_return():
+    torch.manual_seed(0)
+    wm, _, actor_loss, value_loss = _agent()
+    assert actor_loss.make_value_estimator(ValueEstimators.TDLambda, lmbda=0.0) is actor_loss
+    assert actor_loss.lmbda == 0.0
+    start = TensorDict(state=torch.randn(3, 4), belief=torch.randn(3, 8), batch_size=[3])
+    _, imagined = actor_loss(start)
+    # lambda = 0 is the one-step target r_t + d_t V_targ(s_{t+1}) (checked where s_{t+1} is kept)
+    next_value = value_loss.target_value_network(imagined[:, 1:].select("state", "belief"))
+    one_step = imagined["reward"][:, :-1] + imagined["discount"][:, :-1] * next_value["state_value"]
+    torch.testing.assert_close(imagined["lambda_target"][:, :-1], one_step)
+    with pytest.raises(NotImplementedError, match="TDLambda"):
+        actor_loss.make_value_estimator(ValueEstimators.GAE)
+    with pytest.raises(TypeError, match="gamma or lmbda"):
+        actor_loss.make_value_estimator(lambda_=0.5)
+    with pytest.raises(ValueError, match=r"lmbda must be in \[0, 1\]"):
+        actor_loss.make_value_estimator(lmbda=1.5)
+
+
+@pytest.mark.parametrize("gradient", ["reinforce", "dynamics"])
+def test_reduction_none_returns_the_per_step_losses(gradient):
+    wm, _, actor_loss, value_loss = _agent(gradient=gradient)
+    start = TensorDict(state=torch.randn(3, 4), belief=torch.randn(3, 8), batch_size=[3])
+    per_loss = {}
+    for reduction in ("none", "mean", "sum"):
+        actor_loss.reduction = value_loss.reduction = reduction
+        torch.manual_seed(0)  # the same imagined rollout for each reduction
+        losses, imagined = actor_loss(start)
+        per_loss[reduction] = (losses["loss_actor"], value_loss(imagined)["loss_value"])
+    for per_step, mean, total in zip(*per_loss.values()):
+        assert per_step.shape == imagined.batch_size == (3, 5)
+        torch.testing.assert_close(per_step.mean(), mean)
+        torch.testing.assert_close(per_step.sum(), total)
+    with pytest.raises(ValueError, match="reduction"):
+        DreamerRAPSValueLoss(value_loss.value_network, reduction="max")
 
 
 # ---------------------------------------------------------------------- shapes

@@ -32,15 +32,13 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import exploration_type
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
-from torchrl_raps.modules import explore_hybrid
-from torchrl_raps.objectives import (
-    DreamerRAPSActorLoss,
-    DreamerRAPSModelLoss,
-    DreamerRAPSValueLoss,
+from torchrl_raps.modules import (
     DreamerRAPSWorldModel,
+    explore_hybrid,
     make_latent_actor,
     make_latent_value,
 )
+from torchrl_raps.objectives import DreamerRAPSActorLoss, DreamerRAPSModelLoss, DreamerRAPSValueLoss
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
 
@@ -258,47 +256,22 @@ class LatentPolicy:
         return td.set("action", action.squeeze(0).to(td.device or "cpu"))
 
 
-def main(argv: list[str] | None = None) -> dict:
-    cfg = parse_config(DreamerConfig, argv, PRESETS)
-    torch.manual_seed(cfg.seed)
-    torch.set_num_threads(1)
-    device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
+def make_agent(
+    cfg: DreamerConfig,
+    action_dim: int,
+    num_primitives: int | None,
+    gamma: float,
+    imagination: int,
+    device: torch.device,
+):
+    """The networks, their losses and their optimisers.
 
-    # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + 64x64 render + step
-    # limit)
-    def build_env(video_size: int | None = None):
-        return make_env(
-            cfg.suite,
-            cfg.task,
-            action_space=cfg.action_space,
-            from_pixels=True,
-            image_size=64,
-            seed=cfg.seed,
-            horizon=cfg.horizon,
-            video_size=video_size,
-            semantics=cfg.semantics if cfg.action_space == "raps" else None,
-        )
-
-    train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)
+    Returns ``(world_model, actor, (model_loss, actor_loss, value_loss), (optim_model, optim_actor,
+    optim_value))``. Each optimiser steps one network and no parameter is in two of them: the actor
+    loss reads the world model and the target value network (its submodules) but trains only the
+    actor, so its optimiser takes ``actor.parameters()``, not ``actor_loss.parameters()``.
+    """
     raps = cfg.action_space == "raps"
-    library = primitive_transform_of(train_env).library if raps else None
-    num_primitives = library.num_primitives if raps else None
-    horizon = episode_horizon(train_env)
-    gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
-    imagination = cfg.imagination_horizon or (horizon if raps else 15)
-    # RAPS: one sequence = one whole episode, ~2500 / H of them; raw: sequences of batch_length.
-    seq_len = horizon if raps else min(cfg.batch_length, horizon)
-    batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
-    torchrl_logger.info(
-        f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, gamma "
-        f"{gamma:.3f}, "
-        f"imagination {imagination}, batch {batch_seqs} x {seq_len}, learner on {device}"
-    )
-
-    # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value +
-    # target
-    action_dim = train_env.action_spec.shape[-1]
     world_model = DreamerRAPSWorldModel(
         action_dim,
         stoch=cfg.stoch,
@@ -336,9 +309,60 @@ def main(argv: list[str] | None = None) -> dict:
         gradient="reinforce" if raps else cfg.raw_gradient,
         predict_continuation=raps,
     )
-    optim_model = torch.optim.Adam(world_model.parameters(), lr=cfg.lr_model, eps=cfg.adam_eps)
-    optim_actor = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, eps=cfg.adam_eps)
-    optim_value = torch.optim.Adam(value_loss.parameters(), lr=cfg.lr_value, eps=cfg.adam_eps)
+    optimizers = tuple(
+        torch.optim.Adam(network.parameters(), lr=lr, eps=cfg.adam_eps)
+        for network, lr in (
+            (world_model, cfg.lr_model),
+            (actor, cfg.lr_actor),
+            (value_loss.value_network, cfg.lr_value),
+        )
+    )
+    return world_model, actor, (model_loss, actor_loss, value_loss), optimizers
+
+
+def main(argv: list[str] | None = None) -> dict:
+    cfg = parse_config(DreamerConfig, argv, PRESETS)
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
+
+    # ---- envs: make_env is the whole stack (robot env, PrimitiveTransform, 64x64 render, limit)
+    def build_env(video_size: int | None = None):
+        return make_env(
+            cfg.suite,
+            cfg.task,
+            action_space=cfg.action_space,
+            from_pixels=True,
+            image_size=64,
+            seed=cfg.seed,
+            horizon=cfg.horizon,
+            video_size=video_size,
+            semantics=cfg.semantics if cfg.action_space == "raps" else None,
+        )
+
+    train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)
+    raps = cfg.action_space == "raps"
+    library = primitive_transform_of(train_env).library if raps else None
+    num_primitives = library.num_primitives if raps else None
+    horizon = episode_horizon(train_env)
+    gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
+    imagination = cfg.imagination_horizon or (horizon if raps else 15)
+    # RAPS: one sequence = one whole episode, ~2500 / H of them; raw: sequences of batch_length.
+    seq_len = horizon if raps else min(cfg.batch_length, horizon)
+    batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
+    torchrl_logger.info(
+        f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, "
+        f"gamma {gamma:.3f}, imagination {imagination}, batch {batch_seqs} x {seq_len}, "
+        f"learner on {device}"
+    )
+
+    # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value
+    world_model, actor, losses, optimizers = make_agent(
+        cfg, train_env.action_spec.shape[-1], num_primitives, gamma, imagination, device
+    )
+    model_loss, actor_loss, value_loss = losses
+    optim_model, optim_actor, optim_value = optimizers
     policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=True)
 
     replay = ReplayBuffer(
@@ -355,9 +379,20 @@ def main(argv: list[str] | None = None) -> dict:
         "optim_value": optim_value,
     }
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
-    resumed = cfg.resume and run.resume(
-        state, replay if cfg.save_buffer else None
-    )  # RNG restored last
+    # resume restores the RNG states last
+    resumed = cfg.resume and run.resume(state, replay if cfg.save_buffer else None)
+
+    schedule = Schedule(
+        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
+    )
+    # The bar runs over the budget when one is set (what ends the run), else over the frames.
+    progress = Progress(
+        cfg.total_frames,
+        cfg.budget_minutes,
+        run.counters.frames,
+        desc=f"dreamer-{cfg.action_space}",
+        disable=not cfg.progress,
+    )
 
     def random_action(td: TensorDictBase) -> TensorDictBase:
         action = train_env.action_spec.rand()
@@ -399,25 +434,14 @@ def main(argv: list[str] | None = None) -> dict:
         out = value_loss(imagined)
         optim_value.zero_grad()
         out["loss_value"].backward()
-        torch.nn.utils.clip_grad_norm_(value_loss.parameters(), cfg.grad_clip)
+        torch.nn.utils.clip_grad_norm_(value_loss.value_network.parameters(), cfg.grad_clip)
         optim_value.step()
         value_loss.step()
         metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
         run.counters.updates += 1
         return metrics
 
-    # ---- loop: prefill with random actions, pretrain, then collect / update / evaluate /
-    # checkpoint
-    schedule = Schedule(
-        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
-    )
-    progress = Progress(  # over the budget when one is set (what ends the run), else the frames
-        cfg.total_frames,
-        cfg.budget_minutes,
-        run.counters.frames,
-        desc=f"dreamer-{cfg.action_space}",
-        disable=not cfg.progress,
-    )
+    # ---- loop: prefill with random actions, pretrain, then collect, update, evaluate, checkpoint
     if not resumed or len(replay) < seq_len:  # (a resumed run without its buffer refills it)
         prefill_until = run.counters.frames + min(cfg.prefill_frames, cfg.total_frames)
         while run.counters.frames < prefill_until or len(replay) < seq_len:

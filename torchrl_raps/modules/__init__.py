@@ -28,17 +28,29 @@ from torchrl_raps.modules.hybrid_sac_heads import (
     make_hybrid_qvalue,
     make_hybrid_sac_actor,
 )
+from torchrl_raps.modules.latent import imagine, make_latent_actor, make_latent_value
+from torchrl_raps.modules.world_model import (
+    RSSM,
+    DreamerRAPSWorldModel,
+    LayerNormGRUCell,
+    PixelDecoder,
+)
 
 __all__ = [
     "ConvEncoder",
+    "DreamerRAPSWorldModel",
     "HybridActionDistribution",
     "HybridHead",
     "HybridQValueNetwork",
+    "LayerNormGRUCell",
+    "PixelDecoder",
+    "RSSM",
     "StateEncoder",
     "TanhNormalHead",
     "TanhNormalWithEntropy",
     "arg_mask",
     "explore_hybrid",
+    "imagine",
     "library_of",
     "make_actor",
     "make_composite_actor",
@@ -46,6 +58,8 @@ __all__ = [
     "make_hybrid_actor",
     "make_hybrid_qvalue",
     "make_hybrid_sac_actor",
+    "make_latent_actor",
+    "make_latent_value",
     "make_qvalue",
     "make_tanh_normal_actor",
     "tanh_normal_entropy",

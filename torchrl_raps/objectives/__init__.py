@@ -1,21 +1,14 @@
-"""Dreamer-RAPS losses: world model (RSSM + decoder + reward + continuation), REINFORCE actor,
-value;
-and :class:`HybridSACLoss`, SAC on the composite hybrid action
-(:mod:`~torchrl_raps.objectives.hybrid_sac`).
+"""Dreamer-RAPS losses (world model, REINFORCE actor, value) and :class:`HybridSACLoss`, SAC on
+the composite hybrid action (:mod:`~torchrl_raps.objectives.hybrid_sac`).
 
-Pure loss math lives in :mod:`torchrl_raps.objectives.functional`; TorchRL ``LossModule`` s in
+Pure loss math lives in :mod:`torchrl_raps.objectives.functional`; the Dreamer losses are in
 :mod:`~torchrl_raps.objectives.world_model` and :mod:`~torchrl_raps.objectives.behaviour`.
+The networks they train (RSSM, decoder, latent actor and value) are in :mod:`torchrl_raps.modules`.
 """
 
 from __future__ import annotations
 
-from torchrl_raps.objectives.behaviour import (
-    DreamerRAPSActorLoss,
-    DreamerRAPSValueLoss,
-    imagine,
-    make_latent_actor,
-    make_latent_value,
-)
+from torchrl_raps.objectives.behaviour import DreamerRAPSActorLoss, DreamerRAPSValueLoss
 from torchrl_raps.objectives.functional import (
     continuation_weights,
     kl_balance_loss,
@@ -25,30 +18,17 @@ from torchrl_raps.objectives.functional import (
     weighted_value_loss,
 )
 from torchrl_raps.objectives.hybrid_sac import HybridSACLoss, hybrid_soft_value, temperature_loss
-from torchrl_raps.objectives.world_model import (
-    RSSM,
-    DreamerRAPSModelLoss,
-    DreamerRAPSWorldModel,
-    LayerNormGRUCell,
-    PixelDecoder,
-)
+from torchrl_raps.objectives.world_model import DreamerRAPSModelLoss
 
 __all__ = [
     "DreamerRAPSActorLoss",
     "DreamerRAPSModelLoss",
     "DreamerRAPSValueLoss",
-    "DreamerRAPSWorldModel",
     "HybridSACLoss",
-    "LayerNormGRUCell",
-    "PixelDecoder",
-    "RSSM",
     "continuation_weights",
     "hybrid_soft_value",
-    "imagine",
     "kl_balance_loss",
     "lambda_return",
-    "make_latent_actor",
-    "make_latent_value",
     "raps_discount",
     "reinforce_actor_loss",
     "temperature_loss",

@@ -1,5 +1,7 @@
-"""Dreamer-RAPS behaviour learning in imagination: latent actor / value networks,
-the imagination rollout, :class:`DreamerRAPSActorLoss` and :class:`DreamerRAPSValueLoss`.
+"""Dreamer-RAPS behaviour learning in imagination: :class:`DreamerRAPSActorLoss` and
+:class:`DreamerRAPSValueLoss`. The latent actor and value networks they train are built by
+:func:`~torchrl_raps.modules.make_latent_actor` and :func:`~torchrl_raps.modules.make_latent_value`,
+and the imagination rollout is :func:`~torchrl_raps.modules.imagine`.
 
 Why not TorchRL's :class:`~torchrl.objectives.DreamerV3ActorLoss` (0.14.1)? Its
 ``use_reinforce=True`` path is the right estimator (it scores the detached rollout action from
@@ -12,8 +14,7 @@ through a :class:`~torchrl.envs.model_based.dreamer.DreamerEnv`, one TensorDict 
 step; here the rollout is a plain tensor loop over the RSSM. :class:`DreamerV3ValueLoss` regresses
 in symlog space (or two-hot) with an optional EMA slow-critic regulariser; RAPS regresses a
 unit-variance Gaussian on raw returns with a hard-copied target. So both are written here, with the
-math in :mod:`torchrl_raps.objectives.functional` (whose ``lambda_return`` is TorchRL's
-``td_lambda_return_estimate`` with per-step discounts).
+math in :mod:`torchrl_raps.objectives.functional`.
 """
 
 from __future__ import annotations
@@ -26,16 +27,15 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import LossModule
-from torchrl.objectives.utils import hold_out_net
+from torchrl.objectives.utils import ValueEstimators, hold_out_net
 
-from torchrl_raps.modules import (
-    HybridHead,
-    TanhNormalHead,
-    make_hybrid_actor,
-    make_tanh_normal_actor,
+from torchrl_raps.modules import (  # make_latent_*: doctests
+    DreamerRAPSWorldModel,
+    imagine,
+    make_latent_actor,  # noqa: F401
+    make_latent_value,  # noqa: F401
 )
 from torchrl_raps.objectives.functional import (
     continuation_weights,
@@ -43,129 +43,31 @@ from torchrl_raps.objectives.functional import (
     reinforce_actor_loss,
     weighted_value_loss,
 )
-from torchrl_raps.objectives.world_model import DreamerRAPSWorldModel
 
-__all__ = [
-    "DreamerRAPSActorLoss",
-    "DreamerRAPSValueLoss",
-    "imagine",
-    "make_latent_actor",
-    "make_latent_value",
-]
+__all__ = ["DreamerRAPSActorLoss", "DreamerRAPSValueLoss"]
 
-LATENT_KEYS = ["state", "belief"]
+_REDUCTIONS = ("mean", "sum", "none")
 
 
-class _LatentNet(nn.Module):
-    """``(state, belief) -> num_layers x (Linear(hidden), ELU) -> head``."""
-
-    def __init__(self, in_features: int, hidden: int, num_layers: int, head: nn.Module) -> None:
-        super().__init__()
-        if num_layers < 1:
-            raise ValueError(f"num_layers must be >= 1, got {num_layers}")
-        self.trunk = MLP(
-            in_features=in_features,
-            out_features=hidden,
-            depth=num_layers - 1,
-            num_cells=hidden,
-            activation_class=nn.ELU,
-            activate_last_layer=True,
-        )
-        self.head = head
-
-    def forward(self, state: Tensor, belief: Tensor):
-        return self.head(self.trunk(state, belief))
+def _check_reduction(reduction: str) -> str:
+    if reduction not in _REDUCTIONS:
+        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+    return reduction
 
 
-def make_latent_actor(
-    world_model: DreamerRAPSWorldModel,
-    *,
-    num_primitives: int | None,
-    hidden: int = 400,
-    num_layers: int = 4,
-) -> ProbabilisticActor:
-    """The Dreamer actor on the latent ``("state", "belief")``: RAPS' 4 x 400 ELU MLP.
+def _frozen_copy(module: nn.Module) -> nn.Module:
+    """A deep copy of ``module`` whose parameters are buffers of the same names.
 
-    With ``num_primitives=K`` it is the hybrid actor of
-    :func:`torchrl_raps.modules.make_hybrid_actor`
-    over the flat ``K + A`` action (``A = action_dim - K``); with ``None`` a tanh-normal actor over
-    the raw action (:func:`torchrl_raps.modules.make_tanh_normal_actor`).
-
-    Examples:
-        >>> wm = DreamerRAPSWorldModel(
-        ...     action_dim=7, stoch=4, deter=8, rssm_hidden=8, hidden=8, channels=2
-        ... )
-        >>> actor = make_latent_actor(wm, num_primitives=3, hidden=16, num_layers=2)
-        >>> latent = TensorDict(state=torch.zeros(2, 4), belief=torch.zeros(2, 8), batch_size=[2])
-        >>> td = actor(latent)
-        >>> td["action"].shape
-        torch.Size([2, 7])
+    ``state_dict`` saves it (and ``load_state_dict`` of the original's state fills it), but it has
+    no parameters, so no optimiser or ``parameters()`` call sees it: TorchRL keeps target
+    parameters as buffers for the same reason.
     """
-    features = world_model.rssm.stoch + world_model.rssm.deter
-    action_dim = world_model.action_dim
-    if num_primitives is None:
-        net = _LatentNet(features, hidden, num_layers, TanhNormalHead(hidden, action_dim))
-        return make_tanh_normal_actor(net, LATENT_KEYS, return_log_prob=False)
-    if not 0 < num_primitives < action_dim:
-        raise ValueError(
-            f"num_primitives must be in (0, action_dim={action_dim}), got {num_primitives}"
-        )
-    head = HybridHead(hidden, num_primitives, action_dim - num_primitives)
-    return make_hybrid_actor(
-        _LatentNet(features, hidden, num_layers, head),
-        LATENT_KEYS,
-        num_primitives=num_primitives,
-        return_log_prob=False,
-    )
-
-
-def make_latent_value(
-    world_model: DreamerRAPSWorldModel, *, hidden: int = 400, num_layers: int = 3
-) -> ValueOperator:
-    """``V(state, belief)`` -> ``"state_value"``: RAPS' 3 x 400 ELU MLP."""
-    features = world_model.rssm.stoch + world_model.rssm.deter
-    return ValueOperator(
-        _LatentNet(features, hidden, num_layers, nn.Linear(hidden, 1)), in_keys=LATENT_KEYS
-    )
-
-
-def imagine(
-    world_model: DreamerRAPSWorldModel,
-    actor: ProbabilisticActor,
-    state: Tensor,
-    belief: Tensor,
-    horizon: int,
-    *,
-    through_dynamics: bool = False,
-) -> tuple[Tensor, Tensor, Tensor, TensorDict]:
-    """Rolls the actor out in the RSSM prior for ``horizon`` steps from ``[N]`` start latents.
-
-    Returns ``(states [N, H+1, stoch], beliefs [N, H+1, deter], actions [N, H, action_dim],
-    params)``; step ``t`` takes ``actions[:, t]`` from latent ``t`` to ``t + 1`` and ``params`` is
-    the ``[N, H]`` TensorDict of the actor's distribution parameters (``actor.module[-1].get_dist``
-    rebuilds the per-step distributions from it, differentiably in the actor's weights).
-    With ``through_dynamics=False`` (REINFORCE) the RSSM runs under ``no_grad`` and the actor sees
-    detached latents, so nothing differentiable connects the actor to the imagined states; with
-    ``True`` the reparameterised actions flow through the dynamics (the caller holds the world
-    model's weights out).
-    """
-    states, beliefs, actions, params = [state], [belief], [], []
-    with set_exploration_type(ExplorationType.RANDOM):
-        for _ in range(horizon):
-            td = actor(TensorDict(state=state, belief=belief, batch_size=state.shape[:-1]))
-            action = td.get("action")
-            with torch.set_grad_enabled(through_dynamics and torch.is_grad_enabled()):
-                state, belief = world_model.rssm.img_step(
-                    state, belief, action if through_dynamics else action.detach()
-                )
-            params.append(td.exclude("state", "belief", "action"))
-            states.append(state), beliefs.append(belief), actions.append(action)
-    return (
-        torch.stack(states, 1),
-        torch.stack(beliefs, 1),
-        torch.stack(actions, 1),
-        torch.stack(params, 1),
-    )
+    frozen = copy.deepcopy(module)
+    for sub in frozen.modules():
+        for name, param in list(sub.named_parameters(recurse=False)):
+            delattr(sub, name)
+            sub.register_buffer(name, param.detach())
+    return frozen
 
 
 class DreamerRAPSActorLoss(LossModule):
@@ -175,18 +77,24 @@ class DreamerRAPSActorLoss(LossModule):
     the actor imagines ``horizon`` steps in the prior. With :math:`d_t` the predicted discount at
     :math:`s_{t+1}` (the continuation head, trained on :math:`\gamma(1 - \text{terminal})`),
     :math:`G_t` the :math:`\lambda`-return on the **target** value network
-    (:func:`~torchrl_raps.objectives.functional.lambda_return`) and
-    :math:`w_t = \prod_{k<t} d_k`
+    (:func:`~torchrl_raps.objectives.functional.lambda_return`) and :math:`w_t = \prod_{k<t} d_k`
     (:func:`~torchrl_raps.objectives.functional.continuation_weights`):
 
     - ``gradient="reinforce"`` (RAPS):
       :math:`L = -\overline{w_t(\log\pi(a_t|s_t)\,\mathrm{sg}(G_t - V_{targ}(s_t)) +
-      \eta\mathcal{H}_t)}`.
-      The RSSM runs under ``no_grad`` and the actions are scored at detached latents, so no
-      gradient reaches the actor through the dynamics (and none reaches the world model).
-    - ``gradient="dynamics"`` (DreamerV2's default for continuous actions, our raw-action baseline):
-      :math:`L = -\overline{w_t(G_t + \eta\mathcal{H}_t)}` with reparameterised actions; the world
-      model and target value are held out of the graph, so only the actor gets gradients.
+      \eta\mathcal{H}_t)}`. The RSSM runs under ``no_grad`` and the actions are scored at
+      detached latents, so no gradient reaches the actor through the dynamics (and none reaches
+      the world model).
+    - ``gradient="dynamics"`` (DreamerV2's default for continuous actions, our raw-action
+      baseline): :math:`L = -\overline{w_t(G_t + \eta\mathcal{H}_t)}` with reparameterised
+      actions. The world model and target value are held out of the graph, so only the actor gets
+      gradients.
+
+    ``actor``, ``world_model`` and ``target_value`` are ordinary submodules: ``state_dict()``
+    saves them and ``parameters()`` lists the actor's and the world model's (the target's weights
+    are buffers). The loss trains only the actor, and the world model has its own optimiser on
+    :class:`~torchrl_raps.objectives.DreamerRAPSModelLoss`, so optimise ``loss.actor.parameters()``
+    (as TorchRL's Dreamer recipe optimises each network, not each loss).
 
     Returns ``(losses, imagined)``: ``loss_actor`` and detached metrics, and the detached ``[N, H]``
     imagined trajectory (``state``, ``belief``, ``action``, ``lambda_target``,
@@ -195,8 +103,9 @@ class DreamerRAPSActorLoss(LossModule):
 
     Args:
         actor: a :class:`~torchrl.modules.ProbabilisticActor` reading ``("state", "belief")``
-            (:func:`make_latent_actor`); its distribution needs ``log_prob`` and ``entropy``.
-        world_model: the :class:`DreamerRAPSWorldModel`.
+            (:func:`~torchrl_raps.modules.make_latent_actor`); its distribution needs
+            ``log_prob`` and ``entropy``.
+        world_model: the :class:`~torchrl_raps.modules.DreamerRAPSWorldModel`.
         target_value: the target value network (``DreamerRAPSValueLoss.target_value_network``).
         horizon: imagination steps (RAPS: the primitive horizon, 5 or 15).
         gamma: discount used when ``predict_continuation=False`` (RAPS: ``1 - 1/H``).
@@ -205,6 +114,8 @@ class DreamerRAPSActorLoss(LossModule):
         gradient: ``"reinforce"`` or ``"dynamics"``.
         predict_continuation: use the continuation head for :math:`d_t` (else the constant
             ``gamma``).
+        reduction: ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` for the ``[N, H]``
+            per-step terms.
 
     Examples:
         >>> wm = DreamerRAPSWorldModel(
@@ -220,6 +131,8 @@ class DreamerRAPSActorLoss(LossModule):
         >>> losses, imagined = loss(start)
         >>> imagined.batch_size, losses["loss_actor"].requires_grad
         (torch.Size([6, 5]), True)
+        >>> loss.make_value_estimator(lmbda=0.5) is loss
+        True
     """
 
     @dataclass
@@ -242,6 +155,7 @@ class DreamerRAPSActorLoss(LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TDLambda
 
     def __init__(
         self,
@@ -255,22 +169,48 @@ class DreamerRAPSActorLoss(LossModule):
         entropy_coeff: float = 1e-4,
         gradient: str = "reinforce",
         predict_continuation: bool = True,
+        reduction: str = "mean",
     ) -> None:
         super().__init__()
         if gradient not in ("reinforce", "dynamics"):
             raise ValueError(f"gradient must be 'reinforce' or 'dynamics', got {gradient!r}")
-        if not isinstance(horizon, int) or horizon < 1:
+        if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
             raise ValueError(f"horizon must be a positive int, got {horizon!r}")
         self.actor = actor
-        # Not registered as submodules: their parameters belong to other losses / optimisers.
-        self.__dict__["world_model"] = world_model
-        self.__dict__["target_value"] = target_value
-        self.horizon, self.gamma, self.lmbda = horizon, float(gamma), float(lmbda)
+        self.world_model = world_model
+        self.target_value = target_value
+        self.horizon = horizon
         self.entropy_coeff, self.gradient = float(entropy_coeff), gradient
         self.predict_continuation = predict_continuation
+        self.reduction = _check_reduction(reduction)
+        self.make_value_estimator(gamma=gamma, lmbda=lmbda)
 
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
+    def make_value_estimator(
+        self, value_type: ValueEstimators | None = None, **hyperparams
+    ) -> DreamerRAPSActorLoss:
+        """Sets the hyperparameters of the :math:`\\lambda`-returns and returns ``self``.
+
+        The returns are always TD(:math:`\\lambda`) with the world model's per-step discounts
+        (:func:`~torchrl_raps.objectives.functional.lambda_return`), so ``value_type`` can only be
+        ``ValueEstimators.TDLambda`` (the default). ``hyperparams`` may set ``lmbda`` and ``gamma``
+        (the constant discount used when ``predict_continuation=False``); a ``device`` is
+        accepted and ignored, since the returns are computed where the latents are.
+        """
+        value_type = self.default_value_estimator if value_type is None else value_type
+        if value_type != ValueEstimators.TDLambda:
+            raise NotImplementedError(
+                f"{type(self).__name__} computes TD(lambda) returns with the predicted per-step "
+                f"discounts; value_type must be ValueEstimators.TDLambda, got {value_type!r}"
+            )
+        hyperparams.pop("device", None)
+        for name, value in hyperparams.items():
+            if name not in ("gamma", "lmbda"):
+                raise TypeError(f"unknown hyperparameter {name!r}: expected gamma or lmbda")
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+            setattr(self, name, float(value))
+        self.value_type = value_type
+        return self
 
     def _latent_td(self, state: Tensor, belief: Tensor) -> TensorDict:
         return TensorDict(state=state, belief=belief, batch_size=state.shape[:-1])
@@ -299,18 +239,20 @@ class DreamerRAPSActorLoss(LossModule):
             values = target_value(self._latent_td(states, beliefs)).get("state_value")
         returns = lambda_return(reward, values[:, 1:], discount, self.lmbda)
         weight = continuation_weights(discount)
+        advantage = returns - values[:, :-1]
 
-        # the per-step policies of the rollout itself (no second actor pass): under REINFORCE
-        # their inputs were detached latents, so their gradient is the score function only
-        dist = self.actor.module[-1].get_dist(params)
+        # The per-step policies of the rollout itself (no second actor pass). Under REINFORCE
+        # their inputs were detached latents, so their gradient is the score function only.
+        dist = self.actor.build_dist_from_params(params)
         entropy = dist.entropy().unsqueeze(-1)
         if reinforce:
             log_prob = dist.log_prob(actions.detach()).unsqueeze(-1)
-            advantage = returns - values[:, :-1]
-            loss = reinforce_actor_loss(log_prob, advantage, weight, entropy, self.entropy_coeff)
+            per_step = reinforce_actor_loss(
+                log_prob, advantage, weight, entropy, self.entropy_coeff, reduction="none"
+            )
         else:
-            advantage = returns - values[:, :-1]
-            loss = -(weight * (returns + self.entropy_coeff * entropy)).mean()
+            per_step = -(weight * (returns + self.entropy_coeff * entropy))
+        loss = self._reduce_loss(per_step.squeeze(-1))
 
         imagined = TensorDict(
             {
@@ -344,14 +286,19 @@ class DreamerRAPSValueLoss(LossModule):
     :math:`L = \overline{w_t \tfrac12 (V(s_t) - \mathrm{sg}(G_t))^2}` on the trajectory
     :class:`DreamerRAPSActorLoss` returns
     (:func:`~torchrl_raps.objectives.functional.weighted_value_loss`).
-    ``target_value_network`` is a frozen copy of ``value_network``; :meth:`step` (call it once per
-    update) copies the online weights into it every ``target_update_period`` calls (RAPS: 100).
-    TorchRL's :class:`~torchrl.objectives.HardUpdate` needs functional target params inside one
-    loss; here the actor loss reads the target, so it is a plain module.
+
+    ``target_value_network`` is a frozen copy of ``value_network`` whose weights are buffers, so
+    ``parameters()`` lists the online network only while ``state_dict()`` saves both. :meth:`step`
+    (call it once per update) copies the online weights into it every ``target_update_period``
+    calls (RAPS: 100). TorchRL's :class:`~torchrl.objectives.HardUpdate` updates target params
+    read inside one loss; here the actor loss reads the target, so it is a module of its own.
 
     Args:
-        value_network: ``("state", "belief") -> "state_value"`` (:func:`make_latent_value`).
+        value_network: ``("state", "belief") -> "state_value"``
+            (:func:`~torchrl_raps.modules.make_latent_value`).
         target_update_period: updates between two copies.
+        reduction: ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` for the per-step terms
+            (the batch shape of the imagined trajectory).
 
     Examples:
         >>> wm = DreamerRAPSWorldModel(
@@ -364,6 +311,8 @@ class DreamerRAPSValueLoss(LossModule):
         ...     batch_size=[3, 5])
         >>> value_loss(imagined)["loss_value"].requires_grad
         True
+        >>> [value_loss.step() for _ in range(2)]
+        [False, True]
     """
 
     @dataclass
@@ -383,25 +332,27 @@ class DreamerRAPSValueLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
-    def __init__(self, value_network: TensorDictModule, *, target_update_period: int = 100) -> None:
+    def __init__(
+        self,
+        value_network: TensorDictModule,
+        *,
+        target_update_period: int = 100,
+        reduction: str = "mean",
+    ) -> None:
         super().__init__()
         if target_update_period < 1:
             raise ValueError(f"target_update_period must be >= 1, got {target_update_period}")
         self.value_network = value_network
-        self.target_value_network = copy.deepcopy(value_network).requires_grad_(False)
+        self.target_value_network = _frozen_copy(value_network)
         self.target_update_period = int(target_update_period)
+        self.reduction = _check_reduction(reduction)
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
-
-    def parameters(self, recurse: bool = True):  # the optimiser must not see the frozen copy
-        return self.value_network.parameters(recurse)
 
     @torch.no_grad()
     def step(self) -> bool:
-        """Counts one update; copies the online weights into the target every period. Returns
-        whether it copied.
+        """Counts one update and copies the online weights into the target every period.
+
+        Returns whether it copied.
         """
         self.updates += 1
         if int(self.updates) % self.target_update_period:
@@ -413,7 +364,11 @@ class DreamerRAPSValueLoss(LossModule):
         keys = self.tensor_keys
         td = self.value_network(tensordict.select(*self.value_network.in_keys).detach())
         value = td.get(keys.value)
-        loss = weighted_value_loss(
-            value, tensordict.get(keys.lambda_target), tensordict.get(keys.continuation_weight)
+        per_step = weighted_value_loss(
+            value,
+            tensordict.get(keys.lambda_target),
+            tensordict.get(keys.continuation_weight),
+            reduction="none",
         )
+        loss = self._reduce_loss(per_step.squeeze(-1))
         return TensorDict({"loss_value": loss, "value": value.detach().mean()}, [])

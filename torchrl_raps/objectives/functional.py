@@ -114,6 +114,8 @@ def reinforce_actor_loss(
     weight: Tensor,
     entropy: Tensor,
     entropy_coeff: float,
+    *,
+    reduction: str = "mean",
 ) -> Tensor:
     r"""REINFORCE actor loss with an entropy bonus, weighted per imagined step.
 
@@ -130,9 +132,10 @@ def reinforce_actor_loss(
         weight: same shape, the continuation weights.
         entropy: same shape, the policy entropy at ``s_t``.
         entropy_coeff: :math:`\eta` (RAPS: 1e-4).
+        reduction: ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` for the per-step terms.
 
     Returns:
-        The scalar loss.
+        The scalar loss, or the per-step terms (the shape of ``log_prob``) for ``"none"``.
     """
     shapes = {
         "log_prob": tuple(log_prob.shape),
@@ -143,16 +146,29 @@ def reinforce_actor_loss(
     if not (log_prob.shape == advantage.shape == weight.shape == entropy.shape):
         raise ValueError(f"reinforce_actor_loss needs equal shapes, got {shapes}")
     objective = log_prob * advantage.detach() + entropy_coeff * entropy
-    return -(weight.detach() * objective).mean()
+    return _reduce_steps(-(weight.detach() * objective), reduction)
 
 
-def weighted_value_loss(value: Tensor, target: Tensor, weight: Tensor) -> Tensor:
+def weighted_value_loss(
+    value: Tensor, target: Tensor, weight: Tensor, *, reduction: str = "mean"
+) -> Tensor:
     r"""Value regression: :math:`\operatorname{mean}\; w_t\,\tfrac12 (V(s_t) - \mathrm{sg}(G_t))^2`.
 
-    This is RAPS' ``-w * Normal(V, 1).log_prob(G)`` without its constant.
+    This is RAPS' ``-w * Normal(V, 1).log_prob(G)`` without its constant. ``reduction`` is
+    ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` for the ``[*batch, T, 1]`` per-step terms.
     """
     _check_steps(value=value, target=target, weight=weight)
-    return (weight.detach() * 0.5 * (value - target.detach()).pow(2)).mean()
+    return _reduce_steps(weight.detach() * 0.5 * (value - target.detach()).pow(2), reduction)
+
+
+def _reduce_steps(per_step: Tensor, reduction: str) -> Tensor:
+    if reduction == "mean":
+        return per_step.mean()
+    if reduction == "sum":
+        return per_step.sum()
+    if reduction == "none":
+        return per_step
+    raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
 
 
 def gaussian_kl(mean_q: Tensor, std_q: Tensor, mean_p: Tensor, std_p: Tensor) -> Tensor:
