@@ -1,5 +1,5 @@
 """The Dreamer recipe (examples/dreamer): short runs on the toy robot and Metaworld pixels, resume,
-bad config, command line."""
+the optimisers' parameter groups, bad config and the command line."""
 
 from __future__ import annotations
 
@@ -49,9 +49,8 @@ def test_debug_run_on_the_toy_robot_with_raps(tmp_path):
     assert list((run_dir / "videos").glob("*.gif")) and (run_dir / "checkpoint.pt").exists()
     from torchrl_raps.training import plots as plot
 
-    assert list(plot.load_run(run_dir)["updates"]) == [
-        int(r["updates"]) for r in rows
-    ]  # plot reads the run
+    # the plot module reads the run
+    assert list(plot.load_run(run_dir)["updates"]) == [int(r["updates"]) for r in rows]
 
 
 def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):
@@ -70,9 +69,8 @@ def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):
             "20",
         ]
     )
-    assert (
-        summary["frames"] == 20 and summary["low_level_steps"] == 20
-    )  # one sim step per outer step
+    # one sim step per outer step
+    assert summary["frames"] == 20 and summary["low_level_steps"] == 20
     assert summary["updates"] == 2 + 2
     assert all(math.isfinite(v) for v in _scalar(run_dir, "losses/loss_actor"))
 
@@ -121,14 +119,13 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert [int(r["frames"]) for r in rows] == [15, 20, 30]  # every 10 frames, and at the end
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     assert {int(s["step"]) for s in state["optim_model"]["state"].values()} == {second["updates"]}
-    assert (
-        int(state["value_loss"]["updates"]) == second["updates"]
-    )  # the target-copy clock continues
+    # the target-copy clock continues
+    assert int(state["value_loss"]["updates"]) == second["updates"]
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
-    # RNG states (torch's and the envs', which the pixel transform's spec resets leave alone) come
-    # back
+    # The RNG states come back: torch's and the envs' (which the pixel transform's spec resets
+    # leave alone).
     dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
     dreamer.main(
         [
@@ -146,6 +143,30 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
         ["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "30"]
     )
     assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
+
+
+@pytest.mark.parametrize("action_space", ["raps", "raw"])
+def test_each_optimiser_steps_one_network_and_none_shares_a_parameter(action_space):
+    cfg = dreamer.DreamerConfig(
+        action_space=action_space, stoch=4, deter=8, rssm_hidden=8, hidden=8, conv_channels=2
+    )
+    num_primitives = 3 if action_space == "raps" else None
+    world_model, actor, losses, optimizers = dreamer.make_agent(
+        cfg, 7, num_primitives, 0.8, 5, torch.device("cpu")
+    )
+    model_loss, actor_loss, value_loss = losses
+    groups = [
+        {id(p) for group in optim.param_groups for p in group["params"]} for optim in optimizers
+    ]
+    assert sum(len(g) for g in groups) == len(set().union(*groups))  # pairwise disjoint
+    networks = (world_model, actor, value_loss.value_network)
+    assert groups == [{id(p) for p in network.parameters()} for network in networks]
+    # every parameter a loss can train is in exactly one optimiser
+    trainable = {id(p) for loss in losses for p in loss.parameters() if p.requires_grad}
+    assert trainable == set().union(*groups)
+    # the actor loss lists the world model too, but its optimiser is the actor's alone
+    assert {id(p) for p in world_model.parameters()} <= {id(p) for p in actor_loss.parameters()}
+    assert groups[1].isdisjoint(id(p) for p in world_model.parameters())
 
 
 @pytest.mark.parametrize(
