@@ -1,16 +1,14 @@
-"""Updates/s and peak memory of one full Dreamer update (world model + actor + value), ours vs
-TorchRL's.
+"""Updates/s and peak memory of one Dreamer update (world model, actor, value): ours, TorchRL's.
 
 ``ours``: :mod:`torchrl_raps.objectives` at the paper's sizes — ``DreamerRAPSModelLoss`` (layer-norm
 GRU RSSM, decoder, reward, continuation), ``DreamerRAPSActorLoss`` (REINFORCE over the hybrid
 action, imagination = primitive horizon), ``DreamerRAPSValueLoss`` (target network).
 ``torchrl``: TorchRL 0.14.1's own Dreamer — ``ObsEncoder``/``ObsDecoder``/``RSSMPrior``/
 ``RSSMPosterior``/``RSSMRollout`` + ``DreamerModelLoss``/``DreamerActorLoss`` (imagination in a
-``DreamerEnv``)/``DreamerValueLoss``, wired as its Dreamer recipe does — at the same sizes (stoch
-50,
-deter 200, RSSM hidden 200, heads 400, conv channels 32), same batch of ``B`` episodes x ``H`` steps
-of
-64x64 pixels, same imagination horizon and the same flat action (K + A of the Metaworld library).
+``DreamerEnv``)/``DreamerValueLoss``, wired as its Dreamer recipe does — at the same sizes
+(stoch 50, deter 200, RSSM hidden 200, heads 400, conv channels 32), on the same batch of ``B``
+episodes x ``H`` steps of 64x64 pixels, with the same imagination horizon and the same flat action
+(K + A of the Metaworld library).
 TorchRL's update has no continuation head, encodes and decodes only the H "next" frames of each
 episode (ours: H + 1, the reset frame too) and uses dynamics backprop (its only actor gradient).
 
@@ -18,12 +16,11 @@ Each side runs in its own spawned process (so the peak RSS is its own): build th
 batch, then 2 warm-up and ``--updates`` timed updates, alternating with the other side's so that a
 shared machine's load falls on both alike. Speed: 1 / the median update time, in CPU time of the
 process (``time.process_time``: what the update costs, robust to other jobs on a shared machine;
-the headline ratio) and in wall-clock. Memory: the process's peak RSS
-(``getrusage``), and that peak minus the RSS once built (what the updates need: activations,
-gradients, Adam state, allocator caches). A ratio > 1 means ours is faster / lighter.
+the headline ratio) and in wall-clock. Memory: the process's peak RSS (``getrusage``), and that
+peak minus the RSS once built (what the updates need: activations, gradients, Adam state,
+allocator caches). A ratio > 1 means ours is faster / lighter.
 
-    python benchmarks/dreamer_step.py                     # CPU default: 50 episodes, 6 updates
-    each, ~2 minutes
+    python benchmarks/dreamer_step.py                # CPU default: 50 episodes, 6 updates, ~2 min
     python benchmarks/dreamer_step.py --batch 500 --updates 5   # the paper's 2500 / H episodes
 """
 

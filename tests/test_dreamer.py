@@ -124,8 +124,8 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
-    # The RNG states come back: torch's and the envs' (which the pixel transform's spec resets
-    # leave alone).
+    # The RNG states come back: torch's, and the envs' that the pixel transform's spec resets
+    # do not touch.
     dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
     dreamer.main(
         [

@@ -1,5 +1,5 @@
-"""Dreamer-RAPS world model: an RSSM with a layer-normed GRU, a pixel decoder, and reward and
-continuation heads (:class:`DreamerRAPSWorldModel`). Its loss is
+"""Dreamer-RAPS world model (:class:`DreamerRAPSWorldModel`): an RSSM with a layer-normed GRU, a
+pixel decoder, and reward and continuation heads, trained by
 :class:`~torchrl_raps.objectives.DreamerRAPSModelLoss`.
 
 TorchRL's :class:`~torchrl.modules.models.model_based.RSSMPrior` uses a plain ``GRUCell`` (no layer
@@ -10,8 +10,8 @@ stochastic state 50, deterministic state 200, RSSM hidden 200 (the paper's table
 The decoder is the same network as TorchRL's
 :class:`~torchrl.modules.models.model_based.ObsDecoder`, with its first transposed convolution
 (1x1 -> 5x5) written as a ``Linear`` (forward + backward ~1.45x faster on CPU, 300 frames, one
-thread). TorchRL keeps its own RSSM in ``torchrl/modules/models/model_based.py``; this is its
-counterpart.
+thread). TorchRL's own RSSM lives in ``torchrl/modules/models/model_based.py``, beside this one's
+place in :mod:`torchrl_raps.modules`.
 """
 
 from __future__ import annotations
@@ -35,6 +35,17 @@ IMAGE_SHAPE = (3, 64, 64)
 def _std(raw: Tensor, min_std: float = 0.1) -> Tensor:
     # RAPS' "sigmoid2": 2 * sigmoid(x / 2) + min_std, in (min_std, 2 + min_std).
     return 2.0 * torch.sigmoid(raw / 2.0) + min_std
+
+
+def _scalar_head(in_features: int, hidden: int, depth: int) -> MLP:
+    # A head on the features [state, belief]: depth hidden ELU layers, one output.
+    return MLP(
+        in_features=in_features,
+        out_features=1,
+        depth=depth,
+        num_cells=hidden,
+        activation_class=nn.ELU,
+    )
 
 
 class LayerNormGRUCell(nn.Module):
@@ -163,8 +174,8 @@ class PixelDecoder(nn.Module):
 
     ``Linear(feature -> 32 c) -> ReLU -> ConvT(32 c -> 4 c, 5) -> ReLU -> ConvT(-> 2 c, 5) -> ReLU
     -> ConvT(-> c, 6) -> ReLU -> ConvT(-> 3, 6)`` with ``c = channels``, stride 2. The first
-    transposed convolution sees a 1x1 input, so it is a matrix product (``to_grid``) plus a
-    per-channel bias.
+    transposed convolution sees a 1x1 input, so it is written as a matrix product (``to_grid``)
+    plus a per-channel bias.
 
     Args:
         feature_dim: input size (``stoch + deter``).
@@ -234,20 +245,8 @@ class DreamerRAPSWorldModel(nn.Module):
             action_dim, self.embedding_dim, stoch=stoch, deter=deter, hidden=rssm_hidden
         )
         self.decoder = PixelDecoder(stoch + deter, channels)
-        self.reward_head = MLP(
-            in_features=stoch + deter,
-            out_features=1,
-            depth=2,
-            num_cells=hidden,
-            activation_class=nn.ELU,
-        )
-        self.continuation_head = MLP(
-            in_features=stoch + deter,
-            out_features=1,
-            depth=3,
-            num_cells=hidden,
-            activation_class=nn.ELU,
-        )
+        self.reward_head = _scalar_head(stoch + deter, hidden, depth=2)
+        self.continuation_head = _scalar_head(stoch + deter, hidden, depth=3)
 
     @staticmethod
     def preprocess(pixels: Tensor) -> Tensor:

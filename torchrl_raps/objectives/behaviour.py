@@ -87,8 +87,8 @@ class DreamerRAPSActorLoss(LossModule):
       the world model).
     - ``gradient="dynamics"`` (DreamerV2's default for continuous actions, our raw-action
       baseline): :math:`L = -\overline{w_t(G_t + \eta\mathcal{H}_t)}` with reparameterised
-      actions. The world model and target value are held out of the graph, so only the actor gets
-      gradients.
+      actions. The world model and the target value are held out of the graph, so only the actor
+      gets a gradient.
 
     ``actor``, ``world_model`` and ``target_value`` are ordinary submodules: ``state_dict()``
     saves them and ``parameters()`` lists the actor's and the world model's (the target's weights
@@ -114,8 +114,7 @@ class DreamerRAPSActorLoss(LossModule):
         gradient: ``"reinforce"`` or ``"dynamics"``.
         predict_continuation: use the continuation head for :math:`d_t` (else the constant
             ``gamma``).
-        reduction: ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` for the ``[N, H]``
-            per-step terms.
+        reduction: ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` (the ``[N, H]`` steps).
 
     Examples:
         >>> wm = DreamerRAPSWorldModel(
@@ -283,9 +282,9 @@ class DreamerRAPSActorLoss(LossModule):
 class DreamerRAPSValueLoss(LossModule):
     r"""Value regression on imagined :math:`\lambda`-returns, with a hard-copied target network.
 
-    :math:`L = \overline{w_t \tfrac12 (V(s_t) - \mathrm{sg}(G_t))^2}` on the trajectory
-    :class:`DreamerRAPSActorLoss` returns
-    (:func:`~torchrl_raps.objectives.functional.weighted_value_loss`).
+    :math:`L = \overline{w_t \tfrac12 (V(s_t) - \mathrm{sg}(G_t))^2}`
+    (:func:`~torchrl_raps.objectives.functional.weighted_value_loss`) on the trajectory that
+    :class:`DreamerRAPSActorLoss` returns.
 
     ``target_value_network`` is a frozen copy of ``value_network`` whose weights are buffers, so
     ``parameters()`` lists the online network only while ``state_dict()`` saves both. :meth:`step`

@@ -34,8 +34,8 @@ class DreamerRAPSModelLoss(LossModule):
       free nats 1);
     - ``loss_model_reco``: ``sum_pixels 1/2 (x - x_hat)^2`` (unit Gaussian NLL), mean over frames;
     - ``loss_model_reward``: ``reward_scale * 1/2 (r - r_hat)^2`` (RAPS reward loss scale 2);
-    - ``loss_model_continuation``: ``continuation_scale * BCE(logit, gamma * (1 - terminated))``
-      (scale 10).
+    - ``loss_model_continuation``: ``continuation_scale * BCE(logit, gamma * (1 - terminated))``,
+      with RAPS' scale 10.
 
     As a side effect the posterior ``state``/``belief`` of frames ``0..T-1`` are written (detached)
     into the input at the root and those of frames ``1..T`` under ``"next"``: the root ones are the
@@ -45,7 +45,7 @@ class DreamerRAPSModelLoss(LossModule):
     RAPS' code and DreamerV2's ``free_avg``), so the loss has no per-sample form.
 
     Args:
-        world_model: a :class:`DreamerRAPSWorldModel`.
+        world_model: a :class:`~torchrl_raps.modules.DreamerRAPSWorldModel`.
         gamma: the discount of the continuation target (RAPS: ``1 - 1/H``).
         kl_balance: :math:`\\alpha` of the KL balancing.
         free_nats: free nats of each KL term.
