@@ -7,14 +7,14 @@ Why not TorchRL's :class:`~torchrl.objectives.DreamerV3ActorLoss` (0.14.1)? Its
 ``use_reinforce=True`` path is the right estimator (it scores the detached rollout action from
 detached imagined states), but for RAPS it differs in four places: it divides advantages by an EMA
 return-percentile span (``return_normalization``, off-able); it multiplies the predicted
-continuation by ``gamma`` again (RAPS' continuation head already predicts ``gamma * (1 -
-terminal)``); its weights start at ``c(s_0)`` instead of 1; and it bootstraps and baselines with the
-online value network (RAPS: the target network, hard-copied every 100 updates). It also imagines
-through a :class:`~torchrl.envs.model_based.dreamer.DreamerEnv`, one TensorDict step per imagined
-step; here the rollout is a plain tensor loop over the RSSM. :class:`DreamerV3ValueLoss` regresses
-in symlog space (or two-hot) with an optional EMA slow-critic regulariser; RAPS regresses a
-unit-variance Gaussian on raw returns with a hard-copied target. So both are written here, with the
-math in :mod:`torchrl_raps.objectives.functional`.
+continuation by ``gamma`` again (RAPS' continuation head already predicts
+``gamma * (1 - terminal)``); its weights start at ``c(s_0)`` instead of 1; and it bootstraps and
+baselines with the online value network (RAPS: the target network, hard-copied every 100 updates).
+It also imagines through a :class:`~torchrl.envs.model_based.dreamer.DreamerEnv`, one TensorDict
+step per imagined step; here the rollout is a plain tensor loop over the RSSM.
+:class:`DreamerV3ValueLoss` regresses in symlog space (or two-hot) with an optional EMA slow-critic
+regulariser; RAPS regresses a unit-variance Gaussian on raw returns with a hard-copied target. So
+both are written here, with the math in :mod:`torchrl_raps.objectives.functional`.
 """
 
 from __future__ import annotations
