@@ -28,24 +28,38 @@ from torchrl_raps.modules.hybrid_sac import (
     make_hybrid_qvalue,
     make_hybrid_sac_actor,
 )
+from torchrl_raps.modules.latent import imagine, make_latent_actor, make_latent_value
+from torchrl_raps.modules.world_model import (
+    RSSM,
+    DreamerRAPSWorldModel,
+    LayerNormGRUCell,
+    PixelDecoder,
+)
 
 __all__ = [
     "CatInputs",
     "ConvEncoder",
+    "DreamerRAPSWorldModel",
     "HybridActionDistribution",
     "HybridHead",
     "HybridQValueNetwork",
+    "LayerNormGRUCell",
+    "PixelDecoder",
+    "RSSM",
     "StateEncoder",
     "TanhNormalHead",
     "TanhNormalWithEntropy",
     "arg_mask",
     "explore_hybrid",
+    "imagine",
     "make_actor",
     "make_composite_actor",
     "make_critic",
     "make_hybrid_actor",
     "make_hybrid_qvalue",
     "make_hybrid_sac_actor",
+    "make_latent_actor",
+    "make_latent_value",
     "make_qvalue",
     "make_tanh_normal_actor",
     "QValueNetwork",
