@@ -1,13 +1,13 @@
 """Collection throughput with 1 and 2 workers: MultiSyncCollector and RayCollector, in interleaved
 rounds.
 
-Every collector comes from ``torchrl_raps.make_collector`` with the same arguments: Metaworld
-``drawer-open`` with RAPS actions, a uniform random policy, one env per worker (a process or a
-local Ray actor, one torch thread each), ``frames_per_batch = per_worker x workers``. All the
+Every collector comes from ``torchrl_raps.training.make_collector`` with the same arguments:
+Metaworld ``drawer-open`` with RAPS actions, a uniform random policy, one env per worker (a process
+or a local Ray actor, one torch thread each), ``frames_per_batch = per_worker x workers``. All the
 collectors are built and warmed up first (worker start-up, env builds, first resets: one batch
 each), then they take turns: in each of ``--rounds`` rounds every collector collects for
-``--seconds`` (the order reversed every other round), so that the load of a shared machine hits
-them alike. Idle collectors cost nothing meanwhile (their workers block on a pipe or a Ray call).
+``--seconds`` (the order reversed every other round), so that the load of a shared machine hits them
+alike. Idle collectors cost nothing meanwhile (their workers block on a pipe or a Ray call).
 
 Printed per collector: the median low-level steps/s and primitives/s over rounds, the per-round
 ratio to the same kind's 1-worker rate in the same round (goal: >= 1.8x with 2 workers on 2 free
@@ -34,7 +34,8 @@ os.environ.setdefault(
 
 import torch
 
-from torchrl_raps.collectors import EnvFactory, local_ray_init_config, make_collector
+from torchrl_raps.envs import EnvFactory
+from torchrl_raps.training import local_ray_init_config, make_collector
 
 NAMES = {"sync": "MultiSyncCollector", "ray": "RayCollector"}
 _TICK = os.sysconf("SC_CLK_TCK")

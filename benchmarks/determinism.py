@@ -3,11 +3,11 @@
 For each suite, two child processes each run ``--episodes`` RAPS episodes under a random policy
 drawn from a seeded numpy generator (independent of the env), alone (``make_env(seed=s)``) and in a
 ``ParallelEnv(2)`` seeded through ``set_seed(s)``; observations, robot state, rewards, low-level
-step counts, success and done are hashed in the child (``torchrl_raps.envs.determinism``). The first
-child also runs the env with seed ``s + 1`` (same policy) and the policy with seed ``1`` (same env
-seed): those must differ (except where a suite's env ignores its seed: Kitchen resets to one fixed
-state); those comparisons run ``min(episodes, 3)`` episodes. Where two same-seed runs differ, the
-saved arrays give the largest drift per key.
+step counts, success and done are hashed in the child (``torchrl_raps.training.determinism``). The
+first child also runs the env with seed ``s + 1`` (same policy) and the policy with seed ``1`` (same
+env seed): those must differ (except where a suite's env ignores its seed: Kitchen resets to one
+fixed state); those comparisons run ``min(episodes, 3)`` episodes. Where two same-seed runs differ,
+the saved arrays give the largest drift per key.
 
 Examples::
 
@@ -27,7 +27,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from torchrl_raps.envs.determinism import digest_in_subprocess, max_drift  # noqa: E402
+from torchrl_raps.training.determinism import digest_in_subprocess, max_drift  # noqa: E402
 
 DEFAULT_TASKS = {
     "toy": "lift",

@@ -12,7 +12,6 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_raps.collectors import make_collector
 from torchrl_raps.envs import ToyRobotEnv, make_env, primitive_transform_of
 from torchrl_raps.primitives import (
     PrimitiveLibrary,
@@ -22,6 +21,7 @@ from torchrl_raps.primitives import (
     metaworld_library,
     robosuite_library,
 )
+from torchrl_raps.training import make_collector
 from torchrl_raps.transforms import PrimitiveTransform, Stall
 
 LIB = full_library()

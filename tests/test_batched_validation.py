@@ -12,9 +12,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
 
-from torchrl_raps.collectors import EnvFactory
-from torchrl_raps.envs import CheckedParallelEnv, make_batched_env
+from torchrl_raps.envs import EnvFactory
 from torchrl_raps.primitives import full_library
+from torchrl_raps.training.workers import CheckedParallelEnv, make_batched_env
 from torchrl_raps.transforms import HybridActionCheck, decode_hybrid_action
 
 LIB = full_library()

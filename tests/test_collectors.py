@@ -20,8 +20,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Transform
 
-from torchrl_raps.collectors import EnvFactory, local_ray_init_config, make_collector
+from torchrl_raps.envs import EnvFactory
 from torchrl_raps.modules import TanhNormalHead, make_actor
+from torchrl_raps.training import local_ray_init_config, make_collector
 
 try:
     import ray  # noqa: F401  (optional: pip install -e ".[distributed]")

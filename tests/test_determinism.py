@@ -1,6 +1,6 @@
 """Same seed, same trajectory: two fresh processes give bit-identical RAPS episodes on every suite.
 
-Each child process (``torchrl_raps.envs.determinism``) runs a few RAPS episodes under a random
+Each child process (``torchrl_raps.training.determinism``) runs a few RAPS episodes under a random
 policy drawn from a seeded numpy generator (independent of the env) and hashes observations, robot
 state, rewards, low-level step counts, success and done; the parent compares the hashes. Alone the
 env is seeded by ``make_env(seed=...)``; in a ``ParallelEnv(2)`` its sub-envs are built unseeded
@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from torchrl_raps.envs.determinism import digest, digest_in_subprocess, max_drift, trajectory  # noqa: E402
+from torchrl_raps.training.determinism import digest, digest_in_subprocess, max_drift, trajectory  # noqa: E402
 
 EPISODES = 2
 SUITES = [

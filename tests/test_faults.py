@@ -23,16 +23,10 @@ import pytest
 import torch
 from torchrl.envs import Compose, SerialEnv, Transform, TransformedEnv
 
-from torchrl_raps.collectors import EnvFactory, make_collector
 from torchrl_raps.contract import RobotState
-from torchrl_raps.envs import (
-    CheckedParallelEnv,
-    ToyRobotEnv,
-    WorkerFailedError,
-    make_env,
-    primitive_transform_of,
-)
+from torchrl_raps.envs import EnvFactory, ToyRobotEnv, make_env, primitive_transform_of
 from torchrl_raps.primitives import full_library
+from torchrl_raps.training import CheckedParallelEnv, WorkerFailedError, make_collector
 from torchrl_raps.transforms import PrimitiveTransform
 
 BOUND_S = 60  # a failure must surface well within this

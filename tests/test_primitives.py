@@ -143,7 +143,9 @@ def test_horizon_overrides_and_unknown_names():
     lib = metaworld_library(horizons={"lift": 0.4})
     assert lib.primitive("lift").horizon == 0.4
     assert (
-        metaworld_library(semantics="tuned", horizons={"lift": 0.5}).primitive("lift").horizon
+        metaworld_library(semantics="tuned", control_period=0.0125, horizons={"lift": 0.5})
+        .primitive("lift")
+        .horizon
         == 0.5
     )
     with pytest.raises(ValueError, match="not in this library"):

@@ -63,7 +63,7 @@ def metaworld_adapter() -> RobotStateTransform:
 
 
 def stock_metaworld_raps():
-    library = metaworld_library(semantics="tuned")
+    library = metaworld_library(semantics="tuned", control_period=METAWORLD_SPEC.control_period)
     return TransformedEnv(
         stock_metaworld(),
         Compose(metaworld_adapter(), PrimitiveTransform(library, robot_spec=METAWORLD_SPEC)),
@@ -128,7 +128,7 @@ def test_stock_metaworld_raps_in_a_parallel_env():
     try:
         check_env_specs(env)
         td = env.reset()
-        lib = metaworld_library(semantics="tuned")
+        lib = metaworld_library(semantics="tuned", control_period=METAWORLD_SPEC.control_period)
         td["action"] = torch.stack([lib.encode("grasp", 1.0), lib.encode("lift", 0.05)])
         out = env.step(td)["next"]
         assert out["grip_command"].squeeze(-1).tolist() == [1.0, -1.0]
@@ -141,7 +141,10 @@ def test_stock_metaworld_raps_in_a_collector():
     collector = Collector(stock_metaworld_raps(), policy=None, frames_per_batch=2, total_frames=2)
     (batch,) = list(collector)
     collector.shutdown()
-    assert batch["action"].shape == (2, metaworld_library(semantics="tuned").flat_dim)
+    assert batch["action"].shape == (
+        2,
+        metaworld_library(semantics="tuned", control_period=METAWORLD_SPEC.control_period).flat_dim,
+    )
     assert (batch["next", "low_level_steps"] >= 1).all()
 
 

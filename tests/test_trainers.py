@@ -18,7 +18,7 @@ import pytest
 import torch
 from torchrl.envs import Transform
 
-from torchrl_raps.collectors import EnvFactory
+from torchrl_raps.envs import EnvFactory
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAINERS = ROOT / "examples" / "trainers"

@@ -1,14 +1,20 @@
-"""torchrl_raps: RAPS (Robot Action Primitives, Dalal et al. 2021) for TorchRL."""
+"""torchrl_raps: RAPS (Robot Action Primitives, Dalal et al. 2021) for TorchRL.
+
+The extension (contract, primitives, transforms, envs, modules, objectives) is importable on its
+own; the experiment harness beside it, :mod:`torchrl_raps.training` (collectors, run logs,
+checkpoints, worker plumbing), imports the extension and never the other way round.
+"""
 
 from __future__ import annotations
 
-from torchrl_raps.collectors import EnvFactory, make_collector
 from torchrl_raps.envs import (
+    EnvFactory,
     RobotEnv,
     ToyRobotEnv,
     check_robot_env,
     episode_horizon,
     make_env,
+    make_library,
     primitive_transform_of,
 )
 from torchrl_raps.primitives import (
@@ -37,7 +43,6 @@ __all__ = [
     "PRIMITIVE_NAMES",
     "SEMANTICS",
     "EnvFactory",
-    "make_collector",
     "Primitive",
     "PrimitiveLibrary",
     "PrimitiveTransform",
@@ -53,6 +58,7 @@ __all__ = [
     "full_library",
     "kitchen_library",
     "make_env",
+    "make_library",
     "make_primitive",
     "metaworld_library",
     "primitive_transform_of",

@@ -42,6 +42,8 @@ __all__ = [
     "RobotState",
     "grip_to_opening",
     "opening_to_grip",
+    "positive_finite",
+    "positive_int",
     "robot_key_problems",
     "require_control_period",
     "robot_observation_spec",
@@ -200,3 +202,70 @@ def require_control_period(spec: RobotSpec) -> float:
             f"to turn primitive horizons (seconds) into steps, got {period!r}"
         )
     return period
+
+
+# ---------------------------------------------------------------------- numeric argument checks
+def _or_none(expected: str, optional: bool) -> str:
+    return f"{expected} or None" if optional else expected
+
+
+def positive_int(
+    value, name: str, *, minimum: int = 1, optional: bool = False, expected: str | None = None
+):
+    """``value`` when it is an int (not a bool) of at least ``minimum``, else a ``ValueError``.
+
+    Args:
+        value: what to check (a Python or numpy integer).
+        name: the argument's name, for the message.
+        minimum: the smallest valid value.
+        optional: ``None`` is valid too (and returned).
+        expected: what the message says is valid; default ``"a positive int"`` (``minimum=1``),
+            ``"a non-negative int"`` (0) or ``"an int >= {minimum}"``.
+
+    Examples:
+        >>> positive_int(3, "horizon")
+        3
+        >>> positive_int(True, "horizon", optional=True)
+        Traceback (most recent call last):
+        ...
+        ValueError: horizon must be a positive int or None, got True
+    """
+    if value is None and optional:
+        return None
+    is_int = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if is_int and value >= minimum:
+        return value
+    if expected is None:
+        named = {0: "a non-negative int", 1: "a positive int"}
+        expected = named.get(minimum, f"an int >= {minimum}")
+    raise ValueError(f"{name} must be {_or_none(expected, optional)}, got {value!r}")
+
+
+def positive_finite(
+    value, name: str, *, optional: bool = False, expected: str = "a finite number > 0"
+):
+    """``value`` when it is a finite real number above 0 (not a bool), else a ``ValueError``.
+
+    Args:
+        value: what to check (a Python or numpy number).
+        name: the argument's name, for the message.
+        optional: ``None`` is valid too (and returned).
+        expected: what the message says is valid (say the unit: ``"a finite number > 0
+            (metres)"``).
+
+    Examples:
+        >>> positive_finite(0.25, "max_translation")
+        0.25
+        >>> positive_finite(float("nan"), "control_period", expected="finite seconds > 0")
+        Traceback (most recent call last):
+        ...
+        ValueError: control_period must be finite seconds > 0, got nan
+    """
+    if value is None and optional:
+        return None
+    is_real = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+    if is_real and np.isfinite(value) and value > 0:
+        return value
+    raise ValueError(f"{name} must be {_or_none(expected, optional)}, got {value!r}")

@@ -8,7 +8,7 @@ RAPS-specific bits are configuration.
 RAPS-specific configuration of the stock trainer:
 
 * ``episode_reward_key="episode_reward"``: the trainer logs the episode return from the batch
-  (``r_total``); our :class:`~torchrl_raps.collectors.EnvFactory` appends TorchRL's ``RewardSum``,
+  (``r_total``); our :class:`~torchrl_raps.envs.EnvFactory` appends TorchRL's ``RewardSum``,
   which writes ``"episode_reward"`` (the trainers' default ``"reward_sum"`` is written by
   nothing and its logging hook would raise a ``KeyError``).
 * ``log_actions``: the trainer logs ``action.norm()`` assuming the action is one tensor. The flat
@@ -41,9 +41,9 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.record.loggers import get_logger
 from torchrl.trainers.algorithms import PPOTrainer
 
-from torchrl_raps.collectors import EnvFactory, make_collector
+from torchrl_raps.envs import EnvFactory
 from torchrl_raps.modules import make_actor, make_critic
-from torchrl_raps.training import LossHistory
+from torchrl_raps.training import LossHistory, make_collector
 from torchrl_raps.training.config import (
     LOGGERS,
     RecipeConfig,

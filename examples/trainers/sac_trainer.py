@@ -7,7 +7,7 @@ RAPS-specific bits are configuration.
 RAPS-specific configuration of the stock trainer:
 
 * ``episode_reward_key="episode_reward"``: the trainer logs the episode return from the batch
-  (``r_total``); our :class:`~torchrl_raps.collectors.EnvFactory` appends TorchRL's ``RewardSum``,
+  (``r_total``); our :class:`~torchrl_raps.envs.EnvFactory` appends TorchRL's ``RewardSum``,
   which writes ``"episode_reward"`` (``SACTrainer``'s default ``"reward_sum"`` is written by
   nothing and its logging hook would raise a ``KeyError``).
 
@@ -35,9 +35,9 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from torchrl.record.loggers import get_logger
 from torchrl.trainers.algorithms import SACTrainer
 
-from torchrl_raps.collectors import EnvFactory, make_collector
+from torchrl_raps.envs import EnvFactory
 from torchrl_raps.modules import make_actor, make_qvalue
-from torchrl_raps.training import LossHistory
+from torchrl_raps.training import LossHistory, make_collector
 from torchrl_raps.training.config import (
     LOGGERS,
     RecipeConfig,
@@ -54,7 +54,7 @@ class SACTrainerConfig(RecipeConfig):
     suite: str = "metaworld"
     task: str = "drawer-open"
     seed: int = 0
-    collector: str = "sync"  # single | sync | async | ray  (torchrl_raps.make_collector)
+    collector: str = "sync"  # single | sync | async | ray  (torchrl_raps.training.make_collector)
     workers: int = 2
     total_frames: int = 20_000  # outer steps = primitive calls
     frames_per_batch: int = 10  # all workers together

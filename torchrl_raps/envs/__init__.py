@@ -1,16 +1,19 @@
-"""Robot envs: the robot contract (:class:`RobotEnv`), the toy robot, the suites and ``make_env``.
+"""Robot envs: the robot contract (:class:`RobotEnv`), the toy robot, the suites, ``make_library``,
+``make_env`` and ``EnvFactory``.
 
-Suite adapters are imported lazily by :func:`make_env` (each pulls in a heavy simulator).
+The simulators of Metaworld and Kitchen are imported when :func:`make_env` first builds one.
 """
 
 from __future__ import annotations
 
-from torchrl_raps.envs.batched import CheckedParallelEnv, WorkerFailedError, make_batched_env
 from torchrl_raps.envs.check import check_robot_env
 from torchrl_raps.envs.make import (
     SUITES,
+    EnvFactory,
+    check_task,
     episode_horizon,
     make_env,
+    make_library,
     primitive_transform_of,
     suite_tasks,
 )
@@ -19,17 +22,17 @@ from torchrl_raps.envs.robot_env import RobotEnv
 from torchrl_raps.envs.toy import TOY_TASKS, ToyRobotEnv
 
 __all__ = [
-    "CheckedParallelEnv",
-    "WorkerFailedError",
-    "make_batched_env",
+    "EnvFactory",
     "MujocoRobotEnv",
     "RobotEnv",
     "SUITES",
     "TOY_TASKS",
     "ToyRobotEnv",
     "check_robot_env",
-    "make_env",
+    "check_task",
     "episode_horizon",
+    "make_env",
+    "make_library",
     "primitive_transform_of",
     "suite_tasks",
 ]

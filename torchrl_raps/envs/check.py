@@ -11,7 +11,13 @@ from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from torchrl_raps.contract import ROBOT_KEY_SHAPES, ROBOT_KEYS, RobotSpec, robot_key_problems
+from torchrl_raps.contract import (
+    ROBOT_KEY_SHAPES,
+    ROBOT_KEYS,
+    RobotSpec,
+    positive_finite,
+    robot_key_problems,
+)
 
 __all__ = ["check_robot_env"]
 
@@ -113,8 +119,9 @@ def _check_robot_spec(
         )
         return None
     period = spec.control_period
-    valid = isinstance(period, (int, float)) and math.isfinite(period) and period > 0
-    if not valid:
+    try:
+        positive_finite(period, "robot_spec.control_period")
+    except ValueError:
         failures.append(
             f"robot_spec.control_period: expected the simulated seconds of one low-level step "
             f"(> 0; primitive horizons are seconds), got {period!r}"

@@ -1,20 +1,30 @@
-"""``make_env``: the one place that assembles a suite's robot env, library and transforms."""
+"""Where a suite meets its library: ``make_library``, ``make_env`` and ``EnvFactory``.
+
+:func:`make_library` builds a suite's primitive library without a simulator; :func:`make_env`
+assembles the robot env, that library and the transforms; :class:`EnvFactory` is a picklable
+``make_env`` call (what collectors and batched envs ship to their workers);
+:func:`primitive_transform_of` finds the library's transform in a built env.
+"""
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
-from torchrl.envs import Compose, EnvBase, StepCounter, TransformedEnv
+from torchrl.envs import Compose, EnvBase, RewardSum, StepCounter, Transform, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.record import PixelRenderTransform
 
+from torchrl_raps.contract import positive_int
+from torchrl_raps.envs.robosuite import RobosuiteRobotEnv
+from torchrl_raps.envs.toy import ToyRobotEnv
 from torchrl_raps.primitives import (
-    SEMANTICS,
     PrimitiveLibrary,
+    check_semantics,
     full_library,
     kitchen_library,
     metaworld_library,
@@ -22,25 +32,38 @@ from torchrl_raps.primitives import (
 )
 from torchrl_raps.transforms import PrimitiveTransform, Stall, SubtaskReward
 
-__all__ = ["make_env", "SUITES", "suite_tasks", "primitive_transform_of"]
+__all__ = [
+    "EnvFactory",
+    "SUITES",
+    "check_task",
+    "episode_horizon",
+    "make_env",
+    "make_library",
+    "primitive_transform_of",
+    "suite_tasks",
+]
 
 
 @dataclass(frozen=True)
 class _Suite:
-    module: str  # where the robot env class lives, imported lazily (simulators are heavy)
+    # where the robot env class lives, imported when first built (its simulator is heavy)
+    module: str
     env_class: str
     tasks_name: str
     library: Callable[..., PrimitiveLibrary]
-    raw_horizon: int  # low-level steps of a raw-action episode (the paper's path lengths)
-    reward: str  # how a primitive aggregates its low-level rewards, as the authors' code did
+    # low-level steps of a raw-action episode (the paper's path lengths)
+    raw_horizon: int
+    # how a primitive aggregates its low-level rewards, as the authors' code did
+    reward: str
+    # seconds per low-level step of the robot under its default control (its
+    # RobotSpec.control_period), for a "tuned" library built before the robot;
+    # tests/test_robot_env.py checks each against a built robot
+    control_period: Callable[[str], float]
     default_semantics: str = "paper"
     # the robot env's control for "paper" primitives: the authors ran them at the simulator step
     paper_control: str | None = None
-    library_takes_task: bool = False  # the authors' Robosuite horizons and gains differ per task
-
-    def make_library(self, semantics: str, task: str) -> PrimitiveLibrary:
-        kwargs = {"task": task} if self.library_takes_task else {}
-        return self.library(semantics=semantics, **kwargs)
+    # the authors' Robosuite horizons and gains differ per task
+    library_takes_task: bool = False
 
     def env_cls(self):
         return getattr(importlib.import_module(self.module), self.env_class)
@@ -58,6 +81,7 @@ SUITES: dict[str, _Suite] = {
         full_library,
         300,
         "any",
+        control_period=lambda task: ToyRobotEnv.control_period_of(),
         default_semantics="tuned",
     ),
     "metaworld": _Suite(
@@ -67,6 +91,8 @@ SUITES: dict[str, _Suite] = {
         metaworld_library,
         500,
         "any",
+        # Metaworld's frame_skip of 5 simulator steps of 2.5 ms
+        control_period=lambda task: 5 * 0.0025,
         paper_control="sim_step",
     ),
     "robosuite": _Suite(
@@ -76,6 +102,7 @@ SUITES: dict[str, _Suite] = {
         robosuite_library,
         500,
         "any",
+        control_period=RobosuiteRobotEnv.control_period_of,
         library_takes_task=True,
     ),
     "kitchen": _Suite(
@@ -85,6 +112,8 @@ SUITES: dict[str, _Suite] = {
         kitchen_library,
         500,
         "last",
+        # KitchenRobotEnv.substeps (20) simulator steps of 2 ms
+        control_period=lambda task: 20 * 0.002,
         paper_control="sim_step",
     ),
 }
@@ -108,8 +137,59 @@ def _suite(suite: str) -> _Suite:
     return SUITES[suite]
 
 
-def _is_int(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+def check_task(suite: str, task: str) -> None:
+    """Raise a ``ValueError`` listing the valid names unless ``suite`` has ``task``.
+
+    Metaworld tasks may carry the ``-v3`` suffix of Metaworld's own names.
+
+    Examples:
+        >>> check_task("metaworld", "drawer-close-v3")
+        >>> check_task("toy", "fly")
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown toy task 'fly'; valid tasks: ['reach', 'lift']
+    """
+    tasks = _suite(suite).tasks()
+    if task not in tasks and not (suite == "metaworld" and task.removesuffix("-v3") in tasks):
+        raise ValueError(f"unknown {suite} task {task!r}; valid tasks: {list(tasks)}")
+
+
+def make_library(
+    suite: str,
+    task: str,
+    semantics: str | None = None,
+    *,
+    control_period: float | None = None,
+) -> PrimitiveLibrary:
+    """The primitive library of a suite's task, built without a simulator.
+
+    Build it first and hand it on, to ``make_env(library=...)`` and to whatever else needs it (a
+    policy factory, a loss, an evaluation): nothing has to dig it out of an env afterwards.
+
+    Args:
+        suite, task: as :func:`make_env`.
+        semantics: ``"paper"`` or ``"tuned"``; default the suite's (``"tuned"`` for the toy,
+            ``"paper"`` elsewhere).
+        control_period: ``"tuned"`` only (the paper horizons are the authors' seconds): seconds
+            per low-level step of the robot the library drives, whose 100 (moves) and 50
+            (gripper) steps make the horizons; default the suite robot's under its default
+            control. :func:`make_env` passes the robot's own ``robot_spec.control_period``.
+
+    Examples:
+        >>> library = make_library("toy", "lift")
+        >>> env = make_env("toy", "lift", library=library, seed=0)
+        >>> primitive_transform_of(env).library is library
+        True
+    """
+    spec = _suite(suite)
+    check_task(suite, task)
+    semantics = check_semantics(spec.default_semantics if semantics is None else semantics)
+    kwargs: dict[str, Any] = {"task": task} if spec.library_takes_task else {}
+    if semantics == "tuned":
+        kwargs["control_period"] = (
+            spec.control_period(task) if control_period is None else control_period
+        )
+    return spec.library(semantics=semantics, **kwargs)
 
 
 def _hwc_to_chw(frame: np.ndarray) -> torch.Tensor:
@@ -160,94 +240,169 @@ def make_env(
             so the robot env is built with ``control="sim_step"``) or ``"tuned"`` (this project's
             first definitions on the suite's raw action; the toy robot's default).
         device: device of the output tensors.
-        library: override the suite's primitive library (its own semantics then apply; the robot
-            env's control follows ``semantics``).
-        reward: override how a primitive aggregates its low-level rewards
-            (``sum``/``any``/``last``).
-            Kitchen multitasks under ``"paper"`` are paid by :class:`SubtaskReward` instead: each
-            subtask once, read at the state a primitive ends in (the authors' reward).
+        library: a prebuilt library (:func:`make_library`, or your own); default
+            ``make_library(suite, task, semantics)`` for the robot built here. The robot env's
+            control follows ``semantics`` either way.
+        reward: override how a primitive aggregates its low-level rewards (``sum``, ``any`` or
+            ``last``). Kitchen multitasks under ``"paper"`` are paid by :class:`SubtaskReward`
+            instead: each subtask once, read at the state a primitive ends in (the authors'
+            reward).
         tolerance, stall: opt-in early exits of :class:`PrimitiveTransform`.
         **suite_kwargs: passed to the suite's robot env (e.g. ``robot="Sawyer"`` for Robosuite).
 
     Examples:
         >>> env = make_env("toy", "lift", seed=0)
         >>> td = env.reset()
-        >>> td["action"] = env.transform[0].library.encode("lift", 0.05)
+        >>> td["action"] = primitive_transform_of(env).library.encode("lift", 0.05)
         >>> env.step(td)["next", "low_level_steps"].item() > 0
         True
     """
     spec = _suite(suite)
-    tasks = spec.tasks()
-    if task not in tasks and not (suite == "metaworld" and task.removesuffix("-v3") in tasks):
-        raise ValueError(f"unknown {suite} task {task!r}; valid tasks: {list(tasks)}")
+    check_task(suite, task)
     if action_space not in ("raps", "raw"):
         raise ValueError(f"action_space must be 'raps' or 'raw', got {action_space!r}")
-    if horizon is not None and not (_is_int(horizon) and horizon >= 1):
-        raise ValueError(f"horizon must be a positive int (outer steps) or None, got {horizon!r}")
-    if not (_is_int(image_size) and image_size >= 8):
-        raise ValueError(f"image_size must be an int >= 8 (pixels a side), got {image_size!r}")
-    if video_size is not None and not (_is_int(video_size) and video_size >= 8):
-        raise ValueError(f"video_size must be an int >= 8 or None, got {video_size!r}")
-    if seed is not None and not (_is_int(seed) and seed >= 0):
-        raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
-    if semantics is None:
-        semantics = spec.default_semantics
-    if semantics not in SEMANTICS:
-        raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
+    positive_int(horizon, "horizon", optional=True, expected="a positive int (outer steps)")
+    positive_int(image_size, "image_size", minimum=8, expected="an int >= 8 (pixels a side)")
+    positive_int(video_size, "video_size", minimum=8, optional=True)
+    positive_int(seed, "seed", minimum=0, optional=True)
+    semantics = check_semantics(spec.default_semantics if semantics is None else semantics)
     if action_space == "raps" and semantics == "paper" and spec.paper_control is not None:
         suite_kwargs.setdefault("control", spec.paper_control)
     multitask = task.startswith("multitask")
-    primitives = None
-    if action_space == "raps":  # built (and its arguments checked) before any simulator is
-        primitives = PrimitiveTransform(
-            library if library is not None else spec.make_library(semantics, task),
-            layout=layout,
-            reward=reward if reward is not None else ("sum" if multitask else spec.reward),
-            tolerance=tolerance,
-            stall=stall,
-        )
     robot = spec.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
-    transforms = []
-    if primitives is not None:
-        transforms.append(primitives)
-        if multitask and semantics == "paper":
-            # the authors' multitask reward: read at the state each primitive ends in, a subtask
-            # paid once (one achieved only mid-primitive earns nothing)
-            transforms.append(SubtaskReward(robot.observation_spec["subtasks_achieved"].shape[-1]))
-        default_horizon = RAPS_MULTITASK_HORIZON if multitask else RAPS_HORIZON
-    else:
-        default_horizon = spec.raw_horizon
-    if from_pixels:
-        transforms.append(PixelRenderTransform(preproc=_hwc_to_chw))
-    if video_size is not None:
-        robot.video_size = video_size
-        transforms.append(
-            PixelRenderTransform(
-                out_keys=[VIDEO_KEY], render_method="render_video", preproc=_hwc_to_chw
+    transforms: list[Transform] = []
+    try:
+        if action_space == "raps":
+            if library is None:
+                # the "tuned" horizons are steps of this robot: read its period, not a default
+                period = robot.robot_spec.control_period
+                library = make_library(suite, task, semantics, control_period=period)
+            if reward is None:
+                reward = "sum" if multitask else spec.reward
+            transforms.append(
+                PrimitiveTransform(
+                    library, layout=layout, reward=reward, tolerance=tolerance, stall=stall
+                )
             )
+            if multitask and semantics == "paper":
+                # the authors' multitask reward: read at the state each primitive ends in, a
+                # subtask paid once (one achieved only mid-primitive earns nothing)
+                subtasks = robot.observation_spec["subtasks_achieved"].shape[-1]
+                transforms.append(SubtaskReward(subtasks))
+            default_horizon = RAPS_MULTITASK_HORIZON if multitask else RAPS_HORIZON
+        else:
+            default_horizon = spec.raw_horizon
+        if from_pixels:
+            transforms.append(PixelRenderTransform(preproc=_hwc_to_chw))
+        if video_size is not None:
+            robot.video_size = video_size
+            transforms.append(
+                PixelRenderTransform(
+                    out_keys=[VIDEO_KEY], render_method="render_video", preproc=_hwc_to_chw
+                )
+            )
+        transforms.append(StepCounter(max_steps=horizon or default_horizon))
+        return TransformedEnv(robot, Compose(*transforms))
+    except Exception:
+        robot.close()
+        raise
+
+
+@dataclass(frozen=True)
+class EnvFactory:
+    """A picklable ``make_env(suite, task, action_space=..., **make_env_kwargs)`` call.
+
+    Collectors and batched envs ship the *recipe* to their workers (processes or Ray actors),
+    never an env: MuJoCo simulators and renderers do not pickle, and each worker must own its
+    simulator.
+
+    Args:
+        suite: a suite of :func:`make_env` (``"toy"``, ``"metaworld"``, ...).
+        task: a task of the suite.
+        action_space: ``"raps"`` or ``"raw"``.
+        make_env_kwargs: any other keyword of :func:`make_env` (``seed``, ``layout``,
+            ``horizon``, ``from_pixels``, ``tolerance``, suite kwargs, ...).
+        reward_sum: append TorchRL's :class:`~torchrl.envs.RewardSum`, which writes the running
+            episode return ``"episode_reward"``; the stock trainers log it as ``r_total`` when
+            given ``episode_reward_key="episode_reward"`` (``SACTrainer`` needs such an entry:
+            its default ``"reward_sum"`` is written by nothing).
+        num_threads: ``torch.set_num_threads`` in the process that builds the env.
+
+    Examples:
+        >>> factory = EnvFactory("toy", "reach", make_env_kwargs={"seed": 0})
+        >>> env = factory()
+        >>> sorted(k for k in env.reset().keys() if k in ("observation", "episode_reward"))
+        ['episode_reward', 'observation']
+        >>> import pickle; pickle.loads(pickle.dumps(factory)) == factory
+        True
+    """
+
+    suite: str
+    task: str
+    action_space: str = "raps"
+    make_env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    reward_sum: bool = True
+    num_threads: int | None = 1
+
+    def __call__(self) -> EnvBase:
+        if self.num_threads is not None:
+            torch.set_num_threads(self.num_threads)
+        env = make_env(
+            self.suite, self.task, action_space=self.action_space, **dict(self.make_env_kwargs)
         )
-    transforms.append(StepCounter(max_steps=horizon or default_horizon))
-    return TransformedEnv(robot, Compose(*transforms))
+        if self.reward_sum:
+            env.append_transform(RewardSum())
+        return env
 
 
-def _transforms_of(env: EnvBase) -> list:
-    # a batched env's sub-envs live in other processes (or are not built yet): nothing to inspect
-    # here, and its attribute forwarding recurses on ``.transform`` before it has started
-    if isinstance(env, BatchedEnvBase):
-        return []
-    transform = getattr(env, "transform", None)
-    return list(transform) if isinstance(transform, Compose) else [transform]
+def _transforms_of(env: EnvBase) -> list[Transform]:
+    """Every transform of ``env``'s stack, outermost first: nested ``Compose`` and
+    ``TransformedEnv`` layers unrolled, down to the base env (which is not searched)."""
+    found: list[Transform] = []
+    while isinstance(env, TransformedEnv):
+        pending = [env.transform]
+        while pending:
+            transform = pending.pop(0)
+            if isinstance(transform, Compose):
+                pending[:0] = list(transform.transforms)
+            else:
+                found.append(transform)
+        env = env.base_env
+    return found
+
+
+def _innermost(env: EnvBase) -> EnvBase:
+    while isinstance(env, TransformedEnv):
+        env = env.base_env
+    return env
 
 
 def primitive_transform_of(env: EnvBase) -> PrimitiveTransform:
-    """The :class:`PrimitiveTransform` inside an env built by :func:`make_env` (or any stack)."""
+    """The :class:`PrimitiveTransform` of an env's stack (nested ``Compose`` and
+    ``TransformedEnv`` layers included).
+
+    A batched env (``SerialEnv``, ``ParallelEnv``) of RAPS envs is not searched: its sub-envs hold
+    their transforms (in other processes, for a ``ParallelEnv``). Keep the library you built
+    them with instead (:func:`make_library`, ``make_env(library=...)``); this raises a
+    ``ValueError`` saying so.
+
+    Examples:
+        >>> env = make_env("toy", "lift", seed=0)
+        >>> primitive_transform_of(env).library.num_primitives
+        14
+    """
     for candidate in _transforms_of(env):
         if isinstance(candidate, PrimitiveTransform):
             return candidate
+    if isinstance(_innermost(env), BatchedEnvBase):
+        raise ValueError(
+            f"{type(_innermost(env)).__name__} is a batched env: its sub-envs hold their "
+            "PrimitiveTransform. Build the library first, make_library(suite, task, semantics), "
+            "and pass it to make_env(library=...) and to whatever else needs it"
+        )
     raise ValueError(
-        f"{type(env).__name__} has no PrimitiveTransform of its own (a raw-action env, or a "
-        "batched env "
-        "whose sub-envs hold it)"
+        f"{type(env).__name__} has no PrimitiveTransform (a raw-action env?); make_env builds one "
+        "for action_space='raps'"
     )
 
 

@@ -16,9 +16,8 @@ def ensure_mujoco_gl() -> str:
     """Pick a headless GL backend before MuJoCo's renderer is first imported.
 
     MuJoCo raises a ``FatalError`` deep inside rendering when ``MUJOCO_GL`` is unset on a machine
-    with
-    no display; we default to ``egl`` (``osmesa`` works too, slower) and reject unknown values
-    early.
+    with no display; we default to ``egl`` (``osmesa`` works too, slower) and reject unknown
+    values early.
     """
     backend = os.environ.get("MUJOCO_GL")
     if backend is None:

@@ -1,18 +1,16 @@
 """Robosuite (1.5) Lift and Door as a :class:`RobotEnv`: OSC position control, the paper's settings.
 
 As in RAPS (Dalal et al. 2021): operational-space *position* control of the end effector (delta
-``[dx, dy, dz]`` plus a gripper command), 40 Hz and 5 cm per unit for Lift, 20 Hz and 10 cm per unit
-for
-Door, the end effector kept inside the paper's workspace box, a sparse reward from the suite's own
-``_check_success``. Any single-arm robosuite robot with a parallel gripper can drive the task
-(``robot="Panda"`` by default).
+``[dx, dy, dz]`` plus a gripper command), 40 Hz and 5 cm per unit for Lift, 20 Hz and 10 cm per
+unit for Door, the end effector kept inside the paper's workspace box, a sparse reward from the
+suite's own ``_check_success``. Any single-arm robosuite robot with a parallel gripper can drive
+the task (``robot="Panda"`` by default).
 
 The simulator is stepped like ``robosuite``'s ``env.step`` (the same ``step1 / controller / step2``
 substeps, bit for bit) but without refreshing robosuite's observables or building its observation
-dict
-at every substep; the state vector is built from the observables only when it is asked for. Frames
-are
-rendered by a reused ``mujoco.Renderer`` on robosuite's MuJoCo model, never per low-level step.
+dict at every substep; the state vector is built from the observables only when it is asked for.
+Frames are rendered by a reused ``mujoco.Renderer`` on robosuite's MuJoCo model, never per
+low-level step.
 """
 
 from __future__ import annotations
@@ -51,6 +49,9 @@ _TASKS = {
     "Door": _TaskConfig(20, 0.1, (-0.3, -0.4, 0.8), (0.0, 0.2, 1.3)),
 }
 
+# robosuite's model step (macros.SIMULATION_TIMESTEP), s
+_MODEL_TIMESTEP = 0.002
+
 # P-gain (in units of max_action) measured on Panda, Sawyer, UR5e for 10 cm moves on both tasks:
 # within 1 cm after 16-30 low-level steps (Door 7-8), overshoot at most 0.8 cm.
 _POSITION_GAIN = 1.0
@@ -78,12 +79,11 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
     Its target ``ee + delta`` is clipped to the task's workspace box (:attr:`workspace`), as in the
     authors' code, so an end effector outside the box (robosuite's Lift starts at x < 0, z > 1) is
     pulled in by the first actions and one driven into a face is held there. The observation is
-    robosuite's ``robot0_proprio-state`` followed by its
-    ``object-state``; ``"success"`` and the sparse reward are robosuite's ``_check_success()``.
+    robosuite's ``robot0_proprio-state`` followed by its ``object-state``; ``"success"`` and the
+    sparse reward are robosuite's ``_check_success()``.
 
     Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and
-    the
-    arm's initial joint noise reproducible. The model's own random parts (Lift's cube size) are
+    the arm's initial joint noise reproducible. The model's own random parts (Lift's cube size) are
     drawn from the seed the model was loaded with; :meth:`set_seed` with another seed (an env built
     unseeded, e.g. in a ``ParallelEnv``) reloads the model from it (a hard reset, ~1-2 s), so that a
     seed gives the same cube whichever way it is set.
@@ -179,6 +179,18 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         )
         if seed is not None:
             self.set_seed(seed)
+
+    @staticmethod
+    def control_period_of(task: str) -> float:
+        """The ``robot_spec.control_period`` of a ``task`` robot, without building one: whole
+        substeps of robosuite's 2 ms model step in its control period (Lift 12, Door 25).
+
+        Examples:
+            >>> round(RobosuiteRobotEnv.control_period_of("Lift"), 6)
+            0.024
+        """
+        config = _TASKS[_canonical(task, ROBOSUITE_TASKS, "task")]
+        return int((1.0 / config.control_freq) / _MODEL_TIMESTEP) * _MODEL_TIMESTEP
 
     # ------------------------------------------------------------------ robosuite plumbing
     def _bind_sim(self) -> None:
@@ -297,9 +309,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     @property
     def object_pos(self) -> np.ndarray:
-        """World position of the task object (Lift: the cube, Door: the handle), for tests and
-        demos.
-        """
+        """World position of the task object (Lift: the cube, Door: the handle), for tests."""
         if self.task == "Lift":
             return self.data.xpos[self.robosuite_env.cube_body_id].copy()
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
@@ -376,8 +386,7 @@ def _make_robosuite(task: str, robot: str, *, seed: int | None, use_object_obs: 
 
 def _osc_position_config(max_action: float) -> dict:
     """A composite ``BASIC`` config: OSC_POSITION on the arm (world-frame deltas), GRIP on the
-    gripper.
-    """
+    gripper."""
     from robosuite.controllers import load_part_controller_config
 
     arm = load_part_controller_config(default_controller="OSC_POSITION")

@@ -16,6 +16,7 @@ from torchrl_raps.contract import (
     LowLevelResult,
     RobotSpec,
     RobotState,
+    positive_int,
     robot_observation_spec,
 )
 
@@ -44,11 +45,11 @@ class _StepState:
 class RobotEnv(EnvBase):
     """A single (unbatched) robot env with raw end-effector-delta control and a numpy fast path.
 
-    Every step and reset writes ``("robot", "ee_pos")`` (3,), ``("robot", "ee_quat")`` (4,,
-    ``wxyz``),
-    ``("robot", "gripper")`` (1,, opening in [0, 1]), ``"observation"``, ``"success"``, a sparse
-    ``"reward"`` (the suite's own success metric) and the done flags. The action is the raw ee delta
-    ``[dx, dy, dz, (drx, dry, drz), grip]`` in [-1, 1], scaled by :attr:`robot_spec`.
+    Every step and reset writes ``("robot", "ee_pos")`` (3,), ``("robot", "ee_quat")`` (4,) in
+    ``wxyz`` order, ``("robot", "gripper")`` (1,), the opening in [0, 1], ``"observation"``,
+    ``"success"``, a sparse ``"reward"`` (the suite's own success metric) and the done flags. The
+    action is the raw ee delta ``[dx, dy, dz, (drx, dry, drz), grip]`` in [-1, 1], scaled by
+    :attr:`robot_spec`.
 
     ``_step`` never renders: pixels come from :meth:`render`, called once per outer step by a
     render transform (``torchrl.record.PixelRenderTransform``) that ``make_env`` appends.
@@ -77,14 +78,7 @@ class RobotEnv(EnvBase):
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
-        if max_episode_steps is not None and not (
-            isinstance(max_episode_steps, (int, np.integer))
-            and not isinstance(max_episode_steps, bool)
-            and max_episode_steps >= 1
-        ):
-            raise ValueError(
-                f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}"
-            )
+        positive_int(max_episode_steps, "max_episode_steps", optional=True, expected="an int >= 1")
         self.robot_spec = robot_spec
         self.max_episode_steps = max_episode_steps
         self.terminate_on_success = terminate_on_success
@@ -187,10 +181,11 @@ class RobotEnv(EnvBase):
         }
 
     def render(self, size: int | None = None) -> np.ndarray:
-        """One upright uint8 ``(size, size, 3)`` frame of the current state (``size`` defaults to
-        the env's image size); simulators implement it
-        (:class:`~torchrl_raps.envs.mujoco_base.MujocoRobotEnv`
-        does for MuJoCo)."""
+        """One upright uint8 ``(size, size, 3)`` frame of the current state.
+
+        ``size`` defaults to the env's image size. Simulators implement it
+        (:class:`~torchrl_raps.envs.mujoco_base.MujocoRobotEnv` does for MuJoCo).
+        """
         raise NotImplementedError(f"{type(self).__name__} does not render")
 
     def render_video(self) -> np.ndarray:
@@ -203,8 +198,7 @@ class RobotEnv(EnvBase):
 
     @video_size.setter
     def video_size(self, size: int) -> None:
-        if not (isinstance(size, int) and not isinstance(size, bool) and size >= 8):
-            raise ValueError(f"video_size must be an int >= 8 (pixels a side), got {size!r}")
+        positive_int(size, "video_size", minimum=8, expected="an int >= 8 (pixels a side)")
         self.__dict__["_video_size"] = size
 
     # ------------------------------------------------------------------ TorchRL API

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.contract import RobotSpec, RobotState, positive_int
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 
 __all__ = ["ToyRobotEnv", "TOY_TASKS"]
 
 TOY_TASKS = ("reach", "lift")
+
+# MuJoCo's step (s) in the toy's model, and the default physics steps per low-level step.
+_TIMESTEP = 0.002
+_DEFAULT_SUBSTEPS = 10
 
 # Fingers slide inwards from +-_FINGER_OFFSET; ctrl 0 = open, _FINGER_TRAVEL = closed.
 _FINGER_OFFSET = 0.05
@@ -24,7 +28,7 @@ _EE_BELOW_HAND = 0.07  # the ee site sits between the fingertips
 
 _TOY_XML = f"""
 <mujoco model="torchrl_raps_toy">
-  <option timestep="0.002" cone="elliptic" impratio="10"/>
+  <option timestep="{_TIMESTEP}" cone="elliptic" impratio="10"/>
   <visual><quality offsamples="0" shadowsize="0"/><global offwidth="256" offheight="256"/></visual>
   <default>
     <geom friction="1.5 0.01 0.001" solref="0.01 1" condim="4"/>
@@ -94,7 +98,7 @@ class ToyRobotEnv(MujocoRobotEnv):
         task: str = "lift",
         *,
         image_size: int = 64,
-        substeps: int = 10,
+        substeps: int = _DEFAULT_SUBSTEPS,
         has_rotation: bool = True,
         randomize: bool = True,
         seed: int | None = None,
@@ -127,11 +131,22 @@ class ToyRobotEnv(MujocoRobotEnv):
             has_rotation=has_rotation,
             position_gain=0.6,
             rotation_gain=0.6,
-            control_period=substeps * float(self.model.opt.timestep),
+            control_period=self.control_period_of(substeps),
         )
         super().__init__(robot_spec=spec, observation_size=3 + 4 + 1 + 7 + 3, **kwargs)
         if seed is not None:
             self.set_seed(seed)
+
+    @staticmethod
+    def control_period_of(substeps: int = _DEFAULT_SUBSTEPS) -> float:
+        """The ``robot_spec.control_period`` of a toy robot of ``substeps``, without building one.
+
+        Examples:
+            >>> ToyRobotEnv.control_period_of(5)
+            0.01
+        """
+        positive_int(substeps, "substeps")
+        return substeps * _TIMESTEP
 
     # ------------------------------------------------------------------ simulator hooks
     def _sim_seed(self, seed: int) -> None:

@@ -9,11 +9,13 @@ from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.primitives.catalog import (
     PRIMITIVE_NAMES,
     SEMANTICS,
+    check_semantics,
     full_library,
     kitchen_library,
     make_primitive,
     metaworld_library,
     robosuite_library,
+    tuned_library,
 )
 from torchrl_raps.primitives.controller import controller_action, phase_error
 from torchrl_raps.primitives.primitive import GRIP_HOLD, Phase, Primitive
@@ -29,6 +31,7 @@ __all__ = [
     "PrimitiveLibrary",
     "RobotSpec",
     "RobotState",
+    "check_semantics",
     "controller_action",
     "full_library",
     "kitchen_library",
@@ -36,4 +39,5 @@ __all__ = [
     "metaworld_library",
     "phase_error",
     "robosuite_library",
+    "tuned_library",
 ]

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from torchrl_raps.contract import RobotState, opening_to_grip
+from torchrl_raps.contract import RobotState, opening_to_grip, positive_finite
 
 __all__ = ["Phase", "Primitive", "DRIVEN_COMPONENTS", "GRIP_HOLD", "phase_steps"]
 
@@ -109,12 +108,11 @@ class Primitive:
                 f"{self.name}: each low must be below its high, got {self.low}, {self.high}"
             )
         durations = self.phase_durations
-        if not durations or not all(
-            isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d) and d > 0
-            for d in durations
-        ):
-            raise ValueError(
-                f"{self.name}: phase durations must be positive finite seconds, got {durations}"
+        if not durations:
+            raise ValueError(f"{self.name}: a primitive needs at least one phase duration")
+        for duration in durations:
+            positive_finite(
+                duration, f"{self.name}: phase durations", expected="positive finite seconds"
             )
         unknown = set(self.drives) - set(DRIVEN_COMPONENTS)
         if unknown:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -11,6 +10,7 @@ from numbers import Real
 import numpy as np
 import torch
 
+from torchrl_raps.contract import positive_finite
 from torchrl_raps.primitives.primitive import Primitive
 
 __all__ = ["PrimitiveLibrary", "Decision"]
@@ -112,10 +112,7 @@ class PrimitiveLibrary:
 
     def max_steps(self, control_period: float) -> int:
         """The longest fixed-horizon call, in low-level steps of a robot with this period."""
-        if not (_is_real(control_period) and math.isfinite(control_period) and control_period > 0):
-            raise ValueError(
-                f"control_period must be a finite number of seconds > 0, got {control_period!r}"
-            )
+        positive_finite(control_period, "control_period", expected="a finite number of seconds > 0")
         return max(p.steps(control_period) for p in self.primitives)
 
     @property

@@ -1,4 +1,10 @@
-"""What the recipes share: evaluation, annotated videos, logging, counters and checkpoints."""
+"""The experiment harness: what the recipes share beside the extension.
+
+Collectors (:func:`make_collector`), worker-failure reporting (:mod:`.workers`), evaluation and
+annotated videos, run logs, counters, checkpoints, launching and plots, and the reproducibility
+check (:mod:`.determinism`). It imports the extension (``torchrl_raps.envs``, ...); nothing of the
+extension imports it.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +16,7 @@ from torchrl_raps.training.checkpoint import (
     read_snapshot,
     write_snapshot,
 )
+from torchrl_raps.training.collectors import COLLECTOR_KINDS, local_ray_init_config, make_collector
 from torchrl_raps.training.evaluation import (
     EvalResult,
     annotate_frame,
@@ -23,8 +30,17 @@ from torchrl_raps.training.hooks import LossHistory
 from torchrl_raps.training.launch import as_flags, launch
 from torchrl_raps.training.plots import load_run, mean_ci, plot_groups
 from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
+from torchrl_raps.training.workers import (
+    CheckedParallelEnv,
+    ReportingMultiAsyncCollector,
+    ReportingMultiSyncCollector,
+    WorkerFailedError,
+    make_batched_env,
+)
 
 __all__ = [
+    "COLLECTOR_KINDS",
+    "CheckedParallelEnv",
     "CheckpointError",
     "Counters",
     "EnvRNG",
@@ -33,8 +49,11 @@ __all__ = [
     "EVAL_COLUMNS",
     "EvalResult",
     "LossHistory",
+    "ReportingMultiAsyncCollector",
+    "ReportingMultiSyncCollector",
     "RunLog",
     "Schedule",
+    "WorkerFailedError",
     "annotate_frame",
     "as_flags",
     "compare_configs",
@@ -43,6 +62,9 @@ __all__ = [
     "evaluate",
     "launch",
     "load_run",
+    "local_ray_init_config",
+    "make_batched_env",
+    "make_collector",
     "mean_ci",
     "plot_groups",
     "primitive_usage",

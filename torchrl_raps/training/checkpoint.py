@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
+from torchrl.data import TensorSpec
 
 __all__ = [
     "MANIFEST",
@@ -195,12 +197,8 @@ def find_generators(root: Any, depth: int = 4) -> dict[str, Any]:
     Walks instance attributes, dict values and list items up to ``depth`` levels (tensors, arrays
     and specs are skipped); finds numpy ``Generator``/``RandomState``, ``random.Random`` and
     ``torch.Generator`` objects, e.g. ``base_env._rng`` (the toy robot) or
-    ``base_env.sim._np_random``
-    (Metaworld's gymnasium env).
+    ``base_env.sim._np_random`` (Metaworld's gymnasium env).
     """
-    from tensordict import TensorDictBase
-    from torchrl.data import TensorSpec
-
     found: dict[str, Any] = {}
     seen: set[int] = set()
 
@@ -278,9 +276,9 @@ class EnvRNG:
         if make_spec is not None:  # a TransformedEnv
 
             def _make_output_spec(*args, **kwargs):
-                # e.g. TorchRL's PixelRenderTransform resets the env to build its spec, lazily (when
-                # a
-                # spec is first read after a cache reset): that draw must not shift the env's stream
+                # TorchRL's PixelRenderTransform, e.g., resets the env to build its spec, lazily
+                # (when a spec is first read after a cache reset): that draw must not shift the
+                # env's stream
                 saved, at_reset, in_episode = self._states(), self._at_reset, self._in_episode
                 try:
                     return make_spec(*args, **kwargs)
@@ -330,9 +328,7 @@ def get_rng_state(envs: dict[str, EnvRNG] | None = None) -> dict[str, Any]:
 
 
 def set_rng_state(state: dict[str, Any], envs: dict[str, EnvRNG] | None = None) -> None:
-    """Restore what :func:`get_rng_state` returned (envs that the snapshot lacks are left as they
-    are).
-    """
+    """Restore what :func:`get_rng_state` returned (envs the snapshot lacks are left alone)."""
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])

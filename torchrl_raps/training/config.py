@@ -171,22 +171,18 @@ def check_config(cfg: Any) -> None:
 
 def check_common(cfg: Any) -> None:
     """Fail at start, with the valid values, on the suite / task / semantics every recipe shares."""
-    from torchrl_raps.envs import SUITES, suite_tasks
-    from torchrl_raps.primitives import SEMANTICS
+    from torchrl_raps.envs import check_task
+    from torchrl_raps.primitives import check_semantics
 
-    if cfg.suite not in SUITES:
-        raise ValueError(f"unknown suite {cfg.suite!r}; valid suites: {list(SUITES)}")
-    tasks = suite_tasks(cfg.suite)
-    if cfg.task not in tasks and cfg.task.removesuffix("-v3") not in tasks:
-        raise ValueError(f"unknown {cfg.suite} task {cfg.task!r}; valid tasks: {list(tasks)}")
+    check_task(cfg.suite, cfg.task)
     semantics = getattr(cfg, "semantics", None)
-    if semantics is not None and semantics not in SEMANTICS:
-        raise ValueError(f"unknown semantics {semantics!r}; valid: {list(SEMANTICS)}")
+    if semantics is not None:
+        check_semantics(semantics)
 
 
 def check_collector(cfg: Any) -> None:
     """The ``collector`` / ``workers`` / ``frames_per_batch`` fields of a collector-fed recipe."""
-    from torchrl_raps.collectors import COLLECTOR_KINDS
+    from torchrl_raps.training.collectors import COLLECTOR_KINDS
 
     if cfg.collector not in COLLECTOR_KINDS:
         raise ValueError(f"collector must be one of {list(COLLECTOR_KINDS)}, got {cfg.collector!r}")

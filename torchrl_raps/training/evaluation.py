@@ -1,5 +1,5 @@
-"""Evaluation shared by the recipes: success rate of the deterministic policy, primitive usage,
-and videos with the chosen primitive and its arguments drawn on every frame (the paper's Fig. 2)."""
+"""Evaluation shared by the recipes: the deterministic policy's success rate, primitive usage, and
+videos with the chosen primitive and its arguments drawn on every frame (the paper's Fig. 2)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+
+from torchrl_raps.envs import primitive_transform_of
+from torchrl_raps.primitives import PrimitiveLibrary
 
 __all__ = [
     "EvalResult",
@@ -29,7 +32,7 @@ def primitive_usage(counts: Counter | dict[str, int], prefix: str) -> dict[str, 
     return {f"{prefix}primitive_usage/{name}": count / total for name, count in counts.items()}
 
 
-def count_primitives(library, indices: torch.Tensor) -> Counter:
+def count_primitives(library: PrimitiveLibrary, indices: torch.Tensor) -> Counter:
     """Calls per primitive name of a batch's ``("next", "primitive")`` (resets, -1, are not calls).
 
     Every name of the library is present, unused ones at 0, so each logged usage curve has a point
@@ -55,16 +58,7 @@ class EvalResult:
         return {**out, **primitive_usage(self.primitive_counts, prefix)}
 
 
-def _library_of(env: EnvBase):
-    from torchrl_raps.envs.make import primitive_transform_of
-
-    try:
-        return primitive_transform_of(env).library
-    except ValueError:
-        return None
-
-
-def describe_action(library, action: torch.Tensor) -> str:
+def describe_action(library: PrimitiveLibrary | None, action: torch.Tensor) -> str:
     """``"lift(z=+0.120)"`` for a flat hybrid action; ``"raw [..]"`` for a raw one."""
     if library is None:
         return "raw [" + ", ".join(f"{a:+.2f}" for a in action.tolist()) + "]"
@@ -79,9 +73,7 @@ def describe_action(library, action: torch.Tensor) -> str:
 
 
 def annotate_frame(frame: np.ndarray, text: str, scale: int = 4) -> np.ndarray:
-    """Upscale an ``(H, W, 3)`` or ``(3, H, W)`` uint8 frame and write ``text`` in its bottom-left
-    corner.
-    """
+    """Upscale an ``(H, W, 3)`` or ``(3, H, W)`` uint8 frame; write ``text`` at its bottom left."""
     from PIL import Image, ImageDraw
 
     if frame.shape[0] == 3 and frame.shape[-1] != 3:
@@ -113,6 +105,7 @@ def evaluate(
     episodes: int,
     max_steps: int,
     record_frames: bool = False,
+    library: PrimitiveLibrary | None = None,
 ) -> EvalResult:
     """Roll the deterministic policy out for ``episodes`` episodes.
 
@@ -120,8 +113,16 @@ def evaluate(
     With ``record_frames`` the env must write ``"video_frame"`` (``make_env(video_size=...)``: a
     viewing size apart from the policy's input) or ``"pixels"``; each frame gets the action taken
     from it written on it.
+
+    ``library`` (the one the env was built with) names the primitives counted and written on the
+    frames; by default it is the env's own (:func:`~torchrl_raps.envs.primitive_transform_of`),
+    none for a raw-action env.
     """
-    library = _library_of(env)
+    if library is None:
+        try:
+            library = primitive_transform_of(env).library
+        except ValueError:  # a raw-action env: no primitive to count or caption
+            library = None
     successes, returns, counts, frames = [], [], Counter(), []
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         for episode in range(episodes):
@@ -146,6 +147,7 @@ def evaluate(
         success_rate=float(np.mean(successes)),
         mean_return=float(np.mean(returns)),
         episodes=episodes,
-        primitive_counts=dict(+counts),  # the primitives it used
+        # the primitives it used (those at 0 dropped)
+        primitive_counts=dict(+counts),
         frames=frames,
     )

@@ -1,5 +1,4 @@
-"""Success rate against wall-clock and against updates, mean and 95% CI over seeds (the paper's Fig.
-3).
+"""Success rate against wall-clock time and updates, mean and 95% CI over seeds (paper Fig. 3).
 
 Reads the ``evaluations.csv`` of each run directory (written by every recipe's :class:`RunLog`).
 """
@@ -41,6 +40,7 @@ def mean_ci(runs: list[dict[str, np.ndarray]], x_key: str, points: int = 50):
 
 def plot_groups(groups: dict[str, list[str]], out: str | Path) -> Path:
     """One panel per x-axis (wall-clock, updates), one curve per group (``raps``, ``raw``)."""
+    # matplotlib is the plots' own dependency, and its backend must be chosen before pyplot loads
     import matplotlib
 
     matplotlib.use("Agg")

@@ -88,7 +88,7 @@ class HybridActionCheck(Transform):
     inverse pass runs :func:`decode_hybrid_action` (the checks the sub-envs'
     :class:`~torchrl_raps.transforms.PrimitiveTransform` runs, on the whole batch at once) and
     passes the action through unchanged. A bad action anywhere raises ``ValueError`` here, in this
-    process, with no sub-env stepped. :func:`torchrl_raps.envs.make_batched_env` adds it.
+    process, with no sub-env stepped. :func:`torchrl_raps.training.make_batched_env` adds it.
 
     Args:
         library: the sub-envs' primitive library.
@@ -97,7 +97,7 @@ class HybridActionCheck(Transform):
 
     Examples:
         >>> from torchrl.envs import SerialEnv, TransformedEnv
-        >>> from torchrl_raps.collectors import EnvFactory
+        >>> from torchrl_raps.envs import EnvFactory
         >>> from torchrl_raps.primitives import full_library
         >>> batched = SerialEnv(2, EnvFactory("toy", "lift"))
         >>> env = TransformedEnv(batched, HybridActionCheck(full_library()))

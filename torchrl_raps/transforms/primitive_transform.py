@@ -94,7 +94,8 @@ class PrimitiveTransform(Transform):
     before the simulator is touched (:func:`~torchrl_raps.transforms.decode_hybrid_action`).
     In a ``SerialEnv``/``ParallelEnv`` of RAPS envs each sub-env checks only its own action, as it
     steps: add :class:`~torchrl_raps.transforms.HybridActionCheck` on the batched env (what
-    :func:`~torchrl_raps.envs.make_batched_env` does) to check the whole batch before any env steps.
+    :func:`~torchrl_raps.training.make_batched_env` does) to check the whole batch before any env
+    steps.
 
     Faults. A robot state that is not finite (NaN/inf ``("robot", "ee_pos")``, ``ee_quat`` or
     ``gripper``, written by the env or produced by the simulator) is never fed to the controller:

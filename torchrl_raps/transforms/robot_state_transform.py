@@ -58,7 +58,8 @@ class RobotStateTransform(Transform):
         ...     gripper_range=(0.297, 1.0),
         ... )
         >>> spec = RobotSpec(metres_per_unit=0.01, position_gain=0.1, control_period=0.0125)
-        >>> primitives = PrimitiveTransform(metaworld_library(semantics="tuned"), robot_spec=spec)
+        >>> library = metaworld_library(semantics="tuned", control_period=spec.control_period)
+        >>> primitives = PrimitiveTransform(library, robot_spec=spec)
         >>> env = TransformedEnv(base, Compose(adapter, primitives))
     """
 

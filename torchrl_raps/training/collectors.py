@@ -1,27 +1,26 @@
 """TorchRL collectors for RAPS envs: one factory, the same arguments for every kind.
 
-:func:`make_collector` builds a stock TorchRL collector from a picklable :class:`EnvFactory` (what
-``make_env`` should build) and a policy:
+:func:`make_collector` builds a stock TorchRL collector from a picklable
+:class:`~torchrl_raps.envs.EnvFactory` (what ``make_env`` should build) and a policy:
 
-============  =====================================================  ===============================
+============  =====================================================  ==============================
 ``kind``      collector                                              where the envs live
-============  =====================================================  ===============================
+============  =====================================================  ==============================
 ``"single"``  :class:`~torchrl.collectors.Collector`                 this process (one env)
 ``"sync"``    :class:`~torchrl.collectors.MultiSyncCollector`        one worker process per env
 ``"async"``   :class:`~torchrl.collectors.MultiAsyncCollector`       one worker process per env
-``"ray"``     :class:`~torchrl.collectors.distributed.RayCollector`  one Ray actor per env (any
-node)
-============  =====================================================  ===============================
+``"ray"``     :class:`~torchrl.collectors.distributed.RayCollector`  one Ray actor per env, any node
+============  =====================================================  ==============================
 
 Nothing here re-implements collection: the factory only picks the class and translates the shared
 arguments (``num_workers``, ``frames_per_batch``, ...) to each class's own names. Every worker
-builds its env from the :class:`EnvFactory` (which also sets ``torch.set_num_threads(1)`` there: a
-RAPS step is a few hundred tiny numpy/MuJoCo calls, and intra-op threads only fight over cores).
+builds its env from the ``EnvFactory`` (which also sets ``torch.set_num_threads(1)`` there: a RAPS
+step is a few hundred tiny numpy/MuJoCo calls, and intra-op threads only fight over cores).
 
 On a multi-machine Ray cluster the same call runs unchanged: start the cluster with ``ray start``
 (every node with this package installed and ``MUJOCO_GL`` exported), then either set
 ``RAY_ADDRESS`` or pass ``ray_init_config={"address": "auto"}``; each of the ``num_workers`` actors
-(one CPU each) may land on any node, builds its env from the pickled :class:`EnvFactory` and gets
+(one CPU each) may land on any node, builds its env from the pickled ``EnvFactory`` and gets
 the policy weights through TorchRL's Ray weight-sync scheme.
 """
 
@@ -29,69 +28,23 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import BaseCollector, Collector
-from torchrl.envs import EnvBase, RewardSum
+from torchrl.envs import EnvBase
 
-__all__ = ["EnvFactory", "make_collector", "local_ray_init_config", "COLLECTOR_KINDS"]
+from torchrl_raps.contract import positive_int
+from torchrl_raps.envs import EnvFactory
+from torchrl_raps.training.workers import ReportingMultiAsyncCollector, ReportingMultiSyncCollector
+
+__all__ = ["make_collector", "local_ray_init_config", "COLLECTOR_KINDS"]
 
 COLLECTOR_KINDS = ("single", "sync", "async", "ray")
 CollectorKind = Literal["single", "sync", "async", "ray"]
-_NEVER = 2**62  # "no frame budget" for collectors that have no -1 convention
-
-
-@dataclass(frozen=True)
-class EnvFactory:
-    """A picklable recipe for one RAPS (or raw-action) env: ``make_env(suite, task,
-    **make_env_kwargs)``.
-
-    Collectors ship the *recipe* to their workers (processes or Ray actors), never an env: MuJoCo
-    simulators and renderers do not pickle, and each worker must own its simulator.
-
-    Args:
-        suite: a suite of :func:`~torchrl_raps.envs.make_env` (``"toy"``, ``"metaworld"``, ...).
-        task: a task of the suite.
-        action_space: ``"raps"`` or ``"raw"``.
-        make_env_kwargs: any other keyword of :func:`~torchrl_raps.envs.make_env` (``seed``,
-            ``layout``, ``horizon``, ``from_pixels``, ``tolerance``, suite kwargs, ...).
-        reward_sum: append TorchRL's :class:`~torchrl.envs.RewardSum`, which writes the running
-            episode return ``"episode_reward"``; the stock trainers log it as ``r_total`` when given
-            ``episode_reward_key="episode_reward"`` (``SACTrainer`` needs such an entry: its
-            default ``"reward_sum"`` is written by nothing).
-        num_threads: ``torch.set_num_threads`` in the process that builds the env.
-
-    Examples:
-        >>> spec = EnvFactory("toy", "reach", make_env_kwargs={"seed": 0})
-        >>> env = spec()
-        >>> sorted(k for k in env.reset().keys() if k in ("observation", "episode_reward"))
-        ['episode_reward', 'observation']
-        >>> import pickle; pickle.loads(pickle.dumps(spec)) == spec
-        True
-    """
-
-    suite: str
-    task: str
-    action_space: str = "raps"
-    make_env_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    reward_sum: bool = True
-    num_threads: int | None = 1
-
-    def __call__(self) -> EnvBase:
-        # imported here so that a bare ``import torchrl_raps.collectors`` stays cheap in workers
-        from torchrl_raps.envs import make_env
-
-        if self.num_threads is not None:
-            torch.set_num_threads(self.num_threads)
-        env = make_env(
-            self.suite, self.task, action_space=self.action_space, **dict(self.make_env_kwargs)
-        )
-        if self.reward_sum:
-            env.append_transform(RewardSum())
-        return env
+# "no frame budget" for the collectors that have no -1 convention
+_NEVER = 2**62
 
 
 def local_ray_init_config(num_cpus: int | None = None) -> dict[str, Any]:
@@ -135,11 +88,11 @@ def make_collector(
     ``[frames_per_batch]``; ``"sync"`` and ``"ray"``: ``[num_workers, frames_per_batch //
     num_workers]``; ``"async"``: one worker's ``[frames_per_batch]`` at a time). For ``"sync"`` and
     ``"async"``, a worker whose env raises (or whose process dies) ends iteration with
-    :class:`~torchrl_raps.envs.batched.WorkerFailedError` carrying the worker's traceback.
+    :class:`~torchrl_raps.training.workers.WorkerFailedError` carrying the worker's traceback.
 
     Args:
-        env: an :class:`EnvFactory` or any picklable callable returning an env (each worker calls
-            it).
+        env: an :class:`~torchrl_raps.envs.EnvFactory` or any picklable callable returning an env
+            (each worker calls it).
         policy: a TensorDict policy (e.g. :func:`~torchrl_raps.modules.make_actor`); ``None``
             draws uniform random actions from the action spec.
         kind: ``"single"``, ``"sync"``, ``"async"`` or ``"ray"`` (see the module docstring).
@@ -160,8 +113,9 @@ def make_collector(
         ImportError: ``kind="ray"`` without Ray (``pip install -e ".[distributed]"``).
 
     Examples:
-        >>> spec = EnvFactory("toy", "reach", make_env_kwargs={"seed": 0})
-        >>> collector = make_collector(spec, kind="single", frames_per_batch=4, total_frames=4)
+        >>> from torchrl_raps.envs import EnvFactory
+        >>> factory = EnvFactory("toy", "reach", make_env_kwargs={"seed": 0})
+        >>> collector = make_collector(factory, kind="single", frames_per_batch=4, total_frames=4)
         >>> for batch in collector:
         ...     print(batch.batch_size, "low_level_steps" in batch["next"].keys())
         torch.Size([4]) True
@@ -169,10 +123,8 @@ def make_collector(
     """
     if kind not in COLLECTOR_KINDS:
         raise ValueError(f"kind must be one of {COLLECTOR_KINDS}, got {kind!r}")
-    if not isinstance(num_workers, int) or num_workers < 1:
-        raise ValueError(f"num_workers must be a positive int, got {num_workers!r}")
-    if frames_per_batch < 1:
-        raise ValueError(f"frames_per_batch must be positive, got {frames_per_batch}")
+    positive_int(num_workers, "num_workers")
+    positive_int(frames_per_batch, "frames_per_batch", expected="positive")
     if kind == "single" and num_workers != 1:
         raise ValueError(
             f"kind='single' runs one env in this process; got num_workers={num_workers} "
@@ -194,34 +146,29 @@ def make_collector(
         return Collector(env(), policy, **common)
     if kind in ("sync", "async"):
         # stock MultiSync/MultiAsyncCollector subclasses: a failed worker raises WorkerFailedError
-        # with its traceback in this process (torchrl_raps.envs.batched)
-        from torchrl_raps.envs.batched import (
-            ReportingMultiAsyncCollector,
-            ReportingMultiSyncCollector,
-        )
-
+        # with its traceback in this process (torchrl_raps.training.workers)
         cls = ReportingMultiSyncCollector if kind == "sync" else ReportingMultiAsyncCollector
         # one env per worker; worker processes run torch with one thread (num_sub_threads)
         return cls([env] * num_workers, policy, num_sub_threads=1, **common)
     try:
-        import ray  # noqa: F401  (RayCollector imports lazily and fails late without it)
+        # Ray is an optional dependency; RayCollector itself imports it late and fails late
+        import ray  # noqa: F401
         from torchrl.collectors.distributed import RayCollector
     except ImportError as err:
         raise ImportError('kind="ray" needs Ray: pip install -e ".[distributed]"') from err
     common.setdefault("sync", True)
-    if (
-        total_frames < 0
-    ):  # RayCollector stops when collected >= total_frames, so -1 would yield nothing
+    # RayCollector stops when collected >= total_frames, so -1 would yield nothing
+    if total_frames < 0:
         common["total_frames"] = _NEVER
+    if ray_init_config is None:
+        ray_init_config = local_ray_init_config(num_workers)
+    if ray_remote_config is None:
+        ray_remote_config = {"num_cpus": 1}
     return RayCollector(
         [env] * num_workers,
         policy,
         collector_class=Collector,
-        ray_init_config=dict(ray_init_config)
-        if ray_init_config is not None
-        else local_ray_init_config(num_workers),
-        remote_configs=dict(ray_remote_config)
-        if ray_remote_config is not None
-        else {"num_cpus": 1},
+        ray_init_config=dict(ray_init_config),
+        remote_configs=dict(ray_remote_config),
         **common,
     )

@@ -1,5 +1,4 @@
-"""Batched RAPS envs and multi-process collectors whose worker failures surface with their
-traceback.
+"""Batched RAPS envs and multi-process collectors whose failed workers report their traceback.
 
 TorchRL 0.14.1 runs each ``ParallelEnv`` (and ``MultiSyncCollector``/``MultiAsyncCollector``)
 worker in its own process. When one dies (an exception in its env's ``step``, ``os._exit``, a
@@ -11,16 +10,14 @@ by ``ValueError: Cannot close a process while it is still running`` (its ``close
 Here each worker's env factory is wrapped (:class:`ReportingEnvFn`): an exception raised while the
 worker builds, resets, seeds or steps its env is written, traceback and all, to a file the main
 process reads. The main-process side (:class:`CheckedParallelEnv`,
-:class:`ReportingMultiSyncCollector`,
-:class:`ReportingMultiAsyncCollector`) catches whatever TorchRL raises, stops every worker
-(terminate,
-then kill, within a few seconds) and raises :class:`WorkerFailedError`: which worker, its exit code,
-and its traceback (or, when it left none, how it died), chained to TorchRL's own error.
+:class:`ReportingMultiSyncCollector`, :class:`ReportingMultiAsyncCollector`) catches whatever
+TorchRL raises, stops every worker (terminate, then kill, within a few seconds) and raises
+:class:`WorkerFailedError`: which worker, its exit code, and its traceback (or, when it left none,
+how it died), chained to TorchRL's own error.
 
 :func:`make_batched_env` builds a ``CheckedParallelEnv`` (or ``SerialEnv``) of RAPS envs from an
-:class:`~torchrl_raps.collectors.EnvFactory`, with a
-:class:`~torchrl_raps.transforms.HybridActionCheck` on the outside that checks every env's action
-before any env steps.
+:class:`~torchrl_raps.envs.EnvFactory`, with a :class:`~torchrl_raps.transforms.HybridActionCheck`
+on the outside that checks every env's action before any env steps.
 """
 
 from __future__ import annotations
@@ -43,6 +40,11 @@ from torchrl.collectors import MultiAsyncCollector, MultiSyncCollector
 from torchrl.envs import EnvBase, EnvCreator, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.batched_envs import _is_unpicklable_lambda
 
+from torchrl_raps.contract import positive_int
+from torchrl_raps.envs import EnvFactory, make_library
+from torchrl_raps.primitives import PrimitiveLibrary
+from torchrl_raps.transforms import HybridActionCheck
+
 __all__ = [
     "CheckedParallelEnv",
     "ReportingEnvFn",
@@ -54,7 +56,8 @@ __all__ = [
 
 #: Methods of a worker's env whose exceptions are reported to the main process.
 _REPORTED_METHODS = ("reset", "step", "step_and_maybe_reset", "set_seed", "rollout")
-_TERMINATE_GRACE_S = 2.0  # after terminate(): then kill()
+#: Seconds a terminated worker gets to exit before it is killed.
+_TERMINATE_GRACE_S = 2.0
 
 
 class WorkerFailedError(RuntimeError):
@@ -108,8 +111,8 @@ class ReportingEnvFn:
         for name in _REPORTED_METHODS:
             method = getattr(env, name, None)
             if method is not None:
-                # an instance attribute: found before the class's method, and past
-                # EnvBase.__setattr__
+                # an instance attribute, set past EnvBase.__setattr__, is found first
+                # (before the class's method)
                 object.__setattr__(env, name, _reporting(method, self.report_dir, name))
         return env
 
@@ -189,9 +192,7 @@ def _worker_failure(
     cause: BaseException | None = None,
     wait_s: float = 1.0,
 ) -> WorkerFailedError | None:
-    """The error to raise for the first worker that failed, or ``None`` when all are alive and
-    quiet.
-    """
+    """The error to raise for the first worker that failed (``None``: all alive and quiet)."""
     deadline = time.monotonic() + wait_s
     while True:
         reported = [
@@ -228,16 +229,13 @@ def _worker_failure(
             exception = None  # not picklable in the worker, or not importable here
         message = (
             f"{owner} worker {i} (pid {pid}) failed during {during} ({_how(exitcode)}); its "
-            "traceback:\n"
-            f"{text}"
+            f"traceback:\n{text}"
         )
     else:
         message = (
             f"{owner} worker {i} (pid {pid}) died during {during} ({_how(exitcode)}) and left no "
-            "Python "
-            "traceback: it was killed (SIGKILL, the out-of-memory killer), called os._exit, or "
-            "crashed "
-            "in native code (MuJoCo, a renderer). Its stderr may say more."
+            "Python traceback: it was killed (SIGKILL, the out-of-memory killer), called "
+            "os._exit, or crashed in native code (MuJoCo, a renderer). Its stderr may say more."
         )
     return WorkerFailedError(
         message,
@@ -316,14 +314,13 @@ def _wrap_fns(create_env_fn, report_dir: str):
 
     if callable(create_env_fn):
         return wrap(create_env_fn)
-    wrapped: dict[
-        int, ReportingEnvFn
-    ] = {}  # the same callable twice stays one object (single task)
+    # the same callable twice stays one object (a single task)
+    wrapped: dict[int, ReportingEnvFn] = {}
     return [wrapped.setdefault(id(fn), wrap(fn)) for fn in create_env_fn]
 
 
 def _surfacing(during: str):
-    """Decorate a ``CheckedParallelEnv`` method: a worker failure raises
+    """Decorate a ``CheckedParallelEnv`` method so that a worker failure raises
     :class:`WorkerFailedError`."""
 
     def decorator(method):
@@ -362,7 +359,7 @@ class CheckedParallelEnv(ParallelEnv):
     raise ``RuntimeError`` (the env is stopped); ``close()`` is then a no-op.
 
     Examples:
-        >>> from torchrl_raps.collectors import EnvFactory
+        >>> from torchrl_raps.envs import EnvFactory
         >>> env = CheckedParallelEnv(2, EnvFactory("toy", "reach"))
         >>> env.reset().batch_size
         torch.Size([2])
@@ -452,13 +449,15 @@ class _ReportingCollectorMixin:
         self._raps_failed = False
         try:
             super().__init__(_wrap_fns(create_env_fn, report_dir), *args, **kwargs)
-        except Exception as err:  # a worker that could not build its env: TorchRL has shut all down
+        except Exception as err:
+            # a worker could not build its env (TorchRL has shut them all down)
             error = _start_up_failure(type(self).__name__, report_dir)
             if error is None:
                 raise
             self._raps_failed = True
             raise error from err
-        self._raps_pids = [_pid(p) for p in getattr(self, "procs", [])]  # started by __init__
+        # the workers __init__ started
+        self._raps_pids = [_pid(p) for p in getattr(self, "procs", [])]
 
     def _raps_failure_of(
         self, during: str, cause: BaseException | None = None
@@ -493,8 +492,7 @@ class _ReportingCollectorMixin:
 
 
 class ReportingMultiSyncCollector(_ReportingCollectorMixin, MultiSyncCollector):
-    """``torchrl.collectors.MultiSyncCollector`` raising :class:`WorkerFailedError` when a worker
-    fails.
+    """``torchrl.collectors.MultiSyncCollector``, raising :class:`WorkerFailedError` on a failure.
 
     Same arguments. An exception in a worker's env (or a worker that dies) ends iteration with
     ``WorkerFailedError`` carrying the worker's traceback; ``shutdown()`` afterwards does not raise.
@@ -502,8 +500,9 @@ class ReportingMultiSyncCollector(_ReportingCollectorMixin, MultiSyncCollector):
 
 
 class ReportingMultiAsyncCollector(_ReportingCollectorMixin, MultiAsyncCollector):
-    """``torchrl.collectors.MultiAsyncCollector`` raising :class:`WorkerFailedError` when a worker
-    fails.
+    """``torchrl.collectors.MultiAsyncCollector``, raising :class:`WorkerFailedError` on a failure.
+
+    Same arguments and behaviour as :class:`ReportingMultiSyncCollector`.
     """
 
 
@@ -513,7 +512,7 @@ def make_batched_env(
     *,
     parallel: bool = True,
     check_actions: bool = True,
-    library=None,
+    library: PrimitiveLibrary | None = None,
     layout: str | None = None,
     **batched_kwargs: Any,
 ) -> EnvBase:
@@ -527,56 +526,53 @@ def make_batched_env(
     raises, and its output is lost).
 
     Args:
-        env: an :class:`~torchrl_raps.collectors.EnvFactory` (its library and layout are read from
-            it) or any picklable callable returning a RAPS env (then pass ``library``/``layout``,
+        env: an :class:`~torchrl_raps.envs.EnvFactory` (its library and layout are read from it)
+            or any picklable callable returning a RAPS env (then pass ``library`` and ``layout``,
             or ``check_actions=False``).
         num_envs: envs in the batch.
         parallel: one worker process per env (:class:`CheckedParallelEnv`) or all in this process
             (``SerialEnv``).
         check_actions: add the :class:`~torchrl_raps.transforms.HybridActionCheck`.
-        library, layout: the sub-envs' primitive library and action layout (default: the spec's).
+        library, layout: the sub-envs' primitive library and action layout (default: the
+            factory's).
         **batched_kwargs: passed to ``ParallelEnv``/``SerialEnv``.
 
     Examples:
-        >>> from torchrl_raps.collectors import EnvFactory
+        >>> from torchrl_raps.envs import EnvFactory
         >>> factory = EnvFactory("toy", "lift", make_env_kwargs={"seed": 0})
         >>> env = make_batched_env(factory, 2, parallel=False)
         >>> env.reset().batch_size
         torch.Size([2])
     """
-    from torchrl_raps.transforms.action_check import HybridActionCheck
-
-    if not (isinstance(num_envs, int) and not isinstance(num_envs, bool) and num_envs >= 1):
-        raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+    positive_int(num_envs, "num_envs")
     check = None
-    if check_actions:  # built first: a wrong library or layout starts no worker
+    # built first: a wrong library or layout starts no worker
+    if check_actions:
         if library is None or layout is None:
-            spec_library, spec_layout = _library_of(env)
-            library = spec_library if library is None else library
-            layout = spec_layout if layout is None else layout
+            factory_library, factory_layout = _factory_library(env)
+            library = factory_library if library is None else library
+            layout = factory_layout if layout is None else layout
         check = HybridActionCheck(library, layout=layout)
     batched = (CheckedParallelEnv if parallel else SerialEnv)(num_envs, env, **batched_kwargs)
     return batched if check is None else TransformedEnv(batched, check)
 
 
-def _library_of(env) -> tuple[Any, str]:
-    """The library and layout an :class:`EnvFactory` builds, without building a simulator."""
-    from torchrl_raps.collectors import EnvFactory
-    from torchrl_raps.envs.make import _suite
-
+def _factory_library(env) -> tuple[PrimitiveLibrary, str]:
+    """The library and layout an :class:`~torchrl_raps.envs.EnvFactory` builds, without a
+    simulator."""
     if not isinstance(env, EnvFactory):
         raise TypeError(
             "make_batched_env reads the library and layout from an EnvFactory; got "
-            f"{type(env).__name__}: "
-            "pass library= and layout=, or check_actions=False"
+            f"{type(env).__name__}: pass library= and layout=, or check_actions=False"
         )
     if env.action_space != "raps":
         raise ValueError(
             f"check_actions needs a RAPS env (action_space='raps'), got {env.action_space!r}"
         )
     kwargs = dict(env.make_env_kwargs)
-    suite = _suite(env.suite)
     library = kwargs.get("library")
     if library is None:
-        library = suite.make_library(kwargs.get("semantics") or suite.default_semantics, env.task)
+        # the check reads the action layout only (K primitives, their args), never a horizon:
+        # the suite robot's default control period does for a "tuned" library
+        library = make_library(env.suite, env.task, kwargs.get("semantics"))
     return library, kwargs.get("layout", "flat")

@@ -6,8 +6,8 @@ actions come from a numpy generator seeded apart from the env (``policy_seed``),
 arrays that define the trajectory: observations, robot state (``("robot", ...)``), rewards,
 low-level-step counts, success and done flags, at every reset and step. :func:`digest` hashes
 them; :func:`digest_in_subprocess` does so in a fresh interpreter (what reproducibility means: two
-processes, same seed, same bits). ``python -m torchrl_raps.envs.determinism RUNS_JSON``
-prints the digests as JSON.
+processes, same seed, same bits). ``python -m torchrl_raps.training.determinism RUNS_JSON`` prints
+the digests as JSON.
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ import sys
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torchrl.envs import ParallelEnv
+
+from torchrl_raps.envs import make_env
+from torchrl_raps.envs.make import RAPS_HORIZON, RAPS_MULTITASK_HORIZON
 
 __all__ = ["TRAJECTORY_KEYS", "trajectory", "digest", "digest_in_subprocess", "max_drift"]
 
@@ -81,10 +85,6 @@ def trajectory(
         from_pixels: render (and hash) ``"pixels"`` too.
         **make_env_kwargs: more arguments of ``make_env`` (the horizon, semantics, ...).
     """
-    from torchrl.envs import ParallelEnv
-
-    from torchrl_raps.envs.make import RAPS_HORIZON, RAPS_MULTITASK_HORIZON, make_env
-
     torch.set_num_threads(1)
     horizon = make_env_kwargs.get("horizon") or (
         RAPS_MULTITASK_HORIZON if task.startswith("multitask") else RAPS_HORIZON
@@ -145,8 +145,7 @@ def max_drift(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, f
 
 
 def digest_in_subprocess(runs: list[dict], *, timeout: float | None = None) -> list[dict[str, str]]:
-    """:func:`digest` of :func:`trajectory` for each of ``runs``, computed in one fresh Python
-    process.
+    """:func:`digest` of :func:`trajectory` for each of ``runs``, in one fresh Python process.
 
     Args:
         runs: keyword arguments of :func:`trajectory` per run (``suite``, ``task``, ``episodes``,
@@ -154,7 +153,7 @@ def digest_in_subprocess(runs: list[dict], *, timeout: float | None = None) -> l
             file (to measure a drift with :func:`max_drift`).
         timeout: seconds before the child is killed.
     """
-    command = [sys.executable, "-m", "torchrl_raps.envs.determinism", json.dumps(runs)]
+    command = [sys.executable, "-m", "torchrl_raps.training.determinism", json.dumps(runs)]
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
     env.setdefault("RL_WARNINGS", "0")
