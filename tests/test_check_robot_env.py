@@ -5,14 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from torchrl_raps import check_robot_env as top_level_check
+import torchrl_raps
 from torchrl_raps.envs import ToyRobotEnv, check_robot_env
 
 from _point_robot import PointRobot
 
 
-def test_exported_from_the_package_and_envs():
-    assert top_level_check is check_robot_env
+def test_the_top_level_name_checks_an_env():
+    torchrl_raps.check_robot_env(PointRobot())
+    with pytest.raises(ValueError, match=r"PointRobot does not meet .*\n  - grip:"):
+        torchrl_raps.check_robot_env(PointRobot("grip_opens"))
 
 
 @pytest.mark.parametrize("has_rotation", [True, False])

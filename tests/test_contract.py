@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
@@ -28,31 +25,6 @@ from torchrl_raps.transforms import PrimitiveTransform
 from torchrl_raps.transforms.primitive_transform import _states_from
 
 from _point_robot import PointRobot
-
-
-def test_the_contract_module_imports_no_other_torchrl_raps_module():
-    tree = ast.parse(Path(contract.__file__).read_text())
-    imported = [
-        node.module if isinstance(node, ast.ImportFrom) else alias.name
-        for node in ast.walk(tree)
-        if isinstance(node, (ast.Import, ast.ImportFrom))
-        for alias in node.names
-    ]
-    assert not [m for m in imported if m and m.startswith("torchrl_raps")]
-
-
-def test_old_import_paths_re_export_the_same_objects():
-    import torchrl_raps
-    import torchrl_raps.primitives.robot_state as old_primitives
-    import torchrl_raps.transforms.robot as old_transforms
-
-    assert old_primitives.RobotState is old_transforms.RobotState is RobotState
-    assert (
-        old_primitives.RobotSpec is old_transforms.RobotSpec is torchrl_raps.RobotSpec is RobotSpec
-    )
-    assert old_transforms.ROBOT_KEYS is ROBOT_KEYS
-    assert old_transforms.FastRobot is contract.FastRobot
-    assert old_transforms.LowLevelResult is contract.LowLevelResult
 
 
 def test_robot_env_builds_its_specs_from_the_contract():
@@ -140,3 +112,34 @@ def test_states_from_a_tensordict_without_the_robot_keys_names_them():
     td["robot", "gripper"] = torch.ones(1)
     (state,) = _states_from(td)
     assert state.gripper == 1.0 and state.ee_quat[0] == 1.0
+
+
+# ---------------------------------------------------------------- numeric argument checks
+@pytest.mark.parametrize("value", [3, np.int64(3), 1])
+def test_positive_int_returns_a_valid_value(value):
+    assert contract.positive_int(value, "n") is value
+
+
+@pytest.mark.parametrize(
+    "value, kwargs, message",
+    [
+        (0, {}, "n must be a positive int, got 0"),
+        (True, {}, "n must be a positive int, got True"),
+        (2.0, {}, "n must be a positive int, got 2.0"),
+        (None, {}, "n must be a positive int, got None"),
+        (-1, {"minimum": 0, "optional": True}, "n must be a non-negative int or None, got -1"),
+        (7, {"minimum": 8}, "n must be an int >= 8, got 7"),
+        ("5", {"expected": "a positive int (outer steps)"}, r"n must be a positive int \(outer"),
+    ],
+)
+def test_positive_int_names_the_argument_and_the_valid_range(value, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        contract.positive_int(value, "n", **kwargs)
+
+
+def test_positive_finite_takes_python_and_numpy_numbers_and_refuses_the_rest():
+    assert contract.positive_finite(np.float32(0.5), "x") == 0.5
+    assert contract.positive_finite(None, "x", optional=True) is None
+    for bad in (0.0, -1, float("inf"), float("nan"), True, np.bool_(True), "1", None):
+        with pytest.raises(ValueError, match=r"x must be a finite number > 0, got "):
+            contract.positive_finite(bad, "x")

@@ -19,7 +19,8 @@ from torchrl_raps.primitives import (
 )
 from torchrl_raps.primitives.quaternion import quat_angle_between
 
-TUNED = {"semantics": "tuned"}  # the layout tests below were written against the tuned ranges
+# the layout tests below were written against the tuned ranges (on Metaworld's 12.5 ms step)
+TUNED = {"semantics": "tuned", "control_period": 0.0125}
 
 
 def _state():

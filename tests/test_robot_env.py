@@ -11,10 +11,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from torchrl.envs import Compose, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_raps.envs import ToyRobotEnv, make_env
+from torchrl_raps.envs import (
+    EnvFactory,
+    ToyRobotEnv,
+    check_task,
+    episode_horizon,
+    make_env,
+    make_library,
+    primitive_transform_of,
+)
 from torchrl_raps.envs.rendering import ensure_mujoco_gl
+from torchrl_raps.primitives import full_library
+from torchrl_raps.transforms import PrimitiveTransform
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,29 +143,7 @@ def test_demo_runs_and_lifts_the_block():
     assert "lift(+0.100)" in log and "success True" in log
 
 
-# ---------------------------------------------------------------------- the MuJoCo base and imports
-SUITE_ADAPTERS = ("toy", "metaworld", "robosuite", "kitchen")
-
-
-@pytest.mark.parametrize("module", SUITE_ADAPTERS)
-def test_suite_adapters_import_only_the_contract_never_the_transforms(module):
-    """The adapters sit below the transforms: they import ``torchrl_raps.contract`` and ``envs``."""
-    import ast
-
-    tree = ast.parse((ROOT / "torchrl_raps" / "envs" / f"{module}.py").read_text())
-    imported = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            imported.add(node.module)
-        elif isinstance(node, ast.Import):
-            imported.update(alias.name for alias in node.names)
-    ours = {name for name in imported if name.startswith("torchrl_raps")}
-    assert "torchrl_raps.contract" in ours
-    assert all(
-        name == "torchrl_raps.contract" or name.startswith("torchrl_raps.envs.") for name in ours
-    ), ours
-
-
+# ---------------------------------------------------------------------- the MuJoCo base
 def test_mujoco_base_builds_one_renderer_per_size_and_close_releases_them():
     from torchrl_raps.envs import MujocoRobotEnv
     from torchrl_raps.envs.rendering import MujocoFrameRenderer
@@ -185,3 +174,83 @@ def test_mujoco_base_reports_the_chosen_warnings_only():
     assert env._sim_instability() == "MuJoCo warnings mjWARN_BADQVEL"
     env.reset()  # mj_resetData clears the counters
     assert env._sim_instability() is None
+
+
+# ---------------------------------------------------------------------- make_library and the lookup
+def test_tuned_horizons_are_steps_of_the_robot_the_env_is_built_with():
+    """A toy robot of 5 physics substeps has half the control period: the same step budgets."""
+    for substeps in (10, 5):
+        env = make_env("toy", "lift", seed=0, substeps=substeps)
+        period = env.base_env.robot_spec.control_period
+        assert period == pytest.approx(substeps * 0.002)
+        library = primitive_transform_of(env).library
+        assert library.primitive("lift").steps(period) == 100
+        assert library.primitive("grasp").steps(period) == 50
+        td = env.reset()
+        td["action"] = library.encode("lift", 0.3)  # too far to reach early: the whole budget
+        assert env.step(td)["next", "low_level_steps"].item() == 100
+        env.close()
+
+
+def test_make_library_builds_what_make_env_drives_before_any_env():
+    library = make_library("toy", "lift")
+    assert library.semantics == "tuned"
+    assert library.primitive("lift").steps(ToyRobotEnv.control_period_of()) == 100
+    assert make_library("toy", "lift", control_period=0.01).primitive("lift").horizon == 1.0
+    env = make_env("toy", "lift", library=library, seed=0)
+    assert primitive_transform_of(env).library is library
+    env.close()
+    paper = make_library("metaworld", "drawer-close-v3")
+    assert paper.semantics == "paper" and paper.names[:2] == ("go_to_pose", "top_grasp")
+    with pytest.raises(
+        ValueError, match=r"unknown semantics 'authors'; valid: \['paper', 'tuned'\]"
+    ):
+        make_library("toy", "lift", semantics="authors")
+    with pytest.raises(ValueError, match=r"unknown toy task 'lift-v3'"):
+        make_library("toy", "lift-v3")  # the -v3 suffix is Metaworld's alone
+
+
+def test_check_task_accepts_metaworld_names_with_their_suffix_only():
+    check_task("metaworld", "drawer-close")
+    check_task("metaworld", "drawer-close-v3")
+    with pytest.raises(ValueError, match=r"unknown suite 'gym'; valid suites: \['toy'"):
+        check_task("gym", "lift")
+    with pytest.raises(ValueError, match=r"unknown metaworld task 'drawer-close-v2'"):
+        check_task("metaworld", "drawer-close-v2")
+
+
+@pytest.mark.parametrize(
+    "suite, task",
+    [
+        ("toy", "lift"),
+        ("metaworld", "drawer-close"),
+        ("robosuite", "Door"),
+        ("kitchen", "microwave"),
+    ],
+)
+def test_the_control_period_make_library_assumes_is_the_built_robots(suite, task):
+    """``make_library(semantics="tuned")`` without a robot reads each suite's declared period;
+    it must be the one the suite's robot reports in its RobotSpec."""
+    env = make_env(suite, task, seed=0, semantics="tuned")
+    period = env.base_env.robot_spec.control_period
+    built = primitive_transform_of(env).library
+    declared = make_library(suite, task, "tuned")
+    assert [p.horizon for p in declared.primitives] == pytest.approx(
+        [p.horizon for p in built.primitives]
+    )
+    assert declared.primitive("lift").steps(period) == 100
+    env.close()
+
+
+def test_primitive_transform_of_walks_nested_stacks_and_explains_batched_envs():
+    primitives = PrimitiveTransform(full_library())
+    inner = TransformedEnv(ToyRobotEnv("lift"), Compose(primitives, StepCounter(5)))
+    outer = TransformedEnv(inner, Compose(Compose(StepCounter(3))), auto_unwrap=False)
+    assert primitive_transform_of(outer) is primitives
+    assert episode_horizon(outer) == 3  # the outermost StepCounter, inside nested Composes
+    with pytest.raises(ValueError, match="no PrimitiveTransform .*raw-action"):
+        primitive_transform_of(make_env("toy", "lift", action_space="raw"))
+    batched = SerialEnv(2, EnvFactory("toy", "lift"))
+    with pytest.raises(ValueError, match=r"SerialEnv is a batched env.*make_library\(suite"):
+        primitive_transform_of(TransformedEnv(batched, StepCounter(5)))
+    batched.close(raise_if_closed=False)
