@@ -14,7 +14,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_raps.envs import make_env, primitive_transform_of
+from torchrl_raps.envs import make_env, make_library
 from torchrl_raps.training import RunLog, annotate_frame, describe_action, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,12 +31,18 @@ class _Scripted:
 
 
 def test_evaluate_counts_success_and_primitive_usage():
-    env = make_env("toy", "reach", seed=0, horizon=3)
-    library = primitive_transform_of(env).library
-    result = evaluate(env, _Scripted(library.encode("lift", 0.05)), episodes=2, max_steps=3)
+    library = make_library("toy", "reach")
+    env = make_env("toy", "reach", seed=0, horizon=3, library=library)
+    policy = _Scripted(library.encode("lift", 0.05))
+    result = evaluate(env, policy, episodes=2, max_steps=3, library=library)
     assert result.primitive_counts == {"lift": 6}
     assert result.success_rate == 0.0 and result.episodes == 2
     assert result.metrics()["eval/primitive_usage/lift"] == 1.0
+    # without library=, the env's own (its PrimitiveTransform's) names the primitives
+    assert evaluate(env, policy, episodes=1, max_steps=3).primitive_counts == {"lift": 3}
+    raw = make_env("toy", "reach", seed=0, horizon=3, action_space="raw")
+    raw_result = evaluate(raw, _Scripted(torch.zeros(7)), episodes=1, max_steps=3)
+    assert raw_result.primitive_counts == {} and "eval/return" in raw_result.metrics()
 
 
 def test_evaluate_records_annotated_frames():
@@ -52,7 +58,7 @@ def test_annotation_writes_text_on_the_frame():
     frame = np.full((64, 64, 3), 128, dtype=np.uint8)
     a, b = annotate_frame(frame, "lift(z=+0.100)"), annotate_frame(frame, "")
     assert (a != b).any()  # the text changed pixels
-    library = make_env("toy", "lift").transform[0].library
+    library = make_library("toy", "lift")
     assert describe_action(library, library.encode("lift", 0.1)) == "lift(z=+0.100)"
 
 
