@@ -11,14 +11,13 @@ from torchrl_raps.envs.make import (
     SUITES,
     EnvFactory,
     check_task,
-    episode_horizon,
     make_env,
     make_library,
-    primitive_transform_of,
     suite_tasks,
 )
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.robot_env import RobotEnv
+from torchrl_raps.envs.stack import episode_horizon, primitive_transform_of
 from torchrl_raps.envs.toy import TOY_TASKS, ToyRobotEnv
 
 __all__ = [

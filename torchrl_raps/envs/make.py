@@ -2,8 +2,7 @@
 
 :func:`make_library` builds a suite's primitive library without a simulator; :func:`make_env`
 assembles the robot env, that library and the transforms; :class:`EnvFactory` is a picklable
-``make_env`` call (what collectors and batched envs ship to their workers);
-:func:`primitive_transform_of` finds the library's transform in a built env.
+``make_env`` call (what collectors and batched envs ship to their workers).
 """
 
 from __future__ import annotations
@@ -16,7 +15,6 @@ from typing import Any
 import numpy as np
 import torch
 from torchrl.envs import Compose, EnvBase, RewardSum, StepCounter, Transform, TransformedEnv
-from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.record import PixelRenderTransform
 
 from torchrl_raps.contract import positive_int
@@ -36,10 +34,8 @@ __all__ = [
     "EnvFactory",
     "SUITES",
     "check_task",
-    "episode_horizon",
     "make_env",
     "make_library",
-    "primitive_transform_of",
     "suite_tasks",
 ]
 
@@ -176,6 +172,7 @@ def make_library(
             control. :func:`make_env` passes the robot's own ``robot_spec.control_period``.
 
     Examples:
+        >>> from torchrl_raps.envs import primitive_transform_of
         >>> library = make_library("toy", "lift")
         >>> env = make_env("toy", "lift", library=library, seed=0)
         >>> primitive_transform_of(env).library is library
@@ -251,9 +248,10 @@ def make_env(
         **suite_kwargs: passed to the suite's robot env (e.g. ``robot="Sawyer"`` for Robosuite).
 
     Examples:
-        >>> env = make_env("toy", "lift", seed=0)
+        >>> library = make_library("toy", "lift")
+        >>> env = make_env("toy", "lift", seed=0, library=library)
         >>> td = env.reset()
-        >>> td["action"] = primitive_transform_of(env).library.encode("lift", 0.05)
+        >>> td["action"] = library.encode("lift", 0.05)
         >>> env.step(td)["next", "low_level_steps"].item() > 0
         True
     """
@@ -353,67 +351,3 @@ class EnvFactory:
         if self.reward_sum:
             env.append_transform(RewardSum())
         return env
-
-
-def _transforms_of(env: EnvBase) -> list[Transform]:
-    """Every transform of ``env``'s stack, outermost first: nested ``Compose`` and
-    ``TransformedEnv`` layers unrolled, down to the base env (which is not searched)."""
-    found: list[Transform] = []
-    while isinstance(env, TransformedEnv):
-        pending = [env.transform]
-        while pending:
-            transform = pending.pop(0)
-            if isinstance(transform, Compose):
-                pending[:0] = list(transform.transforms)
-            else:
-                found.append(transform)
-        env = env.base_env
-    return found
-
-
-def _innermost(env: EnvBase) -> EnvBase:
-    while isinstance(env, TransformedEnv):
-        env = env.base_env
-    return env
-
-
-def primitive_transform_of(env: EnvBase) -> PrimitiveTransform:
-    """The :class:`PrimitiveTransform` of an env's stack (nested ``Compose`` and
-    ``TransformedEnv`` layers included).
-
-    A batched env (``SerialEnv``, ``ParallelEnv``) of RAPS envs is not searched: its sub-envs hold
-    their transforms (in other processes, for a ``ParallelEnv``). Keep the library you built
-    them with instead (:func:`make_library`, ``make_env(library=...)``); this raises a
-    ``ValueError`` saying so.
-
-    Examples:
-        >>> env = make_env("toy", "lift", seed=0)
-        >>> primitive_transform_of(env).library.num_primitives
-        14
-    """
-    for candidate in _transforms_of(env):
-        if isinstance(candidate, PrimitiveTransform):
-            return candidate
-    if isinstance(_innermost(env), BatchedEnvBase):
-        raise ValueError(
-            f"{type(_innermost(env)).__name__} is a batched env: its sub-envs hold their "
-            "PrimitiveTransform. Build the library first, make_library(suite, task, semantics), "
-            "and pass it to make_env(library=...) and to whatever else needs it"
-        )
-    raise ValueError(
-        f"{type(env).__name__} has no PrimitiveTransform (a raw-action env?); make_env builds one "
-        "for action_space='raps'"
-    )
-
-
-def episode_horizon(env: EnvBase) -> int:
-    """Outer steps per episode of an env built by :func:`make_env` (its ``StepCounter`` limit).
-
-    The RAPS discount is ``1 - 1 / episode_horizon(env)`` (5 primitive calls: 0.8).
-    """
-    for candidate in _transforms_of(env):
-        if isinstance(candidate, StepCounter) and candidate.max_steps is not None:
-            return int(candidate.max_steps)
-    raise ValueError(
-        f"{type(env).__name__} has no StepCounter with max_steps (was it built by make_env?)"
-    )

@@ -23,6 +23,9 @@ adapters (:mod:`torchrl_raps.envs`) pair a suite with its library (``make_librar
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 from torchrl_raps.primitives.catalog.common import (
     KITCHEN_ORDER,
     METAWORLD_ORDER,
@@ -57,6 +60,25 @@ __all__ = [
 FULL_LIBRARY_CONTROL_PERIOD = 0.02
 
 
+def _by_semantics(
+    semantics: str,
+    names: tuple[str, ...],
+    paper: Callable[[dict[str, float] | None], PrimitiveLibrary],
+    control_period: float | None,
+    max_translation: float,
+    horizons: dict[str, float] | None,
+) -> PrimitiveLibrary:
+    """The ``"tuned"`` library of ``names``, or the ``paper`` one, by ``semantics``."""
+    if check_semantics(semantics) == "tuned":
+        return tuned_library(
+            names,
+            control_period=control_period,
+            max_translation=max_translation,
+            horizons=horizons,
+        )
+    return paper(horizons)
+
+
 def metaworld_library(
     *,
     semantics: str = "paper",
@@ -80,14 +102,14 @@ def metaworld_library(
         >>> metaworld_library(semantics="tuned", control_period=0.0125).primitive("lift").horizon
         1.25
     """
-    if check_semantics(semantics) == "tuned":
-        return tuned_library(
-            METAWORLD_ORDER,
-            control_period=control_period,
-            max_translation=max_translation,
-            horizons=horizons,
-        )
-    return metaworld_paper_library(horizons)
+    return _by_semantics(
+        semantics,
+        METAWORLD_ORDER,
+        metaworld_paper_library,
+        control_period,
+        max_translation,
+        horizons,
+    )
 
 
 def robosuite_library(
@@ -112,14 +134,10 @@ def robosuite_library(
     canonical = {t.lower(): t for t in ROBOSUITE_PAPER_TASKS}.get(str(task).lower())
     if canonical is None:
         raise ValueError(f"unknown robosuite task {task!r}; valid: {list(ROBOSUITE_PAPER_TASKS)}")
-    if semantics == "tuned":
-        return tuned_library(
-            ROBOSUITE_ORDER,
-            control_period=control_period,
-            max_translation=max_translation,
-            horizons=horizons,
-        )
-    return robosuite_paper_library(canonical, horizons)
+    paper = functools.partial(robosuite_paper_library, canonical)
+    return _by_semantics(
+        semantics, ROBOSUITE_ORDER, paper, control_period, max_translation, horizons
+    )
 
 
 def kitchen_library(
@@ -139,14 +157,9 @@ def kitchen_library(
         max_translation: ``"tuned"`` only: the largest translation an argument asks for.
         horizons: override H_k (simulated seconds) of some primitives by name.
     """
-    if check_semantics(semantics) == "tuned":
-        return tuned_library(
-            KITCHEN_ORDER,
-            control_period=control_period,
-            max_translation=max_translation,
-            horizons=horizons,
-        )
-    return kitchen_paper_library(horizons)
+    return _by_semantics(
+        semantics, KITCHEN_ORDER, kitchen_paper_library, control_period, max_translation, horizons
+    )
 
 
 def full_library(
@@ -174,11 +187,6 @@ def full_library(
         >>> lib.num_primitives, lib.primitive("lift").steps(0.01)
         (14, 100)
     """
-    if check_semantics(semantics) == "tuned":
-        return tuned_library(
-            PRIMITIVE_NAMES,
-            control_period=control_period,
-            max_translation=max_translation,
-            horizons=horizons,
-        )
-    return full_paper_library(horizons)
+    return _by_semantics(
+        semantics, PRIMITIVE_NAMES, full_paper_library, control_period, max_translation, horizons
+    )
