@@ -103,8 +103,8 @@ def kill_point(name: str) -> None:
 
     The process SIGKILLs itself the ``n``-th time (default 1) it reaches ``name``. Points:
     ``env:step`` (each step of an env that :class:`EnvRNG` tracks: mid-collection), ``counters``
-    (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the
-    evaluation row, before the snapshot), ``save:state`` (``state.pt`` written), ``save:buffer``
+    (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the evaluation row,
+    before the snapshot), ``save:state`` (``state.pt`` written), ``save:buffer``
     (replay buffer written, manifest not yet), ``save:commit`` (manifest replaced, old snapshot not
     yet removed). Without the variable (every run but the tests') this does nothing.
     """
@@ -238,11 +238,11 @@ class EnvRNG:
     the generators' state from just before the last reset, and a ``TransformedEnv``'s
     ``_make_output_spec`` so that the resets some transforms run to build their specs (TorchRL's
     ``PixelRenderTransform``, whenever the spec cache is rebuilt) leave the generators as they were.
-    :meth:`state_dict` returns that state
-    while an episode is in progress (a collector resets its env right after a ``done``, and a
-    resumed run's new collector resets it again: restored to the state before that reset, it draws
-    the same start), and the current state once the episode has ended (an evaluation env, or a
-    ``rollout`` that stopped at ``done``: the next reset draws what it would have drawn).
+    :meth:`state_dict` returns that state while an episode is in progress (a collector resets its
+    env right after a ``done``, and a resumed run's new collector resets it again: restored to the
+    state before that reset, it draws the same start), and the current state once the episode has
+    ended (an evaluation env, or a ``rollout`` that stopped at ``done``: the next reset draws what
+    it would have drawn).
 
     An episode interrupted mid-way is restarted from its start on resume, so a run resumed from a
     snapshot taken mid-episode is not bit-identical to an uninterrupted one; envs in other
