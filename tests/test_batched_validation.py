@@ -21,7 +21,7 @@ LIB = full_library()
 K, A = LIB.num_primitives, LIB.num_args
 
 
-def _spec(layout: str = "flat") -> EnvFactory:
+def _factory(layout: str = "flat") -> EnvFactory:
     return EnvFactory("toy", "lift", make_env_kwargs={"seed": 0, "layout": layout})
 
 
@@ -69,7 +69,7 @@ def _assert_rejected_without_stepping(env, td, match: str) -> None:
 
 @pytest.mark.parametrize("kind, match", FLAT_CASES)
 def test_serial_env_bad_flat_action_in_env_1_leaves_env_0_untouched(kind, match):
-    env = make_batched_env(_spec(), 2, parallel=False)
+    env = make_batched_env(_factory(), 2, parallel=False)
     try:
         td = env.reset()
         td["action"] = _bad_flat(kind)
@@ -90,7 +90,7 @@ def test_serial_env_bad_flat_action_in_env_1_leaves_env_0_untouched(kind, match)
     ],
 )
 def test_serial_env_non_one_hot_primitive_in_env_1_leaves_env_0_untouched(primitive_1, match):
-    env = make_batched_env(_spec("composite"), 2, parallel=False)
+    env = make_batched_env(_factory("composite"), 2, parallel=False)
     try:
         td = env.reset()
         td["action"] = _composite(primitive_1)
@@ -101,7 +101,7 @@ def test_serial_env_non_one_hot_primitive_in_env_1_leaves_env_0_untouched(primit
 
 def test_serial_env_without_the_check_loses_env_0s_primitive():
     """What the check is for: the stock SerialEnv steps env 0 before env 1 raises."""
-    env = TransformedEnv(SerialEnv(2, _spec()))
+    env = TransformedEnv(SerialEnv(2, _factory()))
     try:
         td = env.reset()
         before = _sim_state(env)
@@ -114,7 +114,7 @@ def test_serial_env_without_the_check_loses_env_0s_primitive():
 
 
 def test_parallel_env_bad_action_in_env_1_leaves_env_0_untouched():
-    env = make_batched_env(_spec(), 2, parallel=True)
+    env = make_batched_env(_factory(), 2, parallel=True)
     try:
         assert isinstance(env.base_env, CheckedParallelEnv)
         td = env.reset()
@@ -137,7 +137,7 @@ def test_the_check_is_the_transforms_own_validation():
     td = TensorDict({"action": _bad_flat("nan score")}, batch_size=[2])
     with pytest.raises(ValueError) as from_function:
         decode_hybrid_action(LIB, "flat", td)
-    env = make_batched_env(_spec(), 2, parallel=False)
+    env = make_batched_env(_factory(), 2, parallel=False)
     try:
         reset = env.reset()
         reset["action"] = td["action"]
@@ -154,7 +154,7 @@ def test_the_check_is_the_transforms_own_validation():
 
 def test_make_batched_env_rejects_what_it_cannot_check():
     with pytest.raises(ValueError, match="num_envs must be a positive int, got 0"):
-        make_batched_env(_spec(), 0)
+        make_batched_env(_factory(), 0)
     with pytest.raises(TypeError, match="pass library= and layout=, or check_actions=False"):
         make_batched_env(lambda: None, 2, parallel=False)
     with pytest.raises(TypeError, match="library must be a PrimitiveLibrary, got str"):
@@ -169,7 +169,7 @@ def test_stock_parallel_env_with_the_check_rejects_a_non_one_hot_primitive_in_en
     """The check is a plain transform: it works on TorchRL's own ParallelEnv too (composite
     layout)."""
     env = TransformedEnv(
-        ParallelEnv(2, _spec("composite")), HybridActionCheck(LIB, layout="composite")
+        ParallelEnv(2, _factory("composite")), HybridActionCheck(LIB, layout="composite")
     )
     try:
         td = env.reset()

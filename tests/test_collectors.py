@@ -35,7 +35,7 @@ NO_RAY = 'ray is not installed (pip install -e ".[distributed]")'
 WORKERS = 2
 FRAMES = 4  # per batch, all workers together
 EXPLODE_AFTER = 14  # outer steps of each worker's env before it raises
-SPEC = EnvFactory("metaworld", "drawer-close", make_env_kwargs={"seed": 0})
+FACTORY = EnvFactory("metaworld", "drawer-close", make_env_kwargs={"seed": 0})
 KINDS = [
     "single",
     "sync",
@@ -59,11 +59,11 @@ class _RaiseAfter(Transform):
 class ExplodingEnv:
     """A picklable env factory whose env raises after ``steps`` outer steps."""
 
-    def __init__(self, spec: EnvFactory, steps: int) -> None:
-        self.spec, self.steps = spec, steps
+    def __init__(self, factory: EnvFactory, steps: int) -> None:
+        self.factory, self.steps = factory, steps
 
     def __call__(self):
-        env = self.spec()
+        env = self.factory()
         env.append_transform(_RaiseAfter(self.steps))
         return env
 
@@ -102,7 +102,7 @@ class Run:
 
 def _collect(kind: str) -> Run:
     torch.manual_seed(0)
-    proof_env = SPEC()
+    proof_env = FACTORY()
     actor = make_actor(proof_env, hidden=16, relaxed=True)
     proof_env.close()
     run = Run()
@@ -110,7 +110,7 @@ def _collect(kind: str) -> Run:
     start = time.perf_counter()
     with tempfile.NamedTemporaryFile("r", suffix=".log") as log, _stderr_to(log.name):
         collector = make_collector(
-            ExplodingEnv(SPEC, EXPLODE_AFTER),
+            ExplodingEnv(FACTORY, EXPLODE_AFTER),
             actor,
             kind=kind,
             num_workers=num_workers,
@@ -216,13 +216,13 @@ def test_a_worker_error_surfaces_in_the_main_process(runs, kind):
         assert isinstance(run.error, ValueError) and "still running" in str(run.error)
 
 
-def test_env_spec_pickles_and_builds_a_raps_env():
+def test_env_factory_pickles_and_builds_a_raps_env():
     import pickle
 
-    spec = pickle.loads(
+    factory = pickle.loads(
         pickle.dumps(EnvFactory("toy", "lift", make_env_kwargs={"seed": 1, "horizon": 3}))
     )
-    env = spec()
+    env = factory()
     td = env.rollout(5)
     assert td.shape == (3,)  # horizon=3 reached make_env
     assert td["next", "episode_reward"].shape == (3, 1)  # RewardSum appended
@@ -230,15 +230,15 @@ def test_env_spec_pickles_and_builds_a_raps_env():
 
 
 def test_bad_arguments_name_the_valid_values():
-    spec = EnvFactory("toy", "reach")
+    factory = EnvFactory("toy", "reach")
     with pytest.raises(ValueError, match="kind must be one of"):
-        make_collector(spec, kind="threads", frames_per_batch=4)
+        make_collector(factory, kind="threads", frames_per_batch=4)
     with pytest.raises(ValueError, match="num_workers must be a positive int"):
-        make_collector(spec, kind="sync", num_workers=0, frames_per_batch=4)
+        make_collector(factory, kind="sync", num_workers=0, frames_per_batch=4)
     with pytest.raises(ValueError, match="kind='single' runs one env"):
-        make_collector(spec, kind="single", num_workers=2, frames_per_batch=4)
+        make_collector(factory, kind="single", num_workers=2, frames_per_batch=4)
     with pytest.raises(ValueError, match="must be a multiple of num_workers=2"):
-        make_collector(spec, kind="ray", num_workers=2, frames_per_batch=5)
+        make_collector(factory, kind="ray", num_workers=2, frames_per_batch=5)
 
 
 def test_ray_kind_without_ray_says_how_to_install_it(monkeypatch):
