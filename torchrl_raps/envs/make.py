@@ -178,15 +178,15 @@ def make_library(
         >>> primitive_transform_of(env).library is library
         True
     """
-    spec = _suite(suite)
+    entry = _suite(suite)
     check_task(suite, task)
-    semantics = check_semantics(spec.default_semantics if semantics is None else semantics)
-    kwargs: dict[str, Any] = {"task": task} if spec.library_takes_task else {}
+    semantics = check_semantics(entry.default_semantics if semantics is None else semantics)
+    kwargs: dict[str, Any] = {"task": task} if entry.library_takes_task else {}
     if semantics == "tuned":
         kwargs["control_period"] = (
-            spec.control_period(task) if control_period is None else control_period
+            entry.control_period(task) if control_period is None else control_period
         )
-    return spec.library(semantics=semantics, **kwargs)
+    return entry.library(semantics=semantics, **kwargs)
 
 
 def _hwc_to_chw(frame: np.ndarray) -> torch.Tensor:
@@ -255,7 +255,7 @@ def make_env(
         >>> env.step(td)["next", "low_level_steps"].item() > 0
         True
     """
-    spec = _suite(suite)
+    entry = _suite(suite)
     check_task(suite, task)
     if action_space not in ("raps", "raw"):
         raise ValueError(f"action_space must be 'raps' or 'raw', got {action_space!r}")
@@ -263,11 +263,11 @@ def make_env(
     positive_int(image_size, "image_size", minimum=8, expected="an int >= 8 (pixels a side)")
     positive_int(video_size, "video_size", minimum=8, optional=True)
     positive_int(seed, "seed", minimum=0, optional=True)
-    semantics = check_semantics(spec.default_semantics if semantics is None else semantics)
-    if action_space == "raps" and semantics == "paper" and spec.paper_control is not None:
-        suite_kwargs.setdefault("control", spec.paper_control)
+    semantics = check_semantics(entry.default_semantics if semantics is None else semantics)
+    if action_space == "raps" and semantics == "paper" and entry.paper_control is not None:
+        suite_kwargs.setdefault("control", entry.paper_control)
     multitask = task.startswith("multitask")
-    robot = spec.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
+    robot = entry.env_cls()(task, image_size=image_size, seed=seed, device=device, **suite_kwargs)
     transforms: list[Transform] = []
     try:
         if action_space == "raps":
@@ -276,7 +276,7 @@ def make_env(
                 period = robot.robot_spec.control_period
                 library = make_library(suite, task, semantics, control_period=period)
             if reward is None:
-                reward = "sum" if multitask else spec.reward
+                reward = "sum" if multitask else entry.reward
             transforms.append(
                 PrimitiveTransform(
                     library, layout=layout, reward=reward, tolerance=tolerance, stall=stall
@@ -289,7 +289,7 @@ def make_env(
                 transforms.append(SubtaskReward(subtasks))
             default_horizon = RAPS_MULTITASK_HORIZON if multitask else RAPS_HORIZON
         else:
-            default_horizon = spec.raw_horizon
+            default_horizon = entry.raw_horizon
         if from_pixels:
             transforms.append(PixelRenderTransform(preproc=_hwc_to_chw))
         if video_size is not None:
