@@ -19,7 +19,8 @@ from torchrl_raps.primitives import (
 )
 from torchrl_raps.primitives.quaternion import quat_angle_between
 
-TUNED = {"semantics": "tuned"}  # the layout tests below were written against the tuned ranges
+# the layout tests below were written against the tuned ranges (on Metaworld's 12.5 ms step)
+TUNED = {"semantics": "tuned", "control_period": 0.0125}
 
 
 def _state():
@@ -143,7 +144,9 @@ def test_horizon_overrides_and_unknown_names():
     lib = metaworld_library(horizons={"lift": 0.4})
     assert lib.primitive("lift").horizon == 0.4
     assert (
-        metaworld_library(semantics="tuned", horizons={"lift": 0.5}).primitive("lift").horizon
+        metaworld_library(semantics="tuned", control_period=0.0125, horizons={"lift": 0.5})
+        .primitive("lift")
+        .horizon
         == 0.5
     )
     with pytest.raises(ValueError, match="not in this library"):

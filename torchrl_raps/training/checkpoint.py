@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
+from torchrl.data import TensorSpec
 
 __all__ = [
     "MANIFEST",
@@ -101,8 +103,8 @@ def kill_point(name: str) -> None:
 
     The process SIGKILLs itself the ``n``-th time (default 1) it reaches ``name``. Points:
     ``env:step`` (each step of an env that :class:`EnvRNG` tracks: mid-collection), ``counters``
-    (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the
-    evaluation row, before the snapshot), ``save:state`` (``state.pt`` written), ``save:buffer``
+    (each :meth:`RunLog.log_counters`, i.e. each batch), ``save:begin`` (after the evaluation row,
+    before the snapshot), ``save:state`` (``state.pt`` written), ``save:buffer``
     (replay buffer written, manifest not yet), ``save:commit`` (manifest replaced, old snapshot not
     yet removed). Without the variable (every run but the tests') this does nothing.
     """
@@ -195,12 +197,8 @@ def find_generators(root: Any, depth: int = 4) -> dict[str, Any]:
     Walks instance attributes, dict values and list items up to ``depth`` levels (tensors, arrays
     and specs are skipped); finds numpy ``Generator``/``RandomState``, ``random.Random`` and
     ``torch.Generator`` objects, e.g. ``base_env._rng`` (the toy robot) or
-    ``base_env.sim._np_random``
-    (Metaworld's gymnasium env).
+    ``base_env.sim._np_random`` (Metaworld's gymnasium env).
     """
-    from tensordict import TensorDictBase
-    from torchrl.data import TensorSpec
-
     found: dict[str, Any] = {}
     seen: set[int] = set()
 
@@ -240,11 +238,11 @@ class EnvRNG:
     the generators' state from just before the last reset, and a ``TransformedEnv``'s
     ``_make_output_spec`` so that the resets some transforms run to build their specs (TorchRL's
     ``PixelRenderTransform``, whenever the spec cache is rebuilt) leave the generators as they were.
-    :meth:`state_dict` returns that state
-    while an episode is in progress (a collector resets its env right after a ``done``, and a
-    resumed run's new collector resets it again: restored to the state before that reset, it draws
-    the same start), and the current state once the episode has ended (an evaluation env, or a
-    ``rollout`` that stopped at ``done``: the next reset draws what it would have drawn).
+    :meth:`state_dict` returns that state while an episode is in progress (a collector resets its
+    env right after a ``done``, and a resumed run's new collector resets it again: restored to the
+    state before that reset, it draws the same start), and the current state once the episode has
+    ended (an evaluation env, or a ``rollout`` that stopped at ``done``: the next reset draws what
+    it would have drawn).
 
     An episode interrupted mid-way is restarted from its start on resume, so a run resumed from a
     snapshot taken mid-episode is not bit-identical to an uninterrupted one; envs in other
@@ -278,9 +276,9 @@ class EnvRNG:
         if make_spec is not None:  # a TransformedEnv
 
             def _make_output_spec(*args, **kwargs):
-                # e.g. TorchRL's PixelRenderTransform resets the env to build its spec, lazily (when
-                # a
-                # spec is first read after a cache reset): that draw must not shift the env's stream
+                # TorchRL's PixelRenderTransform, e.g., resets the env to build its spec, lazily
+                # (when a spec is first read after a cache reset): that draw must not shift the
+                # env's stream
                 saved, at_reset, in_episode = self._states(), self._at_reset, self._in_episode
                 try:
                     return make_spec(*args, **kwargs)
@@ -330,9 +328,7 @@ def get_rng_state(envs: dict[str, EnvRNG] | None = None) -> dict[str, Any]:
 
 
 def set_rng_state(state: dict[str, Any], envs: dict[str, EnvRNG] | None = None) -> None:
-    """Restore what :func:`get_rng_state` returned (envs that the snapshot lacks are left as they
-    are).
-    """
+    """Restore what :func:`get_rng_state` returned (envs the snapshot lacks are left alone)."""
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
