@@ -165,6 +165,22 @@ def _exitcode(process) -> int | None:
         return None
 
 
+_EXIT_WAIT_S = 5.0  # how long a failed worker gets to exit after writing its report
+
+
+def _settled_exitcode(process, wait_s: float) -> int | None:
+    """The exit code of a worker that failed, once it has exited.
+
+    A worker writes its report, then exits; on a loaded machine the report can be read before the
+    process is gone, and its exit code would be unknown (``None``) for a moment.
+    """
+    try:
+        process.join(wait_s)
+    except (AttributeError, AssertionError, ValueError):  # not joinable from here, or closed
+        pass
+    return _exitcode(process)
+
+
 def _alive(process) -> bool:
     try:
         return process.is_alive()
@@ -217,7 +233,7 @@ def _worker_failure(
         first = [j for j in dead if _exitcode(processes[j]) not in (None, -signal.SIGTERM)]
         i = (first or dead)[0]
     pid = pids[i]
-    exitcode = _exitcode(processes[i]) if i < len(processes) else None
+    exitcode = _settled_exitcode(processes[i], _EXIT_WAIT_S) if i < len(processes) else None
     text = exception = None
     if i in reported:
         with open(os.path.join(report_dir, f"{pid}.txt")) as file:
