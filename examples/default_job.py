@@ -1,5 +1,5 @@
 """The default job: SAC with RAPS against SAC with raw actions on Metaworld drawer-open-v3, from
-state.
+state (README, "Quick start").
 
 The RAPS run trains HybridSACLoss (exact over the primitives, two temperatures) on the authors'
 primitives; the raw run trains stock SACLoss on the raw end-effector action.
@@ -10,6 +10,9 @@ deterministic policy) and writes the success-vs-wall-clock / vs-updates plot.
 
     python examples/default_job.py                       # 14-minute runs, ~15 minutes in all
     python examples/default_job.py --budget_minutes 5 --seeds 0 1
+    python examples/default_job.py --overwrite true      # start over in runs/default
+
+Any other flag goes to every run's ``examples/sac/sac.py`` (``--eval_episodes 5``, ...).
 """
 
 from __future__ import annotations
@@ -23,13 +26,15 @@ import csv
 from pathlib import Path
 
 from torchrl_raps.training import as_flags, launch, plot_groups
+from torchrl_raps.training.run import refuse_an_earlier_run
 
 SAC_RECIPE = Path(__file__).resolve().parent / "sac" / "sac.py"
 
 
-# what the default job's RAPS run uses: HybridSACLoss held drawer-open where the paper's relaxed SAC
-# flickered (README, "Default job"); "paper" primitives scored above "tuned" in
-# benchmarks/semantics_sac.py (mean of the last 3 evaluations, 0.22 vs 0.11, within seed noise)
+# What the default job's RAPS run uses, sac.py's defaults too: HybridSACLoss held drawer-open where
+# the paper's relaxed SAC flickered (README, "Quick start": 1.00 against 0.22); "paper" primitives
+# scored above "tuned" in benchmarks/semantics_sac.py (mean of the last 3 evaluations, 0.22 vs
+# 0.11, within seed noise).
 DEFAULT_LOSS = "hybrid"
 DEFAULT_SEMANTICS = "paper"
 
@@ -64,11 +69,30 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     parser.add_argument(
         "--semantics", default=DEFAULT_SEMANTICS, help="primitive definitions: paper or tuned"
     )
+    for flag, meaning in (
+        ("resume", "continue the runs"),
+        ("overwrite", "delete them, start over"),
+    ):
+        parser.add_argument(
+            f"--{flag}",
+            type=lambda text: text.lower() in ("true", "yes", "1"),
+            default=False,
+            help=f"when --run_dir holds earlier runs: {meaning}",
+        )
     args, recipe_flags = parser.parse_known_args(argv)
     if args.budget_minutes <= 0:
         parser.error(f"--budget_minutes must be positive, got {args.budget_minutes}")
+    if args.resume and args.overwrite:
+        parser.error(
+            "--resume true continues the runs and --overwrite true deletes them: choose one"
+        )
 
     root = Path(args.run_dir)
+    runs = [(seed, action_space) for seed in args.seeds for action_space in ("raps", "raw")]
+    for seed, action_space in runs:  # every run checked before the first starts
+        refuse_an_earlier_run(
+            root / f"sac-{action_space}-s{seed}", resume=args.resume, overwrite=args.overwrite
+        )
     jobs, groups = [], {"raps": [], "raw": []}
     for seed in args.seeds:
         for position, action_space in enumerate(("raps", "raw")):
@@ -82,7 +106,8 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
             run_flags = as_flags(
                 preset=action_space, suite=args.suite, task=args.task, action_space=action_space,
                 seed=seed, budget_minutes=args.budget_minutes, total_frames=100_000_000,
-                run_dir=run_dir, progress_position=position,
+                run_dir=run_dir, progress_position=position, resume=args.resume,
+                overwrite=args.overwrite,
             )  # fmt: skip
             jobs.append([*run_flags, *raps_only, *recipe_flags])
     summaries = launch(SAC_RECIPE, jobs, workers=args.workers)  # one process per run

@@ -46,7 +46,9 @@ def load_recipe(relative_path: str):
 
     The recipes are scripts, not a package; registering the module before running it lets its
     dataclasses resolve their annotations, and cloudpickle sends its functions (env factories) to
-    worker processes by value, since a worker cannot import the module by name.
+    worker processes by value, since a worker cannot import the module by name. As ``python
+    script.py`` does, the script's directory goes on ``sys.path``, so that a recipe imports its
+    neighbours (``examples/trainers/trainer_common.py``).
     """
     import importlib.util
     import sys
@@ -57,6 +59,8 @@ def load_recipe(relative_path: str):
     path = Path(__file__).resolve().parents[1] / relative_path
     name = "recipe_" + "_".join(path.with_suffix("").parts[-2:])
     if name not in sys.modules:
+        if str(path.parent) not in sys.path:
+            sys.path.insert(0, str(path.parent))
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module

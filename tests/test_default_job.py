@@ -1,7 +1,11 @@
 """The default job (examples/default_job.py): both runs, the printout names the recipe,
-checkpoints."""
+checkpoints, earlier runs refused, labels."""
 
 from __future__ import annotations
+
+import pytest
+
+from torchrl_raps.training.config import parse_config
 
 from _helpers import load_recipe
 
@@ -36,3 +40,19 @@ def test_a_short_default_job_prints_both_runs_and_keeps_best_and_last(tmp_path, 
     for action_space in ("raps", "raw"):
         run_dir = tmp_path / f"sac-{action_space}-s0"
         assert (run_dir / "checkpoint.pt").exists() and (run_dir / "best_checkpoint.pt").exists()
+
+
+def test_earlier_runs_are_refused_before_any_run_starts(tmp_path):
+    (tmp_path / "sac-raw-s0").mkdir()
+    (tmp_path / "sac-raw-s0" / "config.json").write_text("{}")
+    with pytest.raises(FileExistsError, match=r"sac-raw-s0 holds an earlier run .*--resume true"):
+        default_job.main(["--suite", "toy", "--task", "reach", "--run_dir", str(tmp_path)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sac-raw-s0"]  # the RAPS run not begun
+
+
+def test_the_default_job_and_sac_agree_on_the_loss_and_label_each_run_by_what_applies():
+    sac = load_recipe("examples/sac/sac.py")
+    assert default_job.DEFAULT_LOSS == sac.SACConfig().loss
+    raw_run = parse_config(sac.SACConfig, ["--preset", "raw", "--action_space", "raw"], sac.PRESETS)
+    raps_run = parse_config(sac.SACConfig, ["--preset", "raps", "--loss", "hybrid"], sac.PRESETS)
+    assert (sac.run_label(raw_run), sac.run_label(raps_run)) == ("sac-raw", "sac-raps-hybrid")

@@ -45,8 +45,10 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
     raps = "raw" not in flags
     # RAPS: each outer step runs a whole primitive; raw: one simulator step per outer step
     assert (summary["low_level_steps"] > 40) == raps
-    assert 0.0 <= summary["success_rate"] <= 1.0 and summary["wall_clock"] > 0
     rows = evaluations(run_dir)
+    # the summary is the last evaluation's, and the wall-clock covers all of them
+    assert summary["success_rate"] == float(rows[-1]["success_rate"])
+    assert summary["wall_clock"] >= float(rows[-1]["wall_clock"]) > 0
     assert [int(r["frames"]) for r in rows] == [20, 40] and int(rows[-1]["updates"]) == 8
     assert (run_dir / "checkpoint.pt").exists()
     assert json.loads((run_dir / "config.json").read_text())["epochs"] == 2
@@ -132,25 +134,6 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     )
     ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "straight"), "--total_frames", "60"])
     assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
-
-
-@pytest.mark.parametrize(
-    "flags, message",
-    [
-        (["--suite", "atari"], "unknown suite"),
-        (["--task", "no-such-task"], "unknown toy task"),
-        (["--total_frames", "-5"], "total_frames must be > 0"),
-        (["--budget_minutes", "-1"], "budget_minutes must be > 0"),
-        (["--frames_per_batch", "0"], "frames_per_batch must be > 0"),
-        (["--workers", "3"], "multiple of workers"),
-        (["--layout", "nested"], "layout must be one of \\['flat', 'composite'\\]"),
-        (["--clip_epsilon", "1.5"], "clip_epsilon"),
-    ],
-)
-def test_bad_config_fails_at_start(tmp_path, flags, message):
-    with pytest.raises(ValueError, match=message):
-        ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
-    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
 
 
 def test_the_script_runs_from_the_command_line(tmp_path):

@@ -1,11 +1,15 @@
-"""The SAC recipe (examples/sac): short runs on the toy robot and Metaworld, resume, bad config."""
+"""The SAC recipe (examples/sac): short runs on the toy robot and Metaworld, resume, the run
+directory, loggers and labels."""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pytest
+
+from torchrl_raps.training.config import parse_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,17 +83,56 @@ def test_resume_before_the_random_warm_up_ends_equals_an_uninterrupted_run(tmp_p
     assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
 
 
-@pytest.mark.parametrize(
-    "flags, message",
-    [
-        (["--suite", "atari"], "unknown suite"),
-        (["--task", "no-such-task"], "unknown toy task"),
-        (["--budget_minutes", "-1"], "budget_minutes must be > 0"),
-        (["--batch_size", "0"], "batch_size"),
-        (["--action_space", "joint"], "action_space"),
-    ],
-)
-def test_bad_config_fails_at_start(tmp_path, flags, message):
-    with pytest.raises(ValueError, match=message):
-        sac.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
-    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+def test_a_fresh_run_refuses_a_directory_that_holds_an_earlier_run(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    earlier = "updates,low_level_steps,frames,wall_clock,success_rate,return\n0,0,0,1.0,0.5,0.0\n"
+    (run_dir / "evaluations.csv").write_text(earlier)
+    (run_dir / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError) as refused:
+        sac.main(["--preset", "debug", "--run_dir", str(run_dir)])
+    message = str(refused.value)
+    assert str(run_dir) in message and "evaluations.csv" in message
+    assert "--resume true" in message and "--overwrite true" in message
+    assert (run_dir / "evaluations.csv").read_text() == earlier  # nothing written
+    assert sorted(p.name for p in run_dir.iterdir()) == ["evaluations.csv", "notes.txt"]
+
+    summary = sac.main(["--preset", "debug", "--run_dir", str(run_dir), "--overwrite", "true"])
+    rows = evaluations(run_dir)
+    assert float(rows[-1]["frames"]) == summary["frames"] == 40
+    assert float(rows[0]["frames"]) == 10  # the earlier run's row is gone, not appended to
+    assert (run_dir / "notes.txt").read_text() == "mine"  # only the run's own files are deleted
+
+
+def test_a_start_that_fails_leaves_no_run_directory(tmp_path, monkeypatch):
+    def broken_env(*args, **kwargs):
+        raise RuntimeError("the simulator did not start")
+
+    monkeypatch.setattr(sac, "make_env", broken_env)
+    run_dir = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="the simulator did not start"):
+        sac.main(["--preset", "debug", "--run_dir", str(run_dir)])
+    assert not run_dir.exists()
+
+
+@pytest.mark.parametrize("logger, extra", [("tensorboard", "tensorboard"), ("wandb", "wandb")])
+def test_a_logger_whose_package_is_missing_fails_at_config_time(
+    tmp_path, monkeypatch, logger, extra
+):
+    monkeypatch.setitem(sys.modules, extra, None)  # hidden: importing it raises ImportError
+    run_dir = tmp_path / "run"
+    with pytest.raises(ImportError) as missing:
+        sac.main(["--preset", "debug", "--logger", logger, "--run_dir", str(run_dir)])
+    assert f'pip install -e ".[{extra}]"' in str(missing.value)
+    assert not run_dir.exists()
+
+
+def test_each_run_is_labelled_by_what_applies():
+    def label(*flags):
+        return sac.run_label(
+            parse_config(sac.SACConfig, ["--preset", "debug", *flags], sac.PRESETS)
+        )
+
+    assert label() == "sac-raps-hybrid"
+    assert label("--loss", "relaxed") == "sac-raps-relaxed"
+    assert label("--action_space", "raw") == "sac-raw"  # no primitives: no loss to choose

@@ -186,9 +186,12 @@ def test_sac_trainer_command_line():
     assert "sac_trainer singlex1: 20 frames, 2 batches" in proc.stderr + proc.stdout
 
 
-def test_bad_config_names_the_valid_values():
-    with pytest.raises(ValueError, match="collector must be one of"):
+def test_bad_config_names_the_valid_values(capsys):
+    with pytest.raises(SystemExit) as exited:  # a choice not offered: tyro lists the choices
         sac_trainer.main(["--preset", "debug", "--collector", "threads"])
+    assert exited.value.code == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "--collector" in err and all(k in err for k in ("single", "sync", "async", "ray"))
     with pytest.raises(ValueError, match="must be a multiple of workers=2"):
         ppo_trainer.main(
             [

@@ -22,7 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
 from dataclasses import asdict, dataclass
-from typing import ClassVar
+from typing import Annotated, Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -42,7 +42,7 @@ from torchrl_raps.objectives import (
     make_latent_value,
 )
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
-from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
+from torchrl_raps.training.config import Domain, Logger, RecipeConfig, parse_config, resolve_gamma
 
 
 # Dreamer recipe configuration: the paper's Dreamer-RAPS settings (appendix, Dreamer table and
@@ -52,126 +52,114 @@ class DreamerConfig(RecipeConfig):
     """Dreamer on a RAPS or raw-action robot env, from 64x64 pixels."""
 
     suite: str = "metaworld"
+    """Robot suite: toy, metaworld, kitchen or robosuite."""
     task: str = "drawer-open"
-    action_space: str = "raps"
-    seed: int = 0
-    device: str | None = (
-        None  # learner device; None: cuda when available, else cpu (envs stay on cpu)
-    )
-    total_frames: int = 25_000  # outer steps (primitive calls for RAPS)
-    budget_minutes: float | None = None  # wall-clock cap, checked after each iteration
-    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    """A task of the suite (e.g. drawer-open on Metaworld)."""
+    action_space: Literal["raps", "raw"] = "raps"
+    """RAPS primitives, or the suite's raw end-effector actions."""
+    seed: Annotated[int, Domain.any] = 0
+    """Seed of torch and of the envs (for Metaworld it also picks the task configuration)."""
+    device: str | None = None
+    """Learner device; None: cuda when available, else cpu (the envs stay on cpu)."""
+    total_frames: int = 25_000
+    """Outer steps to collect (primitive calls for RAPS)."""
+    budget_minutes: float | None = None
+    """Wall-clock cap, checked after each iteration; None: no cap."""
     semantics: str | None = None
-    horizon: int | None = (
-        None  # outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)
-    )
-    # -- batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5); that is a GPU-sized
-    # batch, so the default here is a CPU-sized 50. ``--batch_episodes none`` (or --preset paper)
-    # gives the paper's 2500 // H (raw: 50 sequences of batch_length 50).
+    """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
+    paper's suites)."""
+    horizon: int | None = None
+    """Outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)."""
+    # Batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5): a GPU-sized batch, so
+    # the default here is a CPU-sized 50.
     batch_episodes: int | None = 50
-    batch_length: int = 50  # raw actions only: sequence length (RAPS sequences are whole episodes)
-    buffer_size: int = 20_000  # transitions (two 64x64 frames each, ~25 kB); paper: 1M
-    prefill_frames: int = 2_500  # random-action outer steps before learning
-    pretrain_updates: int = 100
-    # replay ratio: 5 updates per 5-call episode is 1 update per primitive call; the authors' code
+    """RAPS episodes per batch; None (or --preset paper): the paper's 2500 // H (raw: 50 sequences
+    of batch_length)."""
+    batch_length: int = 50
+    """Raw actions only: sequence length (RAPS sequences are whole episodes)."""
+    buffer_size: int = 20_000
+    """Replay capacity in transitions (two 64x64 frames each, ~25 kB); paper: 1M."""
+    prefill_frames: Annotated[int, Domain.non_negative] = 2_500
+    """Random-action outer steps before learning."""
+    pretrain_updates: Annotated[int, Domain.non_negative] = 100
+    """World-model and behaviour updates on the prefilled buffer, before the first iteration."""
+    # Replay ratio: 5 updates per 5-call episode is 1 update per primitive call; the authors' code
     # ran 20 updates per 60 calls (10 per 30 on Kitchen), 1/3 per call (--preset paper: 12 episodes
-    # and 20 updates per iteration)
-    collect_episodes: int = 1  # per iteration; the authors: 10 exploration envs (Kitchen 5)
+    # and 20 updates per iteration).
+    collect_episodes: int = 1
+    """Episodes collected per iteration; the authors: 10 exploration envs (Kitchen 5)."""
     updates_per_iteration: int = 5
-    # -- learning (paper)
+    """Updates of the world model, actor and value per iteration."""
     lr_model: float = 3e-4
+    """World-model learning rate (paper)."""
     lr_actor: float = 8e-5
+    """Actor learning rate (paper)."""
     lr_value: float = 8e-5
+    """Value learning rate (paper)."""
     adam_eps: float = 1e-5
+    """Adam's epsilon (paper)."""
     grad_clip: float = 100.0
-    imagination_horizon: int | None = None  # None: the episode horizon for RAPS (5 / 15), 15 raw
-    gamma: float | None = None  # None: 1 - 1/H for RAPS, 0.99 raw
-    lmbda: float = 0.95
-    entropy_coeff: float = 1e-4
+    """Gradient-norm clip (paper)."""
+    imagination_horizon: int | None = None
+    """Imagined steps per start state; None: the episode horizon for RAPS (5 / 15), 15 raw."""
+    gamma: Annotated[float | None, Domain.fraction] = None
+    """Discount; None: 1 - 1/H for RAPS, 0.99 raw."""
+    lmbda: Annotated[float, Domain.probability] = 0.95
+    """Lambda of the value targets' lambda-returns."""
+    entropy_coeff: Annotated[float, Domain.non_negative] = 1e-4
+    """Weight of the actor's entropy bonus."""
     target_update_period: int = 100
-    kl_balance: float = 0.8
-    free_nats: float = 1.0
+    """Updates between two copies of the value into its target network."""
+    kl_balance: Annotated[float, Domain.probability] = 0.8
+    """The alpha of KL balancing (DreamerV2): the weight of the KL term that trains the prior."""
+    free_nats: Annotated[float, Domain.non_negative] = 1.0
+    """KL below this many nats is not penalised."""
     reward_scale: float = 2.0
-    continuation_scale: float = 10.0
-    # raw baseline: "dynamics" (DreamerV2's default for continuous actions, what the paper's raw
-    # Dreamer used) or "reinforce"; RAPS always uses REINFORCE over the hybrid action.
-    raw_gradient: str = "dynamics"
-    # -- sizes (paper): stochastic 50, deterministic 200, RSSM hidden 200, heads 400, conv channels
-    # 32
+    """Weight of the reward head's loss."""
+    continuation_scale: Annotated[float, Domain.non_negative] = 10.0
+    """Weight of the continuation head's loss."""
+    raw_gradient: Literal["dynamics", "reinforce"] = "dynamics"
+    """Raw baseline's actor gradient: "dynamics" (DreamerV2's default for continuous actions, what
+    the paper's raw Dreamer used) or "reinforce"; RAPS always uses REINFORCE over the hybrid
+    action."""
     stoch: int = 50
+    """Stochastic latent size (paper)."""
     deter: int = 200
+    """Deterministic latent size (paper)."""
     rssm_hidden: int = 200
+    """Hidden units of the RSSM (paper)."""
     hidden: int = 400
+    """Hidden units of the heads, actor and value (paper)."""
     conv_channels: int = 32
+    """Channel multiplier of the pixel encoder and decoder (paper)."""
     actor_layers: int = 4
+    """Hidden layers of the actor."""
     value_layers: int = 3
-    # -- exploration (RAPS): a random primitive with this probability, N(0, noise) on the args;
-    # raw actions: N(0, noise) on the action
-    explore_prob: float = 0.3
-    explore_noise: float = 0.3
-    eval_every: int = 1_000  # outer steps between evaluations
+    """Hidden layers of the value."""
+    explore_prob: Annotated[float, Domain.probability] = 0.3
+    """RAPS exploration: a random primitive with this probability."""
+    explore_noise: Annotated[float, Domain.non_negative] = 0.3
+    """Exploration noise: N(0, noise) on the RAPS arguments or on the raw action."""
+    eval_every: int = 1_000
+    """Outer steps between evaluations (each also writes a snapshot)."""
     eval_episodes: int = 5
+    """Episodes of the deterministic policy per evaluation."""
     video: bool = False
-    video_size: int = (
-        256  # evaluation GIFs are rendered at this size, apart from the policy's input
-    )
-    logger: str = "csv"
+    """Write an annotated GIF of each evaluation's first episode."""
+    video_size: Annotated[int, Domain.image_size] = 256
+    """Side of the evaluation GIFs in pixels, apart from the policy's input."""
+    logger: Logger = "csv"
+    """Where scalars go; tensorboard and wandb are optional extras (pip install -e ".[loggers]")."""
     run_dir: str = "runs/dreamer"
+    """The run's directory: logs, evaluations.csv, config.json, snapshots."""
     resume: bool = False
+    """Continue the run in run_dir from its last snapshot."""
+    overwrite: bool = False
+    """Delete the earlier run in run_dir and start over (a fresh run refuses to mix with one)."""
     save_buffer: bool = True
+    """Put the replay buffer into the snapshots (a resumed run then continues exactly)."""
     progress: bool = True
-
-    DOMAINS: ClassVar[dict] = dict(
-        suite="any",
-        task="any",
-        action_space=("raps", "raw"),
-        seed="any",
-        device="any",
-        total_frames="positive",
-        budget_minutes="positive",
-        semantics="any",
-        horizon="positive",
-        batch_episodes="positive",
-        batch_length="positive",
-        buffer_size="positive",
-        prefill_frames="non_negative",
-        pretrain_updates="non_negative",
-        collect_episodes="positive",
-        updates_per_iteration="positive",
-        lr_model="positive",
-        lr_actor="positive",
-        lr_value="positive",
-        adam_eps="positive",
-        grad_clip="positive",
-        imagination_horizon="positive",
-        gamma="fraction",
-        lmbda="probability",
-        entropy_coeff="non_negative",
-        target_update_period="positive",
-        kl_balance="probability",
-        free_nats="non_negative",
-        reward_scale="positive",
-        continuation_scale="non_negative",
-        raw_gradient=("dynamics", "reinforce"),
-        stoch="positive",
-        deter="positive",
-        rssm_hidden="positive",
-        hidden="positive",
-        conv_channels="positive",
-        actor_layers="positive",
-        value_layers="positive",
-        explore_prob="probability",
-        explore_noise="non_negative",
-        eval_every="positive",
-        eval_episodes="positive",
-        video="any",
-        video_size="image_size",
-        logger=LOGGERS,
-        run_dir="any",
-        resume="any",
-        save_buffer="any",
-        progress="any",
-    )
+    """Show a progress bar."""
 
 
 PRESETS = {

@@ -7,7 +7,7 @@ tanh-Gaussian over the ee-delta. The discount is the paper's 1 - 1/H for RAPS (H
 horizon, 5 single-task, 15 multitask), 0.99 for raw actions.
 
     python examples/ppo/ppo.py --suite metaworld --task drawer-open --action_space raps
-    python examples/ppo/ppo.py --workers 4           # MultiSyncCollector, one env per process
+    python examples/ppo/ppo.py --workers 4           # make_collector: one env per process
     python examples/ppo/ppo.py --preset debug        # a few seconds on the toy robot
 """
 
@@ -19,108 +19,104 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
 from dataclasses import asdict, dataclass
-from typing import ClassVar
+from typing import Annotated, Literal
 
 import torch
 from tensordict import is_tensor_collection
 from torchrl._utils import logger as torchrl_logger
-from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import CatFrames
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+# make_collector moves to torchrl_raps.training.collectors with the harness (issue 16)
+from torchrl_raps.collectors import make_collector
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_critic
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
-from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
+from torchrl_raps.training.config import Domain, Logger, RecipeConfig, parse_config, resolve_gamma
 
 
-# PPO recipe configuration.
-#
-# Each field that differs from the paper's PPO table (appendix) or from the authors' code says so at
-# the field; ``--preset paper`` sets all of them to the paper's values.
+# Each field that differs from the paper's PPO table (appendix) or from the authors' code says so in
+# its docstring; ``--preset paper`` sets all of them to the paper's values.
 @dataclass
 class PPOConfig(RecipeConfig):
     """PPO on a RAPS or raw-action robot env."""
 
     suite: str = "metaworld"
+    """Robot suite: toy, metaworld, kitchen or robosuite."""
     task: str = "drawer-open"
-    action_space: str = "raps"
-    layout: str = "flat"  # RAPS hybrid action: "flat" (HybridActionDistribution) or "composite"
-    from_pixels: bool = False  # paper: True; state here, so a 2-core run learns in minutes
-    image_size: int = 64  # paper: 84x84 pixels
-    frame_stack: int = 1  # paper: 4 stacked frames (TorchRL's CatFrames on "pixels"); pixels only
-    seed: int = 0
-    total_frames: int = 100_000  # outer steps (primitive calls for RAPS)
-    budget_minutes: float | None = None  # wall-clock cap, checked after each batch
-    workers: int = 1  # paper: 12 envs (one process each); > 1: MultiSyncCollector
-    frames_per_batch: int = 500  # authors' code: 12 envs x 170 steps = 2040 per iteration
+    """A task of the suite (e.g. drawer-open on Metaworld)."""
+    action_space: Literal["raps", "raw"] = "raps"
+    """RAPS primitives, or the suite's raw end-effector actions."""
+    layout: Literal["flat", "composite"] = "flat"
+    """The RAPS hybrid action: "flat" (HybridActionDistribution) or "composite"."""
+    from_pixels: bool = False
+    """Paper: True; state here, so a 2-core run learns in minutes."""
+    image_size: Annotated[int, Domain.image_size] = 64
+    """Side of the policy's pixel input; paper: 84."""
+    frame_stack: int = 1
+    """Paper: 4 stacked frames (TorchRL's CatFrames on "pixels"); pixels only."""
+    seed: Annotated[int, Domain.any] = 0
+    """Seed of torch and of the envs (for Metaworld it also picks the task configuration)."""
+    total_frames: int = 100_000
+    """Outer steps to collect (primitive calls for RAPS)."""
+    budget_minutes: float | None = None
+    """Wall-clock cap, checked after each batch; None: no cap."""
+    workers: int = 1
+    """Envs, one process each (more than 1: a multi-process collector); paper: 12."""
+    frames_per_batch: int = 500
+    """Outer steps per batch, all workers together; authors' code: 12 envs x 170 steps = 2040."""
     epochs: int = 10
-    minibatches: int = 10  # per epoch: the paper's table (the authors' code used 64)
+    """Passes over each batch."""
+    minibatches: int = 10
+    """Minibatches per epoch: the paper's table (the authors' code used 64)."""
     lr: float = 3e-4
-    clip_epsilon: float = 0.2
-    entropy_coeff: float = 0.01
+    """Adam learning rate."""
+    clip_epsilon: Annotated[float, Domain.open_unit] = 0.2
+    """PPO's ratio clip."""
+    entropy_coeff: Annotated[float, Domain.non_negative] = 0.01
+    """Weight of the entropy bonus."""
     critic_coeff: float = 0.5
+    """Weight of the critic loss."""
     max_grad_norm: float = 0.5
-    gae_lambda: float = 0.95
-    gamma: float | None = None  # None: 1 - 1/H for RAPS (H: make_env's primitive horizon), 0.99 raw
-    hidden: int = 256  # authors' code: 512
-    num_layers: int = 2  # hidden layers of the actor and the critic
-    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    """Gradient-norm clip."""
+    gae_lambda: Annotated[float, Domain.probability] = 0.95
+    """GAE's lambda."""
+    gamma: Annotated[float | None, Domain.fraction] = None
+    """Discount; None: 1 - 1/H for RAPS (H: make_env's primitive horizon), 0.99 raw."""
+    hidden: int = 256
+    """Hidden units per layer; authors' code: 512."""
+    num_layers: int = 2
+    """Hidden layers of the actor and the critic."""
     semantics: str | None = None
-    # early exits are opt-in (the paper uses fixed horizons): e.g. --tolerance 0.005 --stall_window
-    # 10
+    """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
+    paper's suites)."""
     tolerance: float | None = None
+    """Opt-in early exit: a primitive's phase ends once its pose error is below this (m / rad);
+    None: the paper's fixed horizons. E.g. --tolerance 0.005 --stall_window 10."""
     stall_window: int | None = None
+    """Opt-in early exit: a phase ends once the robot moved less than stall_distance over this
+    many low-level steps; None: never."""
     stall_distance: float = 1e-3
-    eval_every: int = 2_000  # outer steps between evaluations
+    """The distance of the stall_window exit (m)."""
+    eval_every: int = 2_000
+    """Outer steps between evaluations (each also writes a snapshot)."""
     eval_episodes: int = 10
+    """Episodes of the deterministic policy per evaluation."""
     video: bool = False
-    video_size: int = (
-        256  # evaluation GIFs are rendered at this size, apart from the policy's input
-    )
-    logger: str = "csv"
+    """Write an annotated GIF of each evaluation's first episode."""
+    video_size: Annotated[int, Domain.image_size] = 256
+    """Side of the evaluation GIFs in pixels, apart from the policy's input."""
+    logger: Logger = "csv"
+    """Where scalars go; tensorboard and wandb are optional extras (pip install -e ".[loggers]")."""
     run_dir: str = "runs/ppo"
+    """The run's directory: logs, evaluations.csv, config.json, snapshots."""
     resume: bool = False
+    """Continue the run in run_dir from its last snapshot."""
+    overwrite: bool = False
+    """Delete the earlier run in run_dir and start over (a fresh run refuses to mix with one)."""
     progress: bool = True
-
-    DOMAINS: ClassVar[dict] = dict(
-        suite="any",
-        task="any",
-        action_space=("raps", "raw"),
-        layout=("flat", "composite"),
-        from_pixels="any",
-        image_size="image_size",
-        frame_stack="positive",
-        seed="any",
-        total_frames="positive",
-        budget_minutes="positive",
-        workers="positive",
-        frames_per_batch="positive",
-        epochs="positive",
-        minibatches="positive",
-        lr="positive",
-        clip_epsilon="open_unit",
-        entropy_coeff="non_negative",
-        critic_coeff="positive",
-        max_grad_norm="positive",
-        gae_lambda="probability",
-        gamma="fraction",
-        hidden="positive",
-        num_layers="positive",
-        semantics="any",
-        tolerance="positive",
-        stall_window="positive",
-        stall_distance="positive",
-        eval_every="positive",
-        eval_episodes="positive",
-        video="any",
-        video_size="image_size",
-        logger=LOGGERS,
-        run_dir="any",
-        resume="any",
-        progress="any",
-    )
+    """Show a progress bar."""
 
     def check(self) -> None:
         if self.frames_per_batch % self.workers or self.frames_per_batch < self.minibatches:
@@ -165,8 +161,8 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit).
     # Every worker process gets the same env seed (for Metaworld it picks the fixed task
     # configuration) and its own torch seed, so that the workers' policies sample different actions.
-    def env_maker(from_pixels: bool, worker: int | None = None, video_size: int | None = None):
-        def build():
+    def env_maker(from_pixels: bool, video_size: int | None = None):
+        def build(worker: int | None = None):
             if worker is not None:
                 torch.manual_seed(cfg.seed * 1_000 + worker + 1)
                 torch.set_num_threads(1)
@@ -190,7 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
         return build
 
     train_env = env_maker(cfg.from_pixels)()
-    eval_env = env_maker(cfg.from_pixels, video_size=cfg.video_size if cfg.video else None)()
+    eval_env = env_maker(cfg.from_pixels, cfg.video_size if cfg.video else None)()
     raps = cfg.action_space == "raps"
     library = primitive_transform_of(train_env).library if raps else None
     horizon = episode_horizon(train_env)
@@ -219,27 +215,24 @@ def main(argv: list[str] | None = None) -> dict:
     if cfg.resume:
         run.resume({"loss": loss, "optim": optim})  # RNG states restored last
 
-    remaining = max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch)
-    if cfg.workers > 1:
-        collector = MultiSyncCollector(
-            [env_maker(cfg.from_pixels, worker) for worker in range(cfg.workers)],
+    # one worker: the collector steps train_env itself; several: one env per process, each built
+    # by env_maker with its worker index (create_env_kwargs), and their batches stacked (workers, T)
+    one_env_per_worker = {
+        "cat_results": "stack",
+        "create_env_kwargs": [{"worker": worker} for worker in range(cfg.workers)],
+    }
+    # fork_rng: the collector's policy dry-run draws no number of the run (fresh or resumed)
+    with torch.random.fork_rng():
+        collector = make_collector(
+            (lambda: train_env) if cfg.workers == 1 else env_maker(cfg.from_pixels),
             actor,
+            kind="single" if cfg.workers == 1 else "sync",
+            num_workers=cfg.workers,
             frames_per_batch=cfg.frames_per_batch,
-            total_frames=remaining,
-            cat_results="stack",
+            total_frames=max(cfg.total_frames - run.counters.frames, cfg.frames_per_batch),
             auto_register_policy_transforms=False,
+            **(one_env_per_worker if cfg.workers > 1 else {}),
         )
-    else:
-        with (
-            torch.random.fork_rng()
-        ):  # the collector's policy dry-run: no draw of the run (fresh or resumed)
-            collector = Collector(
-                train_env,
-                actor,
-                frames_per_batch=cfg.frames_per_batch,
-                total_frames=remaining,
-                auto_register_policy_transforms=False,
-            )
     minibatch_size = cfg.frames_per_batch // cfg.minibatches
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
@@ -250,7 +243,7 @@ def main(argv: list[str] | None = None) -> dict:
         cfg.total_frames,
         cfg.budget_minutes,
         run.counters.frames,
-        desc=f"ppo-{cfg.action_space}",
+        desc=f"ppo-{cfg.action_space}",  # one loss: the action space says what runs
         disable=not cfg.progress,
     )
     result = None

@@ -1,13 +1,14 @@
 """SAC on a RAPS (or raw-action) robot env with stock TorchRL: SACLoss, Collector, replay buffer.
 
-RAPS with ``--loss relaxed`` (default) uses the flat layout (the paper's continuous relaxation): one
-tanh-Gaussian over the K primitive scores and the A arguments; the env's argmax picks the primitive.
-``--loss hybrid`` uses the composite layout and HybridSACLoss: a categorical over the K primitives
-(expectation taken exactly), tanh-Gaussian arguments, a discrete and a continuous temperature.
+RAPS with ``--loss hybrid`` (the default, what the default job runs) uses the composite layout and
+HybridSACLoss: a categorical over the K primitives (expectation taken exactly), tanh-Gaussian
+arguments, a discrete and a continuous temperature. ``--loss relaxed`` uses the flat layout (the
+paper's continuous relaxation) and stock SACLoss: one tanh-Gaussian over the K primitive scores and
+the A arguments; the env's argmax picks the primitive. Raw actions train stock SACLoss.
 
     python examples/sac/sac.py --suite metaworld --task drawer-open --action_space raps
     python examples/sac/sac.py --preset debug            # a few seconds on the toy robot
-    python examples/sac/sac.py --preset debug --loss hybrid
+    python examples/sac/sac.py --preset debug --loss relaxed
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
 from dataclasses import asdict, dataclass
-from typing import ClassVar
+from typing import Annotated, Literal
 
 import torch
 from torchrl._utils import logger as torchrl_logger
@@ -31,116 +32,108 @@ from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import make_actor, make_hybrid_qvalue, make_hybrid_sac_actor, make_qvalue
 from torchrl_raps.objectives import HybridSACLoss
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
-from torchrl_raps.training.config import LOGGERS, RecipeConfig, parse_config, resolve_gamma
-
-LOSSES = ("relaxed", "hybrid")
+from torchrl_raps.training.config import Domain, Logger, RecipeConfig, parse_config, resolve_gamma
 
 
 # Each field that differs from the paper's SAC table (appendix; RAD for pixels) or from the authors'
-# code says so at the field; ``--preset paper`` sets all of them to the paper's values.
+# code says so in its docstring; ``--preset paper`` sets all of them to the paper's values.
 @dataclass
 class SACConfig(RecipeConfig):
     """SAC on a RAPS or raw-action robot env."""
 
     suite: str = "metaworld"
+    """Robot suite: toy, metaworld, kitchen or robosuite."""
     task: str = "drawer-open"
-    action_space: str = "raps"
-    # "relaxed": stock SACLoss on the flat layout (the paper's continuous relaxation); "hybrid":
-    # HybridSACLoss on the composite layout (exact over the K primitives, two temperatures; RAPS
-    # only)
-    loss: str = "relaxed"
-    from_pixels: bool = (
-        False  # paper: True (64x64 pixels); state here, so a CPU run learns in minutes
-    )
-    frame_stack: int = 1  # paper: 4 stacked frames (TorchRL's CatFrames on "pixels"); pixels only
-    seed: int = 0
-    total_frames: int = 20_000  # outer steps (primitive calls for RAPS)
-    budget_minutes: float | None = None  # wall-clock cap, checked after each batch
+    """A task of the suite (e.g. drawer-open on Metaworld)."""
+    action_space: Literal["raps", "raw"] = "raps"
+    """RAPS primitives, or the suite's raw end-effector actions."""
+    loss: Literal["hybrid", "relaxed"] = "hybrid"
+    """RAPS only. "hybrid": HybridSACLoss on the composite layout (exact over the K primitives, two
+    temperatures; what the default job runs). "relaxed": stock SACLoss on the flat layout (the
+    paper's continuous relaxation). Raw actions have no primitives to choose: they train stock
+    SACLoss whatever this says."""
+    from_pixels: bool = False
+    """Paper: True (64x64 pixels); state here, so a CPU run learns in minutes."""
+    frame_stack: int = 1
+    """Paper: 4 stacked frames (TorchRL's CatFrames on "pixels"); pixels only."""
+    seed: Annotated[int, Domain.any] = 0
+    """Seed of torch and of the envs (for Metaworld it also picks the task configuration)."""
+    total_frames: int = 20_000
+    """Outer steps to collect (primitive calls for RAPS)."""
+    budget_minutes: float | None = None
+    """Wall-clock cap, checked after each batch; None: no cap."""
     frames_per_batch: int = 10
-    init_random_frames: int = 500  # paper: 2500 warm-up steps; 500 here: a 15-minute CPU budget
+    """Outer steps collected between two rounds of updates."""
+    init_random_frames: Annotated[int, Domain.non_negative] = 500
+    """Random-action warm-up steps; paper: 2500; 500 here: a 15-minute CPU budget."""
     updates_per_batch: int = 10
+    """Gradient steps after each batch."""
     batch_size: int = 512
+    """Transitions per gradient step."""
     buffer_size: int = 100_000
+    """Replay buffer capacity, in transitions."""
     lr: float = 2e-4
-    alpha_lr: float | None = (
-        None  # paper: 1e-4; None: lr (one Adam over actor, critics, temperature)
-    )
-    tau: float = 0.01  # Polyak
-    target_update_period: int = 1  # paper: 2 (updates between target-network updates)
-    gamma: float | None = (
-        None  # default: 1 - 1/H for RAPS (H primitive calls per episode: 0.8), 0.99 raw
-    )
-    # authors' code: 0.1, which kept the sparse-reward policy near uniform here (entropy ~17 after
-    # 2.5k
-    # updates)
+    """Adam learning rate of the actor and the critics."""
+    alpha_lr: float | None = None
+    """Learning rate of the temperature; paper: 1e-4; None: lr (one Adam over actor, critics and
+    temperature)."""
+    tau: Annotated[float, Domain.fraction] = 0.01
+    """Polyak weight of the target-network update."""
+    target_update_period: int = 1
+    """Updates between two target-network updates; paper: 2."""
+    gamma: Annotated[float | None, Domain.fraction] = None
+    """Discount; None: 1 - 1/H for RAPS (H primitive calls per episode: 0.8), 0.99 raw."""
     alpha_init: float = 0.01
-    grad_clip: float = 10.0  # not in the paper (no clipping there)
-    hidden: int = 256  # authors' code: 1024 units; 256 is ~10x faster per update on 2 CPU cores
-    # the primitives' definitions: None = the suite's default ("paper" on the paper's suites)
+    """Initial temperature; authors' code: 0.1, which kept the sparse-reward policy near uniform
+    here (entropy ~17 after 2.5k updates)."""
+    grad_clip: float = 10.0
+    """Gradient-norm clip; not in the paper (no clipping there)."""
+    hidden: int = 256
+    """Hidden units per layer; authors' code: 1024; 256 is ~10x faster per update on 2 CPU cores."""
     semantics: str | None = None
-    # early exits are opt-in (the paper uses fixed horizons): e.g. --tolerance 0.005 --stall_window
-    # 10
+    """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
+    paper's suites)."""
     tolerance: float | None = None
+    """Opt-in early exit: a primitive's phase ends once its pose error is below this (m / rad);
+    None: the paper's fixed horizons. E.g. --tolerance 0.005 --stall_window 10."""
     stall_window: int | None = None
+    """Opt-in early exit: a phase ends once the robot moved less than stall_distance over this
+    many low-level steps; None: never."""
     stall_distance: float = 1e-3
+    """The distance of the stall_window exit (m)."""
     eval_every: int = 500
+    """Outer steps between evaluations (each also writes a snapshot)."""
     eval_episodes: int = 10
+    """Episodes of the deterministic policy per evaluation."""
     video: bool = False
-    video_size: int = (
-        256  # evaluation GIFs are rendered at this size, apart from the policy's input
-    )
-    logger: str = "csv"
+    """Write an annotated GIF of each evaluation's first episode."""
+    video_size: Annotated[int, Domain.image_size] = 256
+    """Side of the evaluation GIFs in pixels, apart from the policy's input."""
+    logger: Logger = "csv"
+    """Where scalars go; tensorboard and wandb are optional extras (pip install -e ".[loggers]")."""
     run_dir: str = "runs/sac"
+    """The run's directory: logs, evaluations.csv, config.json, snapshots."""
     resume: bool = False
+    """Continue the run in run_dir from its last snapshot."""
+    overwrite: bool = False
+    """Delete the earlier run in run_dir and start over (a fresh run refuses to mix with one)."""
     save_buffer: bool = True
+    """Put the replay buffer into the snapshots (a resumed run then continues exactly)."""
     progress: bool = True
-    progress_position: int = 0  # tqdm line, for runs side by side
+    """Show a progress bar."""
+    progress_position: Annotated[int, Domain.non_negative] = 0
+    """The progress bar's line, for runs side by side."""
 
-    DOMAINS: ClassVar[dict] = dict(
-        suite="any",
-        task="any",
-        action_space=("raps", "raw"),
-        loss=LOSSES,
-        from_pixels="any",
-        frame_stack="positive",
-        seed="any",
-        total_frames="positive",
-        budget_minutes="positive",
-        frames_per_batch="positive",
-        init_random_frames="non_negative",
-        updates_per_batch="positive",
-        batch_size="positive",
-        buffer_size="positive",
-        lr="positive",
-        alpha_lr="positive",
-        tau="fraction",
-        target_update_period="positive",
-        gamma="fraction",
-        alpha_init="positive",
-        grad_clip="positive",
-        hidden="positive",
-        semantics="any",
-        tolerance="positive",
-        stall_window="positive",
-        stall_distance="positive",
-        eval_every="positive",
-        eval_episodes="positive",
-        video="any",
-        video_size="image_size",
-        logger=LOGGERS,
-        run_dir="any",
-        resume="any",
-        save_buffer="any",
-        progress="any",
-        progress_position="non_negative",
-    )
 
-    def check(self) -> None:
-        if self.loss == "hybrid" and self.action_space != "raps":
-            raise ValueError(
-                "loss='hybrid' needs action_space='raps' (primitives to choose), got "
-                f"{self.action_space!r}"
-            )
+def run_label(cfg: SACConfig) -> str:
+    """What the progress bar calls the run: the action space, and the loss where there is a choice.
+
+    Examples:
+        >>> run_label(SACConfig(suite="toy", task="reach")), run_label(SACConfig(suite="toy",
+        ...     task="reach", action_space="raw"))
+        ('sac-raps-hybrid', 'sac-raw')
+    """
+    return f"sac-raps-{cfg.loss}" if cfg.action_space == "raps" else "sac-raw"
 
 
 PRESETS = {  # --preset NAME
@@ -187,8 +180,9 @@ PRESETS = {  # --preset NAME
 
 
 def main(argv: list[str] | None = None) -> dict:
-    cfg = parse_config(SACConfig, argv, PRESETS)  # every field checked (SACConfig.DOMAINS)
-    hybrid = cfg.loss == "hybrid"
+    cfg = parse_config(SACConfig, argv, PRESETS)  # every field checked when it is built
+    raps = cfg.action_space == "raps"
+    hybrid = raps and cfg.loss == "hybrid"
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
@@ -216,16 +210,14 @@ def main(argv: list[str] | None = None) -> dict:
 
     train_env = env_maker(cfg.from_pixels)()
     eval_env = env_maker(cfg.from_pixels, cfg.video_size if cfg.video else None)()
-    raps = cfg.action_space == "raps"
     # the paper: 1 - 1/H for RAPS, H the primitive calls per episode (5 -> 0.8); 0.99 for raw
-    # actions
     gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
 
     library = primitive_transform_of(train_env).library if raps else None
     # ---- agent: an actor, twin Q networks and their SAC loss
     if hybrid:
-        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); one temperature
-        # each
+        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); a temperature
+        # for each
         actor = make_hybrid_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
         qvalue = make_hybrid_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
         loss = HybridSACLoss(
@@ -261,17 +253,15 @@ def main(argv: list[str] | None = None) -> dict:
     if cfg.resume:
         run.resume({"loss": loss, "optim": optim}, replay)  # RNG states restored last
     remaining = cfg.total_frames - run.counters.frames
-    with (
-        torch.random.fork_rng()
-    ):  # the collector's policy dry-run: no draw of the run (fresh or resumed)
+    # fork_rng: the collector's policy dry-run draws no number of the run (fresh or resumed)
+    with torch.random.fork_rng():
         collector = Collector(
             train_env,
             actor,
             frames_per_batch=cfg.frames_per_batch,
             total_frames=max(remaining, cfg.frames_per_batch),
-            init_random_frames=max(
-                cfg.init_random_frames - run.counters.frames, 0
-            ),  # what is left of them
+            # what is left of the random warm-up
+            init_random_frames=max(cfg.init_random_frames - run.counters.frames, 0),
             auto_register_policy_transforms=False,  # a feed-forward policy: no InitTracker needed
         )
 
@@ -283,7 +273,7 @@ def main(argv: list[str] | None = None) -> dict:
         cfg.total_frames,
         cfg.budget_minutes,
         run.counters.frames,
-        desc=f"sac-{cfg.action_space}-{cfg.loss}",
+        desc=run_label(cfg),
         disable=not cfg.progress,
         position=cfg.progress_position,
     )
@@ -341,7 +331,7 @@ def main(argv: list[str] | None = None) -> dict:
     progress.close()
     summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
     (run.run_dir / "summary.json").write_text(json.dumps(summary))
-    torchrl_logger.info(f"sac {cfg.action_space} ({cfg.loss}) {cfg.suite}/{cfg.task}: {summary}")
+    torchrl_logger.info(f"{run_label(cfg)} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 
 

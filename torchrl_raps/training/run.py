@@ -1,12 +1,12 @@
-"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table,
-checkpoints
-(one consistent snapshot each: :mod:`torchrl_raps.training.checkpoint`)."""
+"""Run bookkeeping shared by the recipes: logger, counters, wall-clock, evaluation table and
+checkpoints (one consistent snapshot each: :mod:`torchrl_raps.training.checkpoint`)."""
 
 from __future__ import annotations
 
 import csv
 import datetime
 import json
+import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -17,6 +17,7 @@ from torchrl.record.loggers import get_logger
 
 from torchrl_raps.training.checkpoint import (
     MANIFEST,
+    SNAPSHOTS,
     STATE,
     CheckpointError,
     EnvRNG,
@@ -33,10 +34,65 @@ from torchrl_raps.training.checkpoint import (
     write_snapshot,
 )
 
-__all__ = ["Counters", "Progress", "RunLog", "Schedule", "EVAL_COLUMNS"]
+__all__ = [
+    "Counters",
+    "Progress",
+    "RunLog",
+    "Schedule",
+    "EVAL_COLUMNS",
+    "RUN_ENTRIES",
+    "earlier_run",
+    "refuse_an_earlier_run",
+]
 
 #: Columns of ``evaluations.csv``, one row per evaluation; ``examples/plot.py`` reads them.
 EVAL_COLUMNS = ("updates", "low_level_steps", "frames", "wall_clock", "success_rate", "return")
+
+#: What a run writes into its directory (the recipes add ``summary.json``); ``--overwrite true``
+#: deletes these and nothing else.
+RUN_ENTRIES = (
+    "config.json",
+    "logs",
+    "evaluations.csv",
+    MANIFEST,
+    SNAPSHOTS,
+    "checkpoint.pt",
+    "best_checkpoint.pt",
+    "resumes.jsonl",
+    "videos",
+    "summary.json",
+)
+
+
+def earlier_run(run_dir: str | Path) -> list[str]:
+    """The entries of :data:`RUN_ENTRIES` that ``run_dir`` holds: an earlier run's, when any.
+
+    Examples:
+        >>> import tempfile
+        >>> run_dir = Path(tempfile.mkdtemp())
+        >>> earlier_run(run_dir)
+        []
+        >>> _ = (run_dir / "evaluations.csv").write_text("updates\n")
+        >>> earlier_run(run_dir)
+        ['evaluations.csv']
+    """
+    run_dir = Path(run_dir)
+    return [name for name in RUN_ENTRIES if (run_dir / name).exists()]
+
+
+def refuse_an_earlier_run(run_dir: str | Path, *, resume: bool, overwrite: bool) -> None:
+    """Stop a fresh run (neither ``resume`` nor ``overwrite``) whose ``run_dir`` holds an earlier
+    run, before anything is written: its CSV logs would be appended to.
+
+    Raises:
+        FileExistsError: naming the run directory, what it holds, and the two ways on.
+    """
+    found = earlier_run(run_dir)
+    if found and not resume and not overwrite:
+        raise FileExistsError(
+            f"{run_dir} holds an earlier run ({', '.join(found)}): --resume true continues it, "
+            "--overwrite true deletes it and starts over, or choose another --run_dir"
+        )
 
 
 @dataclass
@@ -158,43 +214,77 @@ class RunLog:
     cuts the CSV logs back to it, and checks the config (see
     :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME`).
 
+    Nothing is written until the run writes its first log, evaluation or snapshot, so a start
+    that fails (a bad env, a network that does not fit, a collector that does not start) leaves
+    no half-made run directory behind.
+
     Args:
         run_dir: where everything goes (``<run_dir>/logs``, ``evaluations.csv``, ``config.json``,
             ``checkpoint.json``, ``snapshots/``, ``checkpoint.pt``, ``resumes.jsonl``).
         logger: ``"csv"``, ``"tensorboard"``, ``"wandb"`` or ``"none"``.
-        config: the run's configuration (``dataclasses.asdict``), written to ``config.json``. When
-            it has ``resume=True`` and the run has a snapshot, it is compared with the snapshot's
-            config right here (before models are built): a field outside
+        config: the run's configuration (``dataclasses.asdict``), written to ``config.json``. A
+            recipe's config says how the run meets an earlier run in ``run_dir``: with neither
+            ``resume=True`` nor ``overwrite=True`` it is refused here (``FileExistsError``, see
+            :func:`refuse_an_earlier_run`); with ``overwrite=True`` the earlier run's
+            :data:`RUN_ENTRIES` are deleted when this run first writes; with ``resume=True`` and
+            a snapshot, the config is compared with the snapshot's right here (before models are
+            built): a field outside
             :data:`~torchrl_raps.training.checkpoint.MAY_CHANGE_ON_RESUME` that differs raises
-            ``ValueError``, listing each one.
+            ``ValueError``, listing each one. Without a config (programmatic use) the directory
+            is used as it is.
     """
 
     def __init__(
         self, run_dir: str | Path, *, logger: str = "csv", config: dict | None = None
     ) -> None:
         self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         self.config = config
         self._envs: dict[str, EnvRNG] = {}
         self._overrides: dict[str, dict] | None = None
-        manifest = (
-            read_manifest(self.run_dir) if config is not None and config.get("resume") else None
-        )
+        resume = bool(config is not None and config.get("resume"))
+        self._overwrite = bool(config is not None and config.get("overwrite"))
+        if config is not None:
+            refuse_an_earlier_run(self.run_dir, resume=resume, overwrite=self._overwrite)
+        manifest = read_manifest(self.run_dir) if resume else None
+        self._config_to_write = config
         if manifest is not None and manifest.get("config") is not None:
             self._overrides = compare_configs(manifest["config"], config, context=str(self.run_dir))
-        elif config is not None:
-            _write_json_atomic(self.run_dir / "config.json", config)
-        self.logger = (
-            None
-            if logger == "none"
-            else get_logger(
-                logger, logger_name=str(self.run_dir / "logs"), experiment_name=self.run_dir.name
-            )
-        )
+            self._config_to_write = None  # the resumed run keeps its config.json
+        self._logger_kind = logger
+        self._logger = None
+        self._opened = False
         self.counters = Counters()
         self._segment_start = time.perf_counter()
         self._best_success: float | None = None
         self._wall_clock_at_start = 0.0
+
+    def _open(self) -> None:
+        """Make the run directory at the first write: delete the earlier run (``overwrite``),
+        write ``config.json``, start the logger.
+        """
+        if self._opened:
+            return
+        self._opened = True
+        if self._overwrite:
+            for name in earlier_run(self.run_dir):
+                path = self.run_dir / name
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+            torchrl_logger.info(f"--overwrite: deleted the earlier run in {self.run_dir}")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self._config_to_write is not None:
+            _write_json_atomic(self.run_dir / "config.json", self._config_to_write)
+        if self._logger_kind != "none":
+            self._logger = get_logger(
+                self._logger_kind,
+                logger_name=str(self.run_dir / "logs"),
+                experiment_name=self.run_dir.name,
+            )
+
+    @property
+    def logger(self):
+        """The TorchRL logger (``None`` for ``"none"``), started at the run's first write."""
+        self._open()
+        return self._logger
 
     @property
     def wall_clock(self) -> float:
@@ -216,6 +306,7 @@ class RunLog:
         self, success_rate: float, mean_return: float, extra: dict[str, float]
     ) -> None:
         self.counters.wall_clock = self.wall_clock
+        self._open()
         path = self.run_dir / "evaluations.csv"
         new = not path.exists()
         with path.open("a", newline="") as f:
@@ -240,6 +331,7 @@ class RunLog:
 
         if not frames:
             return None
+        self._open()
         return save_video(
             frames,
             self.run_dir / "videos" / f"{name.replace('/', '_')}_{self.counters.updates:07d}.gif",
@@ -319,6 +411,7 @@ class RunLog:
         Returns :attr:`checkpoint_path`.
         """
         self.counters.wall_clock = self.wall_clock
+        self._open()
         kill_point("save:begin")
         state = {name: m.state_dict() for name, m in modules.items()}
         state["counters"] = asdict(self.counters)
@@ -360,6 +453,7 @@ class RunLog:
                 lacks one of ``modules``.
             ValueError: the config changes a run-defining field, or a module does not fit.
         """
+        self._open()
         snapshot = read_snapshot(self.run_dir, map_location="cpu")
         if snapshot is None:
             removed = truncate_csvs(self.run_dir, {})
