@@ -17,8 +17,15 @@ command -v "$PYTHON" >/dev/null || PYTHON=python3
 [ -d .venv ] || "$PYTHON" -m venv .venv
 # shellcheck disable=SC1091
 . .venv/bin/activate
-python -m pip install -q --upgrade pip
-python -m pip install -q -e ".[test,distributed]"  # distributed: Ray, for the RayCollector tests
+# The editable install is redone only when pyproject.toml changed since the last one (its hash is
+# kept in the venv): a fresh clone installs, a second run starts at once.
+# distributed: Ray, for the RayCollector tests
+STAMP=.venv/.torchrl_raps-pyproject.sha256
+if ! sha256sum --status -c "$STAMP" 2>/dev/null; then
+  python -m pip install -q --upgrade pip
+  python -m pip install -q -e ".[test,distributed]"
+  sha256sum pyproject.toml > "$STAMP"
+fi
 
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 export PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-$MUJOCO_GL}

@@ -72,7 +72,7 @@ def earlier_run(run_dir: str | Path) -> list[str]:
         >>> run_dir = Path(tempfile.mkdtemp())
         >>> earlier_run(run_dir)
         []
-        >>> _ = (run_dir / "evaluations.csv").write_text("updates\n")
+        >>> _ = (run_dir / "evaluations.csv").write_text("updates")
         >>> earlier_run(run_dir)
         ['evaluations.csv']
     """
