@@ -150,8 +150,7 @@ class RecipeConfig:
             check_logger(self.logger)
         if getattr(self, "resume", False) and getattr(self, "overwrite", False):
             raise ValueError(
-                "resume=True continues the run in run_dir and overwrite=True deletes it: "
-                "choose one"
+                "resume=True continues the run in run_dir and overwrite=True deletes it: choose one"
             )
         self.check()
 
