@@ -18,19 +18,27 @@ def toy_raps(task: str = "lift", *, randomize: bool = False, robot_kwargs=None, 
 
 
 class Script:
-    """Steps a RAPS env one named primitive at a time and keeps the last output."""
+    """Steps a RAPS env one named primitive at a time (``library.encode``), keeping the outputs.
 
-    def __init__(self, env):
+    ``td`` is the state to start from (default: ``env.reset()``).
+    """
+
+    def __init__(self, env, td: TensorDictBase | None = None):
         self.env = env
-        self.td = env.reset()
+        self.td = env.reset() if td is None else td
         self.outputs: list[TensorDictBase] = []
 
     @property
     def library(self):
         return primitive_transform_of(self.env).library
 
+    @property
+    def ee(self) -> np.ndarray:
+        """The end effector's position now, in float64."""
+        return ee(self.td)
+
     def __call__(self, name: str, *args: float) -> TensorDictBase:
-        self.td["action"] = self.library.encode(name, *args)
+        self.td["action"] = self.library.encode(name, *(float(a) for a in args))
         stepped = self.env.step(self.td)
         self.outputs.append(stepped["next"])
         self.td = step_mdp(stepped)

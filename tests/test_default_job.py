@@ -12,6 +12,7 @@ from _helpers import load_recipe
 default_job = load_recipe("examples/default_job.py")
 
 
+@pytest.mark.slow  # two recipe processes
 def test_a_short_default_job_prints_both_runs_and_keeps_best_and_last(tmp_path, capsys):
     results = default_job.main(
         [

@@ -21,6 +21,8 @@ MODULES = sorted(
     for _, name, _ in pkgutil.walk_packages(torchrl_raps.__path__, prefix="torchrl_raps.")
     if not name.endswith("__main__")
 )
+#: Examples that start worker processes or a robosuite model (tens of seconds): the full suite only.
+SLOW = {"torchrl_raps.envs.batched", "torchrl_raps.training.workers", "torchrl_raps.envs.robosuite"}
 
 
 def _examples(module_name: str) -> list[doctest.DocTest]:
@@ -34,7 +36,10 @@ def test_every_module_is_found():
     assert "torchrl_raps.training.config" in MODULES and "torchrl_raps.contract" in MODULES
 
 
-@pytest.mark.parametrize("module_name", MODULES)
+@pytest.mark.parametrize(
+    "module_name",
+    [pytest.param(m, marks=pytest.mark.slow) if m in SLOW else m for m in MODULES],
+)
 def test_docstring_examples_run(module_name):
     torch.manual_seed(0)
     report: list[str] = []

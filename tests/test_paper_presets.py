@@ -56,6 +56,7 @@ def _config(run_dir: Path) -> dict:
     return json.loads((run_dir / "config.json").read_text())
 
 
+@pytest.mark.slow  # a recipe run from pixels
 def test_sac_paper_preset_runs_on_stacked_pixels(tmp_path):
     run_dir = tmp_path / "sac"
     summary = sac.main(
@@ -90,6 +91,7 @@ def test_sac_paper_preset_runs_on_stacked_pixels(tmp_path):
     assert first_conv.shape[1] == 12  # 4 RGB frames stacked as channels
 
 
+@pytest.mark.slow  # a recipe run from pixels
 def test_ppo_paper_preset_runs_on_stacked_84_pixel_frames(tmp_path):
     run_dir = tmp_path / "ppo"
     summary = ppo.main(

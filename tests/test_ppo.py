@@ -61,6 +61,7 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
         assert _scalar(run_dir, "eval/success_rate") == [float(r["success_rate"]) for r in rows]
 
 
+@pytest.mark.slow  # Metaworld
 def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"
     summary = ppo.main(
@@ -90,6 +91,7 @@ def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     assert usage, "eval primitive usage was not logged"
 
 
+@pytest.mark.slow  # worker processes
 def test_two_workers_use_a_multi_sync_collector(tmp_path):
     run_dir = tmp_path / "workers"
     summary = ppo.main(["--preset", "debug", "--workers", "2", "--run_dir", str(run_dir)])
@@ -98,6 +100,7 @@ def test_two_workers_use_a_multi_sync_collector(tmp_path):
     assert summary["low_level_steps"] > 40
 
 
+@pytest.mark.slow  # two or three recipe runs
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = ppo.main(["--preset", "debug", "--run_dir", str(run_dir)])
@@ -117,6 +120,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert steps == {12}
 
 
+@pytest.mark.slow  # two or three recipe runs
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     # a snapshot restores models, optimizers, counters and the RNG states (torch's and the envs')
     ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
@@ -136,6 +140,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
 
 
+@pytest.mark.slow  # a subprocess
 def test_the_script_runs_from_the_command_line(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(

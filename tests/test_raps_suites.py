@@ -21,9 +21,11 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 from torchrl.envs import ParallelEnv  # noqa: E402
-from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_raps.envs import make_env, primitive_transform_of  # noqa: E402
+
+from _helpers import Script  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -42,31 +44,12 @@ MICROWAVE_QPOS = 22  # qpos index of the microwave door hinge
 MICROWAVE_SOLVED = -0.45  # the hinge angle below which the door is within 0.3 of its goal (-0.75)
 
 
-class Script:
-    """Steps a RAPS env one named primitive at a time (``library.encode``), keeping the outputs."""
-
-    def __init__(self, env, td):
-        self.env, self.td = env, td
-        self.library = primitive_transform_of(env).library
-        self.outputs = []
-
-    def __call__(self, name: str, *args: float):
-        self.td["action"] = self.library.encode(name, *(float(a) for a in args))
-        stepped = self.env.step(self.td)
-        self.outputs.append(stepped["next"])
-        self.td = step_mdp(stepped)
-        return stepped["next"]
-
-    @property
-    def ee(self) -> np.ndarray:
-        return self.td["robot", "ee_pos"].double().numpy()
-
-
 # ---------------------------------------------------------------------------- specs
 @pytest.mark.parametrize("suite, task", SUITE_TASKS)
 @pytest.mark.parametrize(
     "action_space, from_pixels", [("raw", True), ("raps", False), ("raps", True)]
 )  # raw without pixels: the per-suite files check the bare robot envs
+@pytest.mark.slow  # real suites
 def test_check_env_specs(suite, task, action_space, from_pixels):
     env = make_env(suite, task, action_space=action_space, from_pixels=from_pixels, seed=0)
     try:
@@ -122,9 +105,10 @@ def _twice(offset: np.ndarray, scale: float = 1.0) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.slow  # real suites
 def test_primitives_by_name_close_the_metaworld_drawer(seed):
     env = make_env("metaworld", "drawer-close", seed=seed)
-    run = Script(env, env.reset())
+    run = Script(env)
     handle = run.td["observation"][4:7].double().numpy()  # a scripted policy may read the object
     out = run("pull", 0.3)  # back off: the hand starts over the open drawer
     out = run(
@@ -137,9 +121,10 @@ def test_primitives_by_name_close_the_metaworld_drawer(seed):
     env.close()
 
 
+@pytest.mark.slow  # real suites
 def test_tuned_primitives_by_name_close_the_metaworld_drawer():
     env = make_env("metaworld", "drawer-close", seed=0, semantics="tuned")
-    run = Script(env, env.reset())
+    run = Script(env)
     handle = run.td["observation"][4:7].double().numpy()
     out = run("go_to_pose", *(handle + [0.0, -0.05, 0.045] - run.ee))  # in front of the handle
     assert not out["success"].item() and out["reward"].item() == 0.0
@@ -149,9 +134,10 @@ def test_tuned_primitives_by_name_close_the_metaworld_drawer():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.slow  # real suites
 def test_primitives_by_name_lift_the_robosuite_cube(seed):
     env = make_env("robosuite", "Lift", seed=seed)
-    run = Script(env, env.reset())
+    run = Script(env)
     robot = env.base_env
     cube = robot.object_pos  # read at reset only, as a scripted policy would
     for _ in range(2):  # two calls: the authors' OSC gain (0.05 x error) reaches ~60% in one
@@ -164,9 +150,10 @@ def test_primitives_by_name_lift_the_robosuite_cube(seed):
     env.close()
 
 
+@pytest.mark.slow  # real suites
 def test_tuned_primitives_by_name_lift_the_robosuite_cube():
     env = make_env("robosuite", "Lift", seed=0, semantics="tuned")
-    run = Script(env, env.reset())
+    run = Script(env)
     robot = env.base_env
     cube = robot.object_pos
     run("go_to_pose", *(cube + [0.0, 0.0, 0.06] - run.ee))
@@ -178,11 +165,12 @@ def test_tuned_primitives_by_name_lift_the_robosuite_cube():
     env.close()
 
 
+@pytest.mark.slow  # real suites
 def test_primitives_by_name_open_the_kitchen_microwave():
     """Grasp the handle bar deep between the pads, then one straight pull to where the handle is
     with the door at -0.6 rad (a pull along -y alone, or a shallow grasp, lets the bar slip out)."""
     env = make_env("kitchen", "microwave", seed=0)
-    run = Script(env, env.reset())
+    run = Script(env)
     model, data = env.base_env.model, env.base_env.data
     # object poses at reset, for the script only (the primitives never see them)
     handle = data.site_xpos[model.site("microhandle_site").id].copy()
@@ -203,12 +191,13 @@ def test_primitives_by_name_open_the_kitchen_microwave():
     env.close()
 
 
+@pytest.mark.slow  # real suites
 def test_multitask_raps_reward_counts_each_subtask_once():
     """Through the primitive transform (reward ``sum`` over a call's low-level steps), a subtask
     achieved for a whole primitive is still worth 1, once (the low level is in test_env_kitchen)."""
     env = make_env("kitchen", "multitask-1", seed=0)
     for _ in range(2):  # the second episode: reset forgets what was completed
-        run = Script(env, env.reset())
+        run = Script(env)
         data = env.base_env.data
         data.qpos[MICROWAVE_QPOS] = -0.75  # the microwave's goal: one subtask done
         rewards = [run("grasp", 1.0)["reward"].item(), run("lift", 0.05)["reward"].item()]
@@ -227,11 +216,12 @@ MOVES = {
 
 
 @pytest.mark.parametrize("suite, task", SUITE_TASKS)
+@pytest.mark.slow  # real suites
 def test_raps_pixels_are_rendered_once_per_primitive_and_follow_the_arm(suite, task):
     env = make_env(suite, task, from_pixels=True, seed=0)
     robot = env.base_env
     try:
-        run = Script(env, env.reset())
+        run = Script(env)
         first = run.td["pixels"].clone()
         assert first.float().mean() > 20 and first.float().std() > 5  # not black, not flat
         start, rendered = run.ee, robot.frames_rendered
@@ -249,6 +239,7 @@ def test_raps_pixels_are_rendered_once_per_primitive_and_follow_the_arm(suite, t
         env.close()
 
 
+@pytest.mark.slow  # real suites
 def test_no_black_frames_after_another_env_was_closed():
     """The gymnasium offscreen viewer's bug: its shared GL context renders black once an env is
     closed. Ours own one context per env, across suites and within one."""
@@ -275,6 +266,7 @@ def test_make_env_rejects_unknown_tasks_of_real_suites(suite, task, listed):
         make_env(suite, task)
 
 
+@pytest.mark.slow  # a subprocess
 def test_unset_mujoco_gl_gets_a_working_headless_default():
     """``import torchrl`` imports MuJoCo, which picks its GL backend then (GLFW when ``MUJOCO_GL``
     is unset: no display, a FatalError at the first render); the renderer must still work."""

@@ -201,6 +201,7 @@ def test_a_choice_not_offered_exits_listing_the_choices_and_writes_nothing(
     assert not run_dir.exists()
 
 
+@pytest.mark.slow  # a subprocess
 def test_a_bad_flag_on_the_command_line_exits_before_any_file_is_written(tmp_path):
     run_dir = tmp_path / "run"
     result = subprocess.run(

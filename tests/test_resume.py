@@ -90,6 +90,7 @@ def reference(tmp_path_factory) -> Path:
         ),  # right after the snapshot at 40 is committed (old one not removed yet)
     ],
 )
+@pytest.mark.slow  # recipe subprocesses (the reference run)
 def test_killed_run_resumes_as_if_uninterrupted(tmp_path, reference, point, resumed_from):
     run_dir = tmp_path / "run"
     killed = _run(run_dir, kill=point)
@@ -190,6 +191,7 @@ def test_an_unreadable_manifest_or_a_legacy_checkpoint_is_an_error(tmp_path):
         RunLog(legacy, logger="none").resume({"model": model})
 
 
+@pytest.mark.slow  # recipe subprocesses (the reference run)
 def test_a_truncated_replay_file_stops_the_sac_recipe(tmp_path, reference):
     run_dir = tmp_path / "run"
     shutil.copytree(reference, run_dir)
@@ -222,6 +224,7 @@ def test_resume_restores_rng_and_cuts_the_logs_back(tmp_path):
 
 
 # ---------------------------------------------------------------------- config on resume
+@pytest.mark.slow  # recipe subprocesses (the reference run)
 def test_resume_with_a_run_field_changed_is_refused_with_each_field(tmp_path, reference):
     run_dir = tmp_path / "run"
     shutil.copytree(reference, run_dir)
@@ -252,6 +255,7 @@ def test_resume_with_a_run_field_changed_is_refused_with_each_field(tmp_path, re
     assert json.loads((run_dir / "checkpoint.json").read_text())["sequence"] == 4  # no new snapshot
 
 
+@pytest.mark.slow  # recipe subprocesses (the reference run)
 def test_resume_applies_and_records_the_fields_that_may_change(tmp_path, reference):
     run_dir = tmp_path / "run"
     shutil.copytree(reference, run_dir)
@@ -299,6 +303,7 @@ def test_compare_configs_lists_absent_fields_and_accepts_may_change_ones():
 
 
 # ---------------------------------------------------------------------- determinism (item 1)
+@pytest.mark.slow  # three recipe runs
 def test_the_sac_recipe_is_deterministic_on_cpu(tmp_path):
     runs = {}
     for name, seed in (("a", 0), ("b", 0), ("other_seed", 1)):

@@ -34,6 +34,7 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, action_space
     assert json.loads((run_dir / "config.json").read_text())["action_space"] == action_space
 
 
+@pytest.mark.slow  # Metaworld
 def test_one_iteration_on_metaworld_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"
     summary = sac.main(
@@ -58,6 +59,7 @@ def test_one_iteration_on_metaworld_with_a_video(tmp_path):
     assert usage, "primitive usage counts were not logged"
 
 
+@pytest.mark.slow  # two or three recipe runs
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = sac.main(["--preset", "debug", "--run_dir", str(run_dir)])
@@ -71,6 +73,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert frames == sorted(frames) and frames[-1] == 60
 
 
+@pytest.mark.slow  # two or three recipe runs
 def test_resume_before_the_random_warm_up_ends_equals_an_uninterrupted_run(tmp_path):
     # the snapshot at 20 frames is within the 30 random frames: the resumed run collects the last 10
     # of them at random too, then continues with the same draws as the uninterrupted run

@@ -65,6 +65,7 @@ SUITES = [("toy", "reach"), ("metaworld", "drawer-close")]
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("suite,task", SUITES)
+@pytest.mark.slow  # trainer runs
 def test_sac_trainer_qvalue_loss_goes_down(suite, task):
     argv = [
         "--preset",
@@ -99,6 +100,7 @@ def test_sac_trainer_qvalue_loss_goes_down(suite, task):
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("suite,task", SUITES)
+@pytest.mark.slow  # trainer runs
 def test_ppo_trainer_critic_loss_goes_down(suite, task):
     argv = [
         "--preset",
@@ -130,6 +132,7 @@ def test_ppo_trainer_critic_loss_goes_down(suite, task):
 
 
 @pytest.mark.timeout(150)
+@pytest.mark.slow  # worker processes
 def test_sac_trainer_with_worker_processes():
     # two worker processes (MultiSyncCollector), the task's own sparse reward
     out = sac_trainer.main(
@@ -142,6 +145,7 @@ def test_sac_trainer_with_worker_processes():
 
 @pytest.mark.timeout(150)
 @pytest.mark.skipif(not HAS_RAY, reason='ray is not installed (pip install -e ".[distributed]")')
+@pytest.mark.slow  # worker processes
 def test_ppo_trainer_composite_layout_on_ray():
     # two Ray actors on a local cluster; the composite layout needs log_actions off (see
     # trainer_config.py)
@@ -165,6 +169,7 @@ def test_ppo_trainer_composite_layout_on_ray():
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow  # a subprocess
 def test_sac_trainer_command_line():
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     proc = subprocess.run(
