@@ -45,10 +45,11 @@ MICROWAVE_SOLVED = -0.45  # the hinge angle below which the door is within 0.3 o
 
 
 # ---------------------------------------------------------------------------- specs
+# raw without pixels is not here: the per-suite files check the bare robot envs
 @pytest.mark.parametrize("suite, task", SUITE_TASKS)
 @pytest.mark.parametrize(
     "action_space, from_pixels", [("raw", True), ("raps", False), ("raps", True)]
-)  # raw without pixels: the per-suite files check the bare robot envs
+)
 @pytest.mark.slow  # real suites
 def test_check_env_specs(suite, task, action_space, from_pixels):
     env = make_env(suite, task, action_space=action_space, from_pixels=from_pixels, seed=0)
@@ -111,9 +112,8 @@ def test_primitives_by_name_close_the_metaworld_drawer(seed):
     run = Script(env)
     handle = run.td["observation"][4:7].double().numpy()  # a scripted policy may read the object
     out = run("pull", 0.3)  # back off: the hand starts over the open drawer
-    out = run(
-        "go_to_pose", *_twice(handle + [0.0, -0.06, 0.045] - run.ee)
-    )  # in front of the handle
+    in_front_of_the_handle = handle + [0.0, -0.06, 0.045]
+    out = run("go_to_pose", *_twice(in_front_of_the_handle - run.ee))
     assert not out["success"].item() and out["reward"].item() == 0.0
     out = run("push", 0.5)  # push it in
     assert out["success"].item() and out["reward"].item() == 1.0

@@ -77,7 +77,7 @@ def reference(tmp_path_factory) -> Path:
 @pytest.mark.parametrize(
     "point, resumed_from",
     [
-        # the 35th env step (train 1-10, eval 11-15, train 16-25, eval 26-30): mid-batch,
+        # the 35th env step (train 1-10, eval 11-15, train 16-25, eval 26-30): mid-batch and
         # mid-episode
         ("env:step@35", 20),
         ("counters@3", 20),  # after the third batch's logs (30 frames), between two snapshots

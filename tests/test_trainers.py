@@ -147,8 +147,8 @@ def test_sac_trainer_with_worker_processes():
 @pytest.mark.skipif(not HAS_RAY, reason='ray is not installed (pip install -e ".[distributed]")')
 @pytest.mark.slow  # worker processes
 def test_ppo_trainer_composite_layout_on_ray():
-    # two Ray actors on a local cluster; the composite layout needs log_actions off (see
-    # trainer_config.py)
+    # two Ray actors on a local cluster; the composite layout needs log_actions off (see the
+    # ppo_trainer.py docstring)
     out = ppo_trainer.main(
         [
             "--preset",

@@ -216,8 +216,7 @@ def main(argv: list[str] | None = None) -> dict:
     library = primitive_transform_of(train_env).library if raps else None
     # ---- agent: an actor, twin Q networks and their SAC loss
     if hybrid:
-        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); a temperature
-        # for each
+        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); 2 temperatures
         actor = make_hybrid_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
         qvalue = make_hybrid_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
         loss = HybridSACLoss(

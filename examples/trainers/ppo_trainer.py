@@ -93,8 +93,7 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
     env = env or env_recipe(cfg, layout=cfg.layout)
     proof_env = env()  # to size the networks from the specs
 
-    # ---- agent: hybrid actor (exact log-prob of primitive + args), state-value critic, stock
-    # ClipPPOLoss
+    # ---- agent: hybrid actor (exact log-prob of primitive + args), state value, stock ClipPPOLoss
     actor = make_actor(proof_env, hidden=cfg.hidden)
     critic = make_critic(proof_env, hidden=cfg.hidden)
     loss = ClipPPOLoss(

@@ -207,8 +207,7 @@ def _field_rules(config_type: type) -> dict[str, _FieldRule]:
 
 
 def field_domains(config_type: type) -> dict[str, Domain | tuple[Any, ...] | None]:
-    """Each field's domain: a :class:`Domain`, a tuple of choices, or ``None`` (any value of its
-    type).
+    """Each field's domain: a :class:`Domain`, a tuple of choices, or ``None`` (its type's any).
 
     Examples:
         >>> from dataclasses import dataclass

@@ -186,9 +186,7 @@ class Progress:
         self._success: float | None = None
 
     def update(self, counters: Counters, success: float | None = None) -> None:
-        """Advance to the counters' frames (or the segment's elapsed seconds) and refresh the
-        postfix.
-        """
+        """Advance to the counters' frames (or the segment's seconds); refresh the postfix."""
         elapsed = time.perf_counter() - self._start
         if success is not None:
             self._success = success
@@ -382,16 +380,12 @@ class RunLog:
     # ------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_path(self) -> Path:
-        """``checkpoint.pt``: the current snapshot's models, optimizers and counters
-        (``torch.load``).
-        """
+        """``checkpoint.pt``: the current snapshot's models, optimizers, counters (torch.load)."""
         return self.run_dir / "checkpoint.pt"
 
     @property
     def manifest_path(self) -> Path:
-        """``checkpoint.json``: the current snapshot's manifest (files, sizes, sha256, counters,
-        ...).
-        """
+        """``checkpoint.json``: the current snapshot's manifest (files, sizes, sha256, ...)."""
         return self.run_dir / MANIFEST
 
     def track_envs(self, **envs) -> None:
@@ -431,9 +425,8 @@ class RunLog:
         return self.checkpoint_path
 
     def _export(self, manifest: dict) -> None:
-        """Point ``checkpoint.pt`` (and, for the best evaluation, ``best_checkpoint.pt``) at the
-        snapshot.
-        """
+        """Point ``checkpoint.pt`` at the snapshot (and ``best_checkpoint.pt``, when it is the
+        best evaluation so far or there is none yet)."""
         state = self.run_dir / manifest["snapshot"] / STATE
         _link_or_copy(state, self.checkpoint_path)
         if manifest.get("best") or not self.best_checkpoint_path.exists():
@@ -487,8 +480,7 @@ class RunLog:
                 if manifest.get("replay_buffer_len") not in (None, len(replay_buffer)):
                     raise CheckpointError(
                         f"{snapshot.buffer_path}: {len(replay_buffer)} transitions loaded, the "
-                        "manifest says "
-                        f"{manifest['replay_buffer_len']}"
+                        f"manifest says {manifest['replay_buffer_len']}"
                     )
         for name, module in modules.items():
             try:
@@ -496,8 +488,8 @@ class RunLog:
             except (RuntimeError, KeyError, ValueError) as error:
                 raise ValueError(
                     f"the snapshot's {name!r} does not fit the {type(module).__name__} built from "
-                    "this config "
-                    f"(saved config: {self.manifest_path}): {str(error).splitlines()[0]}"
+                    f"this config (saved config: {self.manifest_path}): "
+                    f"{str(error).splitlines()[0]}"
                 ) from error
         self.counters = Counters(**state["counters"])
         self._wall_clock_at_start = self.counters.wall_clock
