@@ -52,19 +52,25 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--suite", default="metaworld")
-    parser.add_argument("--task", default="drawer-open")
+    parser.add_argument("--suite", default="metaworld", help="robot suite of both runs")
+    parser.add_argument("--task", default="drawer-open", help="a task of the suite")
     parser.add_argument(
         "--budget_minutes",
         type=float,
         default=14.0,
         help="wall-clock training budget per run (the whole job: ~15 min)",
     )
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--run_dir", default="runs/default")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=[0], help="a RAPS and a raw run each"
+    )
+    parser.add_argument(
+        "--run_dir", default="runs/default", help="the runs go to <run_dir>/sac-<raps|raw>-s<seed>"
+    )
     parser.add_argument("--workers", type=int, default=2, help="runs trained at the same time")
     parser.add_argument(
-        "--loss", default=DEFAULT_LOSS, help="SAC loss of the RAPS run: relaxed or hybrid"
+        "--loss",
+        default=DEFAULT_LOSS,
+        help="SAC loss of the RAPS run: hybrid (sac.py's default) or relaxed",
     )
     parser.add_argument(
         "--semantics", default=DEFAULT_SEMANTICS, help="primitive definitions: paper or tuned"
