@@ -31,9 +31,10 @@ def _scalar(run_dir: Path, name: str) -> list[float]:
     "flags",
     [
         ["--action_space", "raps"],
-        ["--layout", "composite"],
-        ["--action_space", "raw"],
-        ["--from_pixels", "true"],
+        # the other layouts and inputs: the full suite only (a recipe run each)
+        pytest.param(["--layout", "composite"], marks=pytest.mark.slow),
+        pytest.param(["--action_space", "raw"], marks=pytest.mark.slow),
+        pytest.param(["--from_pixels", "true"], marks=pytest.mark.slow),
     ],
     ids=["raps", "composite", "raw", "raps-pixels"],
 )
