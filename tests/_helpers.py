@@ -18,19 +18,27 @@ def toy_raps(task: str = "lift", *, randomize: bool = False, robot_kwargs=None, 
 
 
 class Script:
-    """Steps a RAPS env one named primitive at a time and keeps the last output."""
+    """Steps a RAPS env one named primitive at a time (``library.encode``), keeping the outputs.
 
-    def __init__(self, env):
+    ``td`` is the state to start from (default: ``env.reset()``).
+    """
+
+    def __init__(self, env, td: TensorDictBase | None = None):
         self.env = env
-        self.td = env.reset()
+        self.td = env.reset() if td is None else td
         self.outputs: list[TensorDictBase] = []
 
     @property
     def library(self):
         return primitive_transform_of(self.env).library
 
+    @property
+    def ee(self) -> np.ndarray:
+        """The end effector's position now, in float64."""
+        return ee(self.td)
+
     def __call__(self, name: str, *args: float) -> TensorDictBase:
-        self.td["action"] = self.library.encode(name, *args)
+        self.td["action"] = self.library.encode(name, *(float(a) for a in args))
         stepped = self.env.step(self.td)
         self.outputs.append(stepped["next"])
         self.td = step_mdp(stepped)
@@ -46,7 +54,9 @@ def load_recipe(relative_path: str):
 
     The recipes are scripts, not a package; registering the module before running it lets its
     dataclasses resolve their annotations, and cloudpickle sends its functions (env factories) to
-    worker processes by value, since a worker cannot import the module by name.
+    worker processes by value, since a worker cannot import the module by name. As ``python
+    script.py`` does, the script's directory goes on ``sys.path``, so that a recipe imports its
+    neighbours (``examples/trainers/trainer_common.py``).
     """
     import importlib.util
     import sys
@@ -57,6 +67,8 @@ def load_recipe(relative_path: str):
     path = Path(__file__).resolve().parents[1] / relative_path
     name = "recipe_" + "_".join(path.with_suffix("").parts[-2:])
     if name not in sys.modules:
+        if str(path.parent) not in sys.path:
+            sys.path.insert(0, str(path.parent))
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module

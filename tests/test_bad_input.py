@@ -756,6 +756,7 @@ def test_the_table_is_all_of_it():
     assert {c[-2] for c in STEP_CASES + CALL_CASES} <= {ValueError, TypeError}
 
 
+@pytest.mark.slow
 def test_bad_actions_on_metaworld_leave_its_simulator_unchanged(monkeypatch, tmp_path):
     """The same checks on a real suite: nothing reaches MuJoCo."""
     pytest.importorskip("metaworld")

@@ -113,6 +113,7 @@ def test_serial_env_without_the_check_loses_env_0s_primitive():
         env.close()
 
 
+@pytest.mark.slow
 def test_parallel_env_bad_action_in_env_1_leaves_env_0_untouched():
     env = make_batched_env(_factory(), 2, parallel=True)
     try:
@@ -165,6 +166,7 @@ def test_make_batched_env_rejects_what_it_cannot_check():
         HybridActionCheck(LIB, layout="dense")
 
 
+@pytest.mark.slow
 def test_stock_parallel_env_with_the_check_rejects_a_non_one_hot_primitive_in_env_1():
     """The check is a plain transform: it works on TorchRL's own ParallelEnv too (composite
     layout)."""

@@ -83,6 +83,7 @@ def test_batched_env_is_refused_with_a_hint():
 
 
 # ---------------------------------------------------------------- the real suites
+@pytest.mark.slow
 def test_metaworld_passes():
     pytest.importorskip("metaworld")
     from torchrl_raps.envs.metaworld import MetaworldRobotEnv
@@ -92,6 +93,7 @@ def test_metaworld_passes():
     env.close()
 
 
+@pytest.mark.slow
 def test_kitchen_passes():
     pytest.importorskip("gymnasium_robotics")
     from torchrl_raps.envs.kitchen import KitchenRobotEnv
@@ -110,6 +112,7 @@ def _kitchen_reach(env, target: np.ndarray, grip: float, steps: int = 150) -> No
         env.step_low_level(action)
 
 
+@pytest.mark.slow
 def test_kitchen_gripper_reads_the_finger_gap_on_a_burner_knob():
     """The reading is the finger gap over its range, (q1 + q2) / 0.08: closed on the knob's
     2.8 cm handle it reads ~0.4; wedged open against the knob's 10 cm dial it reads ~0.76 (the

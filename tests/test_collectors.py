@@ -174,6 +174,7 @@ def _signature(batch: TensorDictBase) -> dict:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("kind", KINDS)
 def test_batches_have_the_same_keys_and_specs(runs, kind):
@@ -188,6 +189,7 @@ def test_batches_have_the_same_keys_and_specs(runs, kind):
     assert batch["next", "observation"].shape[-1] == 39
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("kind", KINDS)
 def test_new_policy_weights_reach_the_workers(runs, kind):
@@ -200,6 +202,7 @@ def test_new_policy_weights_reach_the_workers(runs, kind):
     torch.testing.assert_close(last, torch.full_like(last, expected.item()))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_worker_error_surfaces_in_the_main_process(runs, kind):
@@ -249,6 +252,7 @@ def test_ray_kind_without_ray_says_how_to_install_it(monkeypatch):
         make_collector(EnvFactory("toy", "reach"), kind="ray", num_workers=2, frames_per_batch=4)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAS_RAY, reason=NO_RAY)
 def test_local_ray_cluster_listens_on_loopback_only(ray_cluster):
     # conftest sets RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 before Ray is imported (see

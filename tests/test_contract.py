@@ -78,6 +78,7 @@ def test_misshapen_robot_key_is_named():
         TransformedEnv(FlatQuat(), PrimitiveTransform(full_library()))
 
 
+@pytest.mark.slow
 def test_batched_env_without_robot_keys_fails_when_its_specs_are_built():
     env = TransformedEnv(
         SerialEnv(2, lambda: PointRobot("no_gripper_key")), PrimitiveTransform(metaworld_library())
@@ -87,6 +88,7 @@ def test_batched_env_without_robot_keys_fails_when_its_specs_are_built():
     env.close(raise_if_closed=False)
 
 
+@pytest.mark.slow
 def test_raw_action_size_must_match_the_robot_spec():
     spec = RobotSpec(metres_per_unit=0.01, control_period=0.02)  # 4-D, the env takes 7
     with pytest.raises(

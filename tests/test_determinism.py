@@ -35,6 +35,7 @@ def _require(suite: str) -> None:
         pytest.importorskip(_MODULES[suite])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suite, task", SUITES)
 def test_same_seed_two_processes_bit_identical_and_other_seeds_differ(suite, task):
     _require(suite)

@@ -75,6 +75,7 @@ def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):
     assert all(math.isfinite(v) for v in _scalar(run_dir, "losses/loss_actor"))
 
 
+@pytest.mark.slow
 def test_one_iteration_on_metaworld_pixels(tmp_path):
     run_dir = tmp_path / "mw"
     summary = dreamer.main(
@@ -103,6 +104,7 @@ def test_one_iteration_on_metaworld_pixels(tmp_path):
     assert list((run_dir / "logs").glob("*/scalars/eval/primitive_usage/*.csv"))
 
 
+@pytest.mark.slow
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = dreamer.main(["--preset", "debug", "--run_dir", str(run_dir)])
@@ -123,6 +125,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert int(state["value_loss"]["updates"]) == second["updates"]
 
 
+@pytest.mark.slow
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     # The RNG states come back: torch's, and the envs' that the pixel transform's spec resets
     # do not touch.
@@ -169,21 +172,7 @@ def test_each_optimiser_steps_one_network_and_none_shares_a_parameter(action_spa
     assert groups[1].isdisjoint(id(p) for p in world_model.parameters())
 
 
-@pytest.mark.parametrize(
-    "flags, message",
-    [
-        (["--suite", "atari"], "unknown suite"),
-        (["--batch_episodes", "0"], "batch_episodes must be > 0"),
-        (["--raw_gradient", "pathwise"], "raw_gradient"),
-        (["--explore_prob", "2"], "explore_prob"),
-    ],
-)
-def test_bad_config_fails_at_start(tmp_path, flags, message):
-    with pytest.raises(ValueError, match=message):
-        dreamer.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
-    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
-
-
+@pytest.mark.slow
 def test_the_script_runs_from_the_command_line(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(

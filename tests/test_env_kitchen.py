@@ -24,6 +24,10 @@ MICROWAVE_QPOS = 22  # qpos index of the microwave door hinge
 
 
 # ---------------------------------------------------------------------------- helpers
+
+pytestmark = pytest.mark.slow  # a real suite simulator throughout
+
+
 def quat_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     """World-frame rotation vector taking ``current`` to ``target`` (both wxyz)."""
     conj = np.empty(4)

@@ -16,6 +16,8 @@ pytest.importorskip("metaworld")
 
 from torchrl_raps.envs.metaworld import METAWORLD_TASKS, MetaworldRobotEnv, _first_mt1_task  # noqa: E402
 
+pytestmark = pytest.mark.slow  # a real suite simulator throughout
+
 
 @pytest.fixture
 def drawer_close():

@@ -29,6 +29,10 @@ pytest.importorskip("robosuite")
 
 
 # ---------------------------------------------------------------------------- helpers
+
+pytestmark = pytest.mark.slow  # a real suite simulator throughout
+
+
 def p_action(env: RobosuiteRobotEnv, target, grip: float) -> np.ndarray:
     """A P-controller on the end-effector position with the env's declared gain (raw action)."""
     spec, state = env.robot_spec, env.robot_state()

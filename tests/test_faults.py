@@ -128,6 +128,7 @@ def test_toy_instability_mid_primitive_truncates_and_the_next_episode_is_clean()
     _check_instability_mid_primitive("toy", "lift", "lift")
 
 
+@pytest.mark.slow
 def test_metaworld_instability_mid_primitive_truncates_and_the_next_episode_is_clean(
     monkeypatch, tmp_path
 ):
@@ -262,6 +263,7 @@ def _failing_env(mode: str | None, seed: int = 0):
     return env
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "mode, expected",
     [
@@ -314,6 +316,7 @@ def _env_that_fails_in_workers():
     return _failing_env(None)
 
 
+@pytest.mark.slow
 def test_parallel_env_failure_while_building_a_worker_env_surfaces():
     with _deadline(BOUND_S):
         env = CheckedParallelEnv(2, _env_that_fails_in_workers)  # the metadata env builds here
@@ -326,6 +329,7 @@ def test_parallel_env_failure_while_building_a_worker_env_surfaces():
         env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sync", "async"])
 def test_collector_worker_exception_surfaces_with_its_traceback(kind):
     with _deadline(BOUND_S):
@@ -344,6 +348,7 @@ def test_collector_worker_exception_surfaces_with_its_traceback(kind):
         collector.shutdown()
 
 
+@pytest.mark.slow
 def test_collector_worker_that_cannot_build_its_env_surfaces_with_its_traceback():
     expected = r"failed during start-up(.|\n)*cannot be built in a worker \(test\)"
     with _deadline(BOUND_S), pytest.raises(WorkerFailedError, match=expected):

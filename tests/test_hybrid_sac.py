@@ -446,6 +446,7 @@ def sac_recipe():
     return load_recipe("examples/sac/sac.py")
 
 
+@pytest.mark.slow
 def test_sac_recipe_debug_run_with_the_hybrid_loss(tmp_path, sac_recipe):
     run_dir = tmp_path / "hybrid"
     summary = sac_recipe.main(["--preset", "debug", "--loss", "hybrid", "--run_dir", str(run_dir)])
@@ -455,19 +456,6 @@ def test_sac_recipe_debug_run_with_the_hybrid_loss(tmp_path, sac_recipe):
     for name in ("loss_alpha_discrete", "loss_alpha_continuous", "entropy_discrete"):
         assert list(logs.rglob(f"{name}*")), f"{name} was not logged"
     assert (run_dir / "checkpoint.pt").exists()
-
-
-@pytest.mark.parametrize(
-    "flags, message",
-    [
-        (["--loss", "exact"], r"loss must be one of \['relaxed', 'hybrid'\]"),
-        (["--loss", "hybrid", "--action_space", "raw"], "action_space='raps'"),
-    ],
-)
-def test_sac_recipe_rejects_a_bad_loss_at_start(tmp_path, sac_recipe, flags, message):
-    with pytest.raises(ValueError, match=message):
-        sac_recipe.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
-    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
 
 
 # ---------------------------------------------------------------------- the value target by hand

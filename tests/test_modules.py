@@ -275,6 +275,7 @@ def test_factories_on_toy(kwargs):
         assert env.action_spec.is_in(sac(env.reset())["action"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "kwargs",
     [dict(action_space="raps"), dict(action_space="raw", from_pixels=True)],

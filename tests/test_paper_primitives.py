@@ -251,6 +251,7 @@ def metaworld_env():
     env.close()
 
 
+@pytest.mark.slow
 def test_metaworld_paper_runs_at_the_simulator_step(metaworld_env):
     robot = metaworld_env.base_env
     assert robot.control == "sim_step" and robot.robot_spec.control_period == pytest.approx(0.0025)
@@ -261,6 +262,7 @@ def test_metaworld_paper_runs_at_the_simulator_step(metaworld_env):
     np.testing.assert_allclose(robot.data.mocap_pos[0], hand + [0.02, -0.01, 0.005], atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name, axis, sign",
     [("push", 1, 1), ("pull", 1, -1), ("shift_right", 0, 1), ("shift_left", 0, -1), ("lift", 2, 1),
@@ -282,6 +284,7 @@ def test_metaworld_moves_go_along_their_axis_with_the_fingers_closed(
     assert out["low_level_steps"].item() == 300
 
 
+@pytest.mark.slow
 def test_metaworld_negative_arg_to_a_one_sided_move_does_not_move(metaworld_env):
     # np.maximum(y_dist, 0.0): push(-0.5) is goto_pose(ee), the same call as push(0)
     ends = []
@@ -293,6 +296,7 @@ def test_metaworld_negative_arg_to_a_one_sided_move_does_not_move(metaworld_env)
     assert ends[2][1] - ends[1][1] > 0.06
 
 
+@pytest.mark.slow
 def test_metaworld_grasp_and_release_close_and_open_fully(metaworld_env):
     run = Run(metaworld_env)
     assert run.gripper > 0.9
@@ -302,6 +306,7 @@ def test_metaworld_grasp_and_release_close_and_open_fully(metaworld_env):
     assert run.gripper > 0.9 and out["low_level_steps"].item() == 200
 
 
+@pytest.mark.slow
 def test_metaworld_go_to_pose_holds_the_fingers(metaworld_env):
     # move_delta_ee_pose: goto_pose(ee + pose) without grasp, fingers commanded where they are
     run = Run(metaworld_env)
@@ -312,6 +317,7 @@ def test_metaworld_go_to_pose_holds_the_fingers(metaworld_env):
     assert abs(run.gripper - opening) < 0.1
 
 
+@pytest.mark.slow
 def test_metaworld_top_grasp_ends_closed_and_z_is_signed(metaworld_env):
     run = Run(metaworld_env)
     start = run.ee
@@ -360,6 +366,7 @@ def _into_workspace(run: Run) -> None:
     run("go_to_pose", 0.25, 0.0, -0.15)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name, axis, sign",
     # the authors' robosuite frame: move_forward +x, move_backward -x, move_left -y, move_right +y
@@ -381,6 +388,7 @@ def test_robosuite_moves_use_the_authors_axes_with_the_gripper_closed(
     assert run.gripper < 0.05 and out["low_level_steps"].item() == 100
 
 
+@pytest.mark.slow
 def test_robosuite_go_to_pose_closes_the_gripper_and_gain_is_the_max_action(robosuite_env):
     run = Run(robosuite_env)
     run("release")  # robosuite's soft reset keeps the fingers as the last episode left them
@@ -392,6 +400,7 @@ def test_robosuite_go_to_pose_closes_the_gripper_and_gain_is_the_max_action(robo
     assert primitive_transform_of(robosuite_env).library.position_gain == 0.05
 
 
+@pytest.mark.slow
 def test_robosuite_grasp_commands_a_full_close_for_its_0_3_s(robosuite_env):
     run = Run(robosuite_env)
     out = run("grasp")
@@ -403,6 +412,7 @@ def test_robosuite_grasp_commands_a_full_close_for_its_0_3_s(robosuite_env):
     assert run.gripper > 0.9 and out["low_level_steps"].item() == 25
 
 
+@pytest.mark.slow
 def test_robosuite_top_z_grasp_ignores_the_sign_of_z(robosuite_env):
     descents = []
     for z in (-0.08, 0.08):
@@ -421,11 +431,13 @@ def kitchen_env():
     env.close()
 
 
+@pytest.mark.slow
 def test_kitchen_paper_runs_at_the_simulator_step(kitchen_env):
     assert kitchen_env.base_env.control == "sim_step"
     assert kitchen_env.base_env.robot_spec.control_period == pytest.approx(0.002)
 
 
+@pytest.mark.slow
 def test_kitchen_x_twist_is_a_yaw_about_world_z(kitchen_env):
     # rotate_about_x_axis(0.5): alpha - 0.5 in ZYZ Euler angles = -0.5 rad about world Z
     run = Run(kitchen_env)
@@ -436,6 +448,7 @@ def test_kitchen_x_twist_is_a_yaw_about_world_z(kitchen_env):
     assert out["low_level_steps"].item() == 200
 
 
+@pytest.mark.slow
 def test_kitchen_y_twist_turns_about_the_hands_approach_axis(kitchen_env):
     # rotate_about_y_axis(0.5): gamma - 0.5, a turn of -0.5 rad about the hand's own z axis
     run = Run(kitchen_env)
@@ -447,6 +460,7 @@ def test_kitchen_y_twist_turns_about_the_hands_approach_axis(kitchen_env):
     assert np.linalg.norm(turn - (-0.5) * approach) < THREE_DEGREES, (turn, approach)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name, axis, sign",
     [("push", 1, 1), ("pull", 1, -1), ("shift_right", 0, 1), ("shift_left", 0, -1), ("lift", 2, 1),
@@ -463,6 +477,7 @@ def test_kitchen_moves_hold_the_fingers(kitchen_env, name, axis, sign):
     assert out["low_level_steps"].item() == 300
 
 
+@pytest.mark.slow
 def test_kitchen_negative_arg_does_not_move(kitchen_env):
     ends = []
     for arg in (-0.4, 0.0):
@@ -472,6 +487,7 @@ def test_kitchen_negative_arg_does_not_move(kitchen_env):
     np.testing.assert_array_equal(ends[0], ends[1])
 
 
+@pytest.mark.slow
 def test_kitchen_go_to_pose_moves_and_holds(kitchen_env):
     run = Run(kitchen_env)
     start, opening = run.ee, run.gripper
@@ -481,6 +497,7 @@ def test_kitchen_go_to_pose_moves_and_holds(kitchen_env):
     assert abs(run.gripper - opening) < 0.05
 
 
+@pytest.mark.slow
 def test_kitchen_grasp_closes_fully_whatever_d_and_release_opens_to_d(kitchen_env):
     ends = []
     for d in (0.1, 1.4):
@@ -497,6 +514,7 @@ def test_kitchen_grasp_closes_fully_whatever_d_and_release_opens_to_d(kitchen_en
     assert run.gripper == half
 
 
+@pytest.mark.slow
 def test_kitchen_angled_forward_grasp_turns_moves_and_closes(kitchen_env):
     # angled_x_y_grasp: rotate_about_x_axis, goto +x, goto +y, close_gripper; 1000 steps
     run = Run(kitchen_env)
@@ -527,6 +545,7 @@ def test_unknown_semantics_lists_the_valid_ones(build):
         build()
 
 
+@pytest.mark.slow
 def test_a_kitchen_library_on_a_metaworld_env_fails_at_construction():
     from torchrl_raps.envs.metaworld import MetaworldRobotEnv
 

@@ -31,9 +31,10 @@ def _scalar(run_dir: Path, name: str) -> list[float]:
     "flags",
     [
         ["--action_space", "raps"],
-        ["--layout", "composite"],
-        ["--action_space", "raw"],
-        ["--from_pixels", "true"],
+        # the other layouts and inputs: the full suite only (a recipe run each)
+        pytest.param(["--layout", "composite"], marks=pytest.mark.slow),
+        pytest.param(["--action_space", "raw"], marks=pytest.mark.slow),
+        pytest.param(["--from_pixels", "true"], marks=pytest.mark.slow),
     ],
     ids=["raps", "composite", "raw", "raps-pixels"],
 )
@@ -45,8 +46,10 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
     raps = "raw" not in flags
     # RAPS: each outer step runs a whole primitive; raw: one simulator step per outer step
     assert (summary["low_level_steps"] > 40) == raps
-    assert 0.0 <= summary["success_rate"] <= 1.0 and summary["wall_clock"] > 0
     rows = evaluations(run_dir)
+    # the summary is the last evaluation's, and the wall-clock covers all of them
+    assert summary["success_rate"] == float(rows[-1]["success_rate"])
+    assert summary["wall_clock"] >= float(rows[-1]["wall_clock"]) > 0
     assert [int(r["frames"]) for r in rows] == [20, 40] and int(rows[-1]["updates"]) == 8
     assert (run_dir / "checkpoint.pt").exists()
     assert json.loads((run_dir / "config.json").read_text())["epochs"] == 2
@@ -59,6 +62,7 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
         assert _scalar(run_dir, "eval/success_rate") == [float(r["success_rate"]) for r in rows]
 
 
+@pytest.mark.slow  # Metaworld
 def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"
     summary = ppo.main(
@@ -88,6 +92,7 @@ def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     assert usage, "eval primitive usage was not logged"
 
 
+@pytest.mark.slow  # worker processes
 def test_two_workers_use_a_multi_sync_collector(tmp_path):
     run_dir = tmp_path / "workers"
     summary = ppo.main(["--preset", "debug", "--workers", "2", "--run_dir", str(run_dir)])
@@ -96,6 +101,7 @@ def test_two_workers_use_a_multi_sync_collector(tmp_path):
     assert summary["low_level_steps"] > 40
 
 
+@pytest.mark.slow  # two or three recipe runs
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"
     first = ppo.main(["--preset", "debug", "--run_dir", str(run_dir)])
@@ -115,6 +121,7 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert steps == {12}
 
 
+@pytest.mark.slow  # two or three recipe runs
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     # a snapshot restores models, optimizers, counters and the RNG states (torch's and the envs')
     ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "resumed")])
@@ -134,25 +141,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     assert logs_but_wall_clock(tmp_path / "resumed") == logs_but_wall_clock(tmp_path / "straight")
 
 
-@pytest.mark.parametrize(
-    "flags, message",
-    [
-        (["--suite", "atari"], "unknown suite"),
-        (["--task", "no-such-task"], "unknown toy task"),
-        (["--total_frames", "-5"], "total_frames must be > 0"),
-        (["--budget_minutes", "-1"], "budget_minutes must be > 0"),
-        (["--frames_per_batch", "0"], "frames_per_batch must be > 0"),
-        (["--workers", "3"], "multiple of workers"),
-        (["--layout", "nested"], "layout must be one of \\['flat', 'composite'\\]"),
-        (["--clip_epsilon", "1.5"], "clip_epsilon"),
-    ],
-)
-def test_bad_config_fails_at_start(tmp_path, flags, message):
-    with pytest.raises(ValueError, match=message):
-        ppo.main(["--preset", "debug", "--run_dir", str(tmp_path / "bad"), *flags])
-    assert not (tmp_path / "bad" / "checkpoint.pt").exists()
-
-
+@pytest.mark.slow  # a subprocess
 def test_the_script_runs_from_the_command_line(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(

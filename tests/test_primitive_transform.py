@@ -274,6 +274,7 @@ class TestPrimitiveTransformTemplate:
         check_env_specs(env)
         env.close()
 
+    @pytest.mark.slow
     def test_parallel_trans_env_check(self):
         env = ParallelEnv(2, _toy_raps, mp_start_method="spawn")
         try:
@@ -288,6 +289,7 @@ class TestPrimitiveTransformTemplate:
         check_env_specs(env)
         env.close()
 
+    @pytest.mark.slow
     def test_trans_parallel_env_check(self):
         env = TransformedEnv(
             ParallelEnv(2, _toy, mp_start_method="spawn"),

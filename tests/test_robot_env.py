@@ -129,6 +129,7 @@ def test_unknown_mujoco_gl_is_rejected(monkeypatch):
         ensure_mujoco_gl()
 
 
+@pytest.mark.slow
 def test_demo_runs_and_lifts_the_block():
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     result = subprocess.run(

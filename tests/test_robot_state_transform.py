@@ -71,6 +71,7 @@ def stock_metaworld_raps():
 
 
 # ---------------------------------------------------------------- Metaworld through GymWrapper
+@pytest.mark.slow
 def test_adapter_writes_the_robot_keys_from_the_observation():
     env = TransformedEnv(stock_metaworld(), metaworld_adapter())
     td = env.reset()
@@ -82,12 +83,14 @@ def test_adapter_writes_the_robot_keys_from_the_observation():
     assert all(td[key].dtype == torch.float32 for key in ROBOT_KEYS.values())
 
 
+@pytest.mark.slow
 def test_stock_metaworld_with_the_adapter_passes_check_robot_env():
     check_robot_env(
         TransformedEnv(stock_metaworld(), metaworld_adapter()), robot_spec=METAWORLD_SPEC
     )
 
 
+@pytest.mark.slow
 def test_stock_metaworld_without_the_adapter_is_refused_with_a_hint():
     with pytest.raises(
         ValueError, match=r"\('robot', 'ee_pos'\) \(3,\) is missing.*RobotStateTransform"
@@ -97,10 +100,12 @@ def test_stock_metaworld_without_the_adapter_is_refused_with_a_hint():
         )
 
 
+@pytest.mark.slow
 def test_stock_metaworld_raps_passes_check_env_specs():
     check_env_specs(stock_metaworld_raps())
 
 
+@pytest.mark.slow
 def test_scripted_drawer_close_solves_through_the_stock_env():
     env = stock_metaworld_raps()
     lib = env.transform[-1].library
@@ -137,6 +142,7 @@ def test_stock_metaworld_raps_in_a_parallel_env():
         env.close()
 
 
+@pytest.mark.slow
 def test_stock_metaworld_raps_in_a_collector():
     collector = Collector(stock_metaworld_raps(), policy=None, frames_per_batch=2, total_frames=2)
     (batch,) = list(collector)

@@ -65,6 +65,7 @@ SUITES = [("toy", "reach"), ("metaworld", "drawer-close")]
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("suite,task", SUITES)
+@pytest.mark.slow  # trainer runs
 def test_sac_trainer_qvalue_loss_goes_down(suite, task):
     argv = [
         "--preset",
@@ -99,6 +100,7 @@ def test_sac_trainer_qvalue_loss_goes_down(suite, task):
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("suite,task", SUITES)
+@pytest.mark.slow  # trainer runs
 def test_ppo_trainer_critic_loss_goes_down(suite, task):
     argv = [
         "--preset",
@@ -130,6 +132,7 @@ def test_ppo_trainer_critic_loss_goes_down(suite, task):
 
 
 @pytest.mark.timeout(150)
+@pytest.mark.slow  # worker processes
 def test_sac_trainer_with_worker_processes():
     # two worker processes (MultiSyncCollector), the task's own sparse reward
     out = sac_trainer.main(
@@ -142,9 +145,10 @@ def test_sac_trainer_with_worker_processes():
 
 @pytest.mark.timeout(150)
 @pytest.mark.skipif(not HAS_RAY, reason='ray is not installed (pip install -e ".[distributed]")')
+@pytest.mark.slow  # worker processes
 def test_ppo_trainer_composite_layout_on_ray():
-    # two Ray actors on a local cluster; the composite layout needs log_actions off (see
-    # trainer_config.py)
+    # two Ray actors on a local cluster; the composite layout needs log_actions off (see the
+    # ppo_trainer.py docstring)
     out = ppo_trainer.main(
         [
             "--preset",
@@ -165,6 +169,7 @@ def test_ppo_trainer_composite_layout_on_ray():
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow  # a subprocess
 def test_sac_trainer_command_line():
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     proc = subprocess.run(
@@ -186,9 +191,12 @@ def test_sac_trainer_command_line():
     assert "sac_trainer singlex1: 20 frames, 2 batches" in proc.stderr + proc.stdout
 
 
-def test_bad_config_names_the_valid_values():
-    with pytest.raises(ValueError, match="collector must be one of"):
+def test_bad_config_names_the_valid_values(capsys):
+    with pytest.raises(SystemExit) as exited:  # a choice not offered: tyro lists the choices
         sac_trainer.main(["--preset", "debug", "--collector", "threads"])
+    assert exited.value.code == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "--collector" in err and all(k in err for k in ("single", "sync", "async", "ray"))
     with pytest.raises(ValueError, match="must be a multiple of workers=2"):
         ppo_trainer.main(
             [

@@ -89,6 +89,7 @@ def test_checkpoint_resume_restores_models_optimizers_buffer_and_counters(tmp_pa
     assert run2.wall_clock >= run.counters.wall_clock
 
 
+@pytest.mark.slow
 def test_evaluation_table_and_plot(tmp_path):
     for label, slope in (("raps", 0.2), ("raw", 0.05)):
         for seed in range(2):

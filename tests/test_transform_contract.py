@@ -129,6 +129,7 @@ class TransformBase(abc.ABC):
     def test_serial_trans_env_check(self, layout):
         """``SerialEnv`` of transformed envs."""
 
+    @pytest.mark.slow
     @abc.abstractmethod
     def test_parallel_trans_env_check(self, layout):
         """``ParallelEnv`` of transformed envs."""
@@ -137,6 +138,7 @@ class TransformBase(abc.ABC):
     def test_trans_serial_env_check(self, layout):
         """The transform around a ``SerialEnv``."""
 
+    @pytest.mark.slow
     @abc.abstractmethod
     def test_trans_parallel_env_check(self, layout):
         """The transform around a ``ParallelEnv``."""
