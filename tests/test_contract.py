@@ -25,7 +25,7 @@ from torchrl_raps.contract import (
 from torchrl_raps.envs import ToyRobotEnv
 from torchrl_raps.primitives import GRIP_HOLD, Phase, full_library, metaworld_library
 from torchrl_raps.transforms import PrimitiveTransform
-from torchrl_raps.transforms.primitive_transform import _states_from
+from torchrl_raps.transforms.drivers import states_from as _states_from
 
 from _point_robot import PointRobot
 

@@ -128,7 +128,7 @@ def test_fast_and_generic_paths_give_the_same_trajectory():
         ToyRobotEnv("lift", randomize=False),
         Compose(StepCounter(), PrimitiveTransform(full_library())),
     )
-    assert not generic_env.transform[1]._fast_robot()
+    assert generic_env.transform[1].driver.name == "tensordict"
     generic = Script(generic_env)
     for name, args in [("go_to_pose", (0.05, -0.03, -0.04)), ("grasp", (1.0,)), ("lift", (0.05,))]:
         a, b = fast(name, *args), generic(name, *args)

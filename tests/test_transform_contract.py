@@ -172,9 +172,8 @@ class TestPrimitiveTransform(TransformBase):
         env = _raps(layout)
         check_env_specs(env)
         _check_layout_spec(env, layout)
-        assert (
-            primitive_transform_of(env)._fast_robot() is env.base_env
-        )  # one env, nothing before: numpy path
+        # one env, nothing before: the numpy driver
+        assert primitive_transform_of(env).driver.robot is env.base_env
 
     def test_serial_trans_env_check(self, layout):
         env = SerialEnv(2, functools.partial(_raps, layout))
@@ -199,9 +198,8 @@ class TestPrimitiveTransform(TransformBase):
         try:
             check_env_specs(env)
             _check_layout_spec(env, layout)
-            assert (
-                primitive_transform_of(env)._fast_robot() is None
-            )  # batched below: the generic TensorDict path
+            # batched below: the TensorDict driver
+            assert primitive_transform_of(env).driver.name == "tensordict"
         finally:
             env.close()
         env = TransformedEnv(SerialEnv(2, _robot), _transform(layout, exits=False))
@@ -242,7 +240,7 @@ class TestPrimitiveTransform(TransformBase):
         # the same Compose then given to an env works, on the fast path
         env = TransformedEnv(_robot(), compose)
         check_env_specs(env)
-        assert t._fast_robot() is env.base_env
+        assert t.driver.robot is env.base_env
         (out,) = _run(env, layout, [SCRIPTS[1][:1]])
         assert (
             out["primitive"].item() == full_library().index("lift")
@@ -335,15 +333,14 @@ class TestPrimitiveTransform(TransformBase):
 
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_a_transform_inserted_before_switches_to_the_generic_path(layout):
-    """The path is chosen at the first step; a change of the transform stack chooses it again."""
+    """The driver is chosen at the first step; a change of the transform stack chooses again."""
     env = TransformedEnv(_robot(), Compose(_transform(layout, exits=False)))
     t = primitive_transform_of(env)
     fast = _run(env, layout, [SCRIPTS[0][:1]])
-    assert t._fast_robot() is env.base_env
-    env.insert_transform(
-        0, StepCounter()
-    )  # now a transform sits before it: every step must pass it
-    assert t._fast_robot() is None
+    assert t.driver.robot is env.base_env
+    # now a transform sits before it: every step must pass it
+    env.insert_transform(0, StepCounter())
+    assert t.driver.name == "tensordict"
     generic = _run(env, layout, [SCRIPTS[0][:1]])
     assert generic[0]["low_level_steps"].item() == fast[0]["low_level_steps"].item()
     torch.testing.assert_close(generic[0]["observation"], fast[0]["observation"], rtol=0, atol=1e-6)

@@ -26,6 +26,7 @@ imports none of them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -42,9 +43,11 @@ __all__ = [
     "RobotState",
     "grip_to_opening",
     "opening_to_grip",
+    "check_robot_contract",
     "robot_key_problems",
     "require_control_period",
     "robot_observation_spec",
+    "robot_spec_of",
 ]
 
 #: TensorDict keys every robot env writes on reset and step.
@@ -189,6 +192,84 @@ def robot_key_problems(observation_spec: Composite) -> list[str]:
         elif not spec.dtype.is_floating_point:
             problems.append(f"{key} has dtype {spec.dtype}, expected a float dtype")
     return problems
+
+
+def robot_spec_of(env) -> RobotSpec:
+    """The ``robot_spec`` of an env, or of every sub-env of a batched one (they must agree).
+
+    Raises:
+        TypeError: the env has no :class:`RobotSpec`.
+        ValueError: the sub-envs of a batched env have different ones.
+    """
+    spec = getattr(env, "robot_spec", None)
+    if spec is not None and not isinstance(spec, (RobotSpec, list, tuple)):
+        spec = list(spec)  # a ParallelEnv answers attribute reads through its workers
+    if isinstance(spec, (list, tuple)):  # batched envs answer once per sub-env
+        if any(s != spec[0] for s in spec):
+            raise ValueError(f"all sub-envs must share one robot_spec, got {spec}")
+        spec = spec[0]
+    if not isinstance(spec, RobotSpec):
+        raise TypeError(
+            "PrimitiveTransform needs the base env's `robot_spec` (a RobotSpec); "
+            f"{type(env).__name__} has none: pass robot_spec=..."
+        )
+    return spec
+
+
+def check_robot_contract(
+    robot_spec: RobotSpec,
+    rotating_primitives: Sequence[str],
+    raw_action_dim: int,
+    observation_spec: Composite,
+) -> None:
+    """Check that a robot env can carry a primitive library; a ``ValueError`` says what to change.
+
+    The checks, in order: the env's raw action has ``robot_spec.action_dim`` entries; a library
+    with primitives that turn the end effector meets a robot whose action carries rotation; the
+    spec has a control period; the observation spec carries the :data:`ROBOT_KEYS` with their
+    shapes. :class:`~torchrl_raps.transforms.PrimitiveTransform` runs it once, before the first
+    simulator step (:func:`torchrl_raps.envs.check_robot_env` checks an env in depth, stepping it).
+
+    Args:
+        robot_spec: the robot's action scaling.
+        rotating_primitives: the names of the library's primitives that turn the end effector
+            (empty: the library needs no rotation).
+        raw_action_dim: the number of entries of the env's raw action.
+        observation_spec: the observation spec of the env below the transform.
+
+    Examples:
+        >>> spec = RobotSpec(metres_per_unit=0.01, control_period=0.02)
+        >>> check_robot_contract(spec, [], 4, Composite(robot=robot_observation_spec()))
+        >>> check_robot_contract(spec, [], 4, Composite())  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: PrimitiveTransform reads the robot state ... is missing...
+    """
+    layout = robot_spec.action_layout
+    if raw_action_dim != robot_spec.action_dim:
+        raise ValueError(
+            f"the env's raw action has {raw_action_dim} entries but its RobotSpec "
+            f"(has_rotation={robot_spec.has_rotation}) describes {robot_spec.action_dim}: "
+            f"{layout}; pass the robot_spec that matches the env's action"
+        )
+    if rotating_primitives and not robot_spec.has_rotation:
+        raise ValueError(
+            f"this library's primitives {list(rotating_primitives)} turn the end effector and "
+            "need a 7-D raw action [dx, dy, dz, drx, dry, drz, grip]; the env's raw action has "
+            f"{raw_action_dim} entries {layout} (a library of another suite?)"
+        )
+    require_control_period(robot_spec)
+    problems = robot_key_problems(observation_spec)
+    if problems:
+        expected = ", ".join(f"{ROBOT_KEYS[n]} {ROBOT_KEY_SHAPES[n]}" for n in ROBOT_KEYS)
+        raise ValueError(
+            f"PrimitiveTransform reads the robot state from the observation entries {expected} "
+            f"(float32; ee_quat wxyz, gripper opening in [0, 1]); the env below it: "
+            f"{'; '.join(problems)}. Write them in the env (torchrl_raps.contract."
+            "robot_observation_spec builds their specs), or add "
+            "torchrl_raps.transforms.RobotStateTransform before it to write them from the "
+            "env's own observation."
+        )
 
 
 def require_control_period(spec: RobotSpec) -> float:

@@ -12,14 +12,41 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.data import Bounded, Composite, OneHot, TensorSpec
 from torchrl.envs.transforms import Transform
 
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
 
-__all__ = ["LAYOUTS", "HybridActionCheck", "decode_hybrid_action"]
+__all__ = ["LAYOUTS", "HybridActionCheck", "decode_hybrid_action", "hybrid_action_spec"]
 
 #: The hybrid action layouts (see :class:`~torchrl_raps.transforms.PrimitiveTransform`).
 LAYOUTS = ("flat", "composite")
+
+
+def hybrid_action_spec(
+    library: PrimitiveLibrary,
+    layout: str,
+    batch: torch.Size = torch.Size([]),
+    device: torch.device | str | None = None,
+) -> TensorSpec:
+    """The spec of the hybrid action in either layout.
+
+    Examples:
+        >>> from torchrl_raps.primitives import full_library
+        >>> hybrid_action_spec(full_library(), "flat").shape
+        torch.Size([37])
+        >>> hybrid_action_spec(full_library(), "composite")["primitive"].shape
+        torch.Size([14])
+    """
+    k, a = library.num_primitives, library.num_args
+    if layout == "flat":
+        return Bounded(-1.0, 1.0, batch + (k + a,), dtype=torch.float32, device=device)
+    return Composite(
+        primitive=OneHot(k, shape=batch + (k,), dtype=torch.int64, device=device),
+        args=Bounded(-1.0, 1.0, batch + (a,), dtype=torch.float32, device=device),
+        shape=batch,
+        device=device,
+    )
 
 
 def decode_hybrid_action(

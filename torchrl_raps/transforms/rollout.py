@@ -1,19 +1,57 @@
-"""The closed loop of one primitive call, on numpy: phases, exits, reward aggregation."""
+"""The closed loop of one primitive call, on numpy: phases, exits, faults, reward aggregation."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from torchrl._utils import logger as torchrl_logger
 
 from torchrl_raps.contract import RobotSpec, RobotState, require_control_period
 from torchrl_raps.primitives import Decision, controller_action, phase_error
 from torchrl_raps.primitives.primitive import phase_steps
 from torchrl_raps.primitives.quaternion import quat_angle_between
 
-__all__ = ["Stall", "PrimitiveRollout", "REWARD_MODES"]
+__all__ = [
+    "HeldRollout",
+    "PrimitiveRollout",
+    "REWARD_MODES",
+    "Stall",
+    "aggregate_reward",
+    "state_problem",
+    "warn_unstable",
+]
 
 REWARD_MODES = ("sum", "any", "last")
+
+
+def aggregate_reward(rewards: Sequence[float], mode: str) -> float:
+    """A call's reward over its low-level steps: ``sum``, ``any`` (1 if any > 0) or ``last``.
+
+    Examples:
+        >>> aggregate_reward([0.0, 1.0, 0.5], "sum"), aggregate_reward([0.0, 1.0, 0.0], "last")
+        (1.5, 0.0)
+    """
+    if mode == "sum":
+        return float(sum(rewards))
+    if mode == "any":
+        return float(any(r > 0 for r in rewards))
+    return float(rewards[-1])
+
+
+def state_problem(state: RobotState) -> str | None:
+    """What is not finite in a robot state, or ``None`` when all of it is.
+
+    One sum over every entry (NaN and inf propagate through it) keeps the common case cheap.
+    """
+    if math.isfinite(sum(state.ee_pos.tolist()) + sum(state.ee_quat.tolist()) + state.gripper):
+        return None
+    return (
+        f"robot state not finite: ee_pos={state.ee_pos}, ee_quat={state.ee_quat}, "
+        f"gripper={state.gripper}"
+    )
 
 
 @dataclass(frozen=True)
@@ -50,6 +88,9 @@ def _motion(a: RobotState, b: RobotState, gripper_phase: bool) -> float:
 
 class PrimitiveRollout:
     """One primitive call driven step by step: ``next_action(state)``, then ``record(...)``.
+
+    A recorded state that is not finite (the simulator blew up, or the env wrote NaN) ends the call
+    there, with :attr:`unstable` saying what was wrong: the controller is never given it.
 
     Args:
         decision: the decoded primitive and args.
@@ -89,6 +130,8 @@ class PrimitiveRollout:
         self.rewards: list[float] = []
         self.success = False
         self.finished = False
+        #: why the robot state went non-finite during the call (``None``: it did not)
+        self.unstable: str | None = None
         self._window: list[RobotState] = [state]
 
     def next_action(self, state: RobotState) -> np.ndarray:
@@ -106,7 +149,8 @@ class PrimitiveRollout:
         self.phase_steps += 1
         self.rewards.append(reward)
         self.success = self.success or success
-        if done:
+        self.unstable = state_problem(state)
+        if done or self.unstable is not None:
             self.finished = True
             return
         phase = self.phases[self.phase_index]
@@ -134,9 +178,55 @@ class PrimitiveRollout:
         return False
 
     def reward(self, mode: str) -> float:
-        """The call's reward over its low-level steps: ``sum``, ``any`` (1 if any > 0), ``last``."""
-        if mode == "sum":
-            return float(sum(self.rewards))
-        if mode == "any":
-            return float(any(r > 0 for r in self.rewards))
-        return float(self.rewards[-1])
+        """The call's reward over its low-level steps (:func:`aggregate_reward`)."""
+        return aggregate_reward(self.rewards, mode)
+
+
+class HeldRollout:
+    """The call of an env whose robot state is not finite at its start: one still step, then over.
+
+    The controller is never given the state (it would compute a NaN action); the env still takes
+    the one low-level step the ``TransformedEnv`` makes, with no motion and the grip in force.
+
+    Args:
+        decision: the decoded primitive and args (reported, not run).
+        grip_command: the gripper command in force, held.
+        action_dim: the raw action's size.
+        unstable: what is not finite in the state.
+    """
+
+    def __init__(
+        self, decision: Decision, grip_command: float, action_dim: int, unstable: str
+    ) -> None:
+        self.decision = decision
+        self.grip_command = grip_command
+        self.unstable = unstable
+        self.steps = 0
+        self.rewards: list[float] = []
+        self.success = False
+        self.finished = False
+        self._hold = np.zeros(action_dim)
+        self._hold[-1] = grip_command
+
+    def next_action(self, state: RobotState) -> np.ndarray:
+        return self._hold.copy()
+
+    def record(self, state: RobotState, reward: float, success: bool, done: bool) -> None:
+        self.steps += 1
+        self.rewards.append(0.0)  # no reward from a state that is not a state
+        self.finished = True
+
+    def reward(self, mode: str) -> float:
+        return aggregate_reward(self.rewards, mode)
+
+
+def warn_unstable(env_name: str, rollouts: Sequence[PrimitiveRollout | HeldRollout]) -> list[bool]:
+    """Warn once for each env whose robot state went non-finite in its call; which ones did."""
+    for i, rollout in enumerate(rollouts):
+        if rollout.unstable is not None:
+            where = f" env {i}" if len(rollouts) > 1 else ""
+            torchrl_logger.warning(
+                f"{env_name}{where}: simulator unstable ({rollout.unstable}); truncating the "
+                "episode."
+            )
+    return [r.unstable is not None for r in rollouts]
