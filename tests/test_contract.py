@@ -106,12 +106,15 @@ def test_misshapen_robot_key_is_named():
         TransformedEnv(FlatQuat(), PrimitiveTransform(full_library()))
 
 
-def test_batched_env_without_robot_keys_fails_when_its_specs_are_built():
+def test_batched_env_without_robot_keys_fails_before_its_first_step():
     env = TransformedEnv(
         SerialEnv(2, lambda: PointRobot("no_gripper_key")), PrimitiveTransform(metaworld_library())
     )
+    td = env.reset()  # the specs build without side effects; the contract is checked at the step
+    td["action"] = torch.stack([metaworld_library().encode("lift", 0.05)] * 2)
     with pytest.raises(ValueError, match=r"\('robot', 'gripper'\) \(1,\) is missing"):
-        _ = env.observation_spec
+        env.step(td)
+    assert [robot.pos.tolist() for robot in env.base_env._envs] == [[0.0, 0.0, 0.2]] * 2
     env.close(raise_if_closed=False)
 
 
