@@ -224,6 +224,13 @@ STEP_CASES = [
 ]
 
 
+def _raises_exactly(error: type[Exception], match: str, call) -> None:
+    """``call()`` raises exactly ``error`` (one of the two documented kinds), matching ``match``."""
+    with pytest.raises((ValueError, TypeError), match=match) as raised:
+        call()
+    assert raised.type is error, f"raised {raised.type.__name__}, the table says {error.__name__}"
+
+
 def _sim(env):
     data = env.base_env.data
     return data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(), env.base_env.episode_steps
@@ -240,8 +247,7 @@ def test_a_bad_action_raises_and_leaves_the_simulator_unchanged(kwargs, action, 
         if isinstance(action, torch.Tensor) and action.device != td.device:
             td = td.clear_device_()  # a TensorDict on cpu would move (or fail to move) it itself
         td["action"] = action
-        with pytest.raises(error, match=match):
-            env.step(td)
+        _raises_exactly(error, match, lambda: env.step(td))
         after = _sim(env)
         for was, now in zip(before, after):
             np.testing.assert_array_equal(now, was)
@@ -745,15 +751,13 @@ CALL_CASES = [
     "call, error, match", [c[1:] for c in CALL_CASES], ids=[c[0] for c in CALL_CASES]
 )
 def test_a_bad_call_raises_a_message_naming_the_expected_value(call, error, match):
-    with pytest.raises(error, match=match):
-        call()
+    _raises_exactly(error, match, call)
 
 
-def test_the_table_is_all_of_it():
-    """Keep the table honest: every case has a unique id, and each raised a ValueError/TypeError."""
+def test_every_case_has_an_id_of_its_own():
+    """pytest would give a repeated id a numbered suffix: a copied case would hide as a new one."""
     ids = [c[0] for c in STEP_CASES + CALL_CASES]
-    assert len(ids) == len(set(ids))
-    assert {c[-2] for c in STEP_CASES + CALL_CASES} <= {ValueError, TypeError}
+    assert sorted(i for i in set(ids) if ids.count(i) > 1) == []
 
 
 def test_bad_actions_on_metaworld_leave_its_simulator_unchanged(monkeypatch, tmp_path):

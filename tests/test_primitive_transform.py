@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import logging
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -10,11 +12,19 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.envs import Compose, ParallelEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import (
+    Compose,
+    ParallelEnv,
+    RenameTransform,
+    SerialEnv,
+    StepCounter,
+    TransformedEnv,
+)
 from torchrl.envs.utils import check_env_specs, step_mdp
 from torchrl.record import PixelRenderTransform
 
-from torchrl_raps.envs import ToyRobotEnv, make_env
+from torchrl_raps.contract import RobotSpec
+from torchrl_raps.envs import ToyRobotEnv, make_env, primitive_transform_of
 from torchrl_raps.primitives import full_library
 from torchrl_raps.transforms import PrimitiveTransform, Stall
 
@@ -374,3 +384,132 @@ class TestPrimitiveTransformTemplate:
             assert batch["action"].shape == (6, 37)
             assert (batch["next", "low_level_steps"] >= 1).all()
             assert ((batch["next", "primitive"] >= 0) & (batch["next", "primitive"] < 14)).all()
+
+
+# ---------------------------------------------------------------- drivers, keys, contract
+@contextmanager
+def _torchrl_debug_messages():
+    """The torchrl logger's messages at debug level (it does not propagate to pytest's capture)."""
+    logger = logging.getLogger("torchrl")
+    messages: list[str] = []
+    handler = logging.Handler(logging.DEBUG)
+    handler.emit = lambda record: messages.append(record.getMessage())
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    try:
+        yield messages
+    finally:
+        logger.setLevel(level)
+        logger.removeHandler(handler)
+
+
+SCRIPT = [("go_to_pose", (0.05, -0.03, -0.04)), ("grasp", (1.0,)), ("lift", (0.05,))]
+
+
+def test_the_driver_choice_is_logged_once_with_its_reason():
+    env = toy_raps()
+    with _torchrl_debug_messages() as messages:
+        run = Script(env)
+        for name, args in SCRIPT:
+            run(name, *args)
+        env.insert_transform(0, StepCounter())  # a new stack: the choice is made again
+        run.td = env.reset()
+        for name, args in SCRIPT:
+            run(name, *args)
+    chosen = [m for m in messages if "driver" in m]
+    assert chosen == [
+        "PrimitiveTransform on ToyRobotEnv: the numpy driver (driver='auto': an unbatched "
+        "FastRobot with no transform before it)",
+        "PrimitiveTransform on ToyRobotEnv: the tensordict driver (transforms sit before it "
+        "(['StepCounter']) and must see every low-level step)",
+    ]
+
+
+def test_driver_tensordict_on_a_single_env_gives_the_numpy_trajectory():
+    numpy_run, forced = Script(toy_raps()), Script(toy_raps(driver="tensordict"))
+    assert forced.env.transform.driver.name == "tensordict"
+    assert numpy_run.env.transform.driver.name == "numpy"
+    for name, args in SCRIPT:
+        a, b = numpy_run(name, *args), forced(name, *args)
+        for key in ("low_level_steps", "primitive", "grip_command", "reward", "done", "success"):
+            assert a[key].tolist() == b[key].tolist(), key
+        # the TensorDict driver reads the state back from float32 tensors: equal up to that
+        torch.testing.assert_close(a["observation"], b["observation"], rtol=0, atol=1e-6)
+    assert numpy_run.env.base_env.episode_steps == forced.env.base_env.episode_steps
+
+
+def test_driver_numpy_where_it_cannot_run_raises_before_any_step():
+    with pytest.raises(
+        ValueError, match=r"driver must be one of \('auto', 'numpy', 'tensordict'\)"
+    ):
+        PrimitiveTransform(full_library(), driver="fast")
+    env = TransformedEnv(
+        ToyRobotEnv("lift"),
+        Compose(StepCounter(), PrimitiveTransform(full_library(), driver="numpy")),
+    )
+    td = env.reset()
+    td["action"] = full_library().encode("lift", 0.05)
+    with pytest.raises(
+        ValueError,
+        match=r"driver='numpy' drives one unbatched FastRobot with no transform before the "
+        r"PrimitiveTransform, but transforms sit before it \(\['StepCounter'\]\)",
+    ):
+        env.step(td)
+    assert env.base_env.episode_steps == 0
+    env = TransformedEnv(SerialEnv(2, _toy), PrimitiveTransform(full_library(), driver="numpy"))
+    td = env.reset()
+    td["action"] = torch.stack([full_library().encode("lift", 0.05)] * 2)
+    with pytest.raises(ValueError, match=r"the base env is batched \(batch_size \(2,\)\)"):
+        env.step(td)
+    assert [robot.episode_steps for robot in env.base_env._envs] == [0, 0]
+    env.close()
+
+
+def test_nested_done_and_reward_keys_of_the_parent_are_the_ones_written():
+    """Keys come from ``parent.done_keys`` / ``reward_keys``, as ``StepCounter``'s do."""
+    task_keys = ["reward", "done", "terminated", "truncated"]
+    rename = RenameTransform(task_keys, [("task", key) for key in task_keys])
+    robot = ToyRobotEnv("reach", randomize=False, max_episode_steps=130)
+    nested = TransformedEnv(robot, Compose(rename, PrimitiveTransform(full_library())))
+    transform = primitive_transform_of(nested)
+    assert transform.driver.reward_key == ("task", "reward")
+    assert set(transform.driver.done_keys) == {("task", k) for k in task_keys[1:]}
+    check_env_specs(nested)
+    plain = toy_raps("reach", robot_kwargs={"max_episode_steps": 130})
+    a, b = Script(nested), Script(plain)
+    goal = plain.base_env.goal_pos
+    for name, args in [("go_to_pose", tuple(goal - ee(b.td))), ("drop", (0.05,))]:
+        x, y = a(name, *args), b(name, *args)
+        assert x["low_level_steps"].item() == y["low_level_steps"].item()
+        for key in task_keys:
+            assert x["task", key].tolist() == y[key].tolist(), key
+        assert "reward" not in x.keys() and "done" not in x.keys()
+    assert x["task", "truncated"].item() and x["task", "done"].item()  # 130 steps: truncated
+    assert robot.episode_steps == 130
+    assert a.outputs[0]["task", "reward"].item() > 1  # the go_to_pose reached the goal
+
+
+def test_the_spec_methods_check_nothing_the_contract_check_runs_before_any_step():
+    four_d = RobotSpec(metres_per_unit=0.01, control_period=0.02)  # the toy's raw action is 7-D
+    robot = ToyRobotEnv("lift")
+    transform = PrimitiveTransform(full_library(), robot_spec=four_d)
+    hybrid = transform.transform_input_spec(robot.input_spec.clone())
+    assert hybrid["full_action_spec", "action"].shape == (37,)
+    assert "low_level_steps" in transform.transform_observation_spec(robot.observation_spec.clone())
+    # the explicit check, as the transform is appended to one env
+    with pytest.raises(
+        ValueError, match=r"raw action has 7 entries but its RobotSpec .* describes 4"
+    ):
+        TransformedEnv(robot, transform)
+    # a batched env: before its first step
+    env = TransformedEnv(SerialEnv(2, _toy), PrimitiveTransform(full_library(), robot_spec=four_d))
+    assert env.full_action_spec["action"].shape == (2, 37)  # the specs build
+    td = env.reset()
+    td["action"] = torch.stack([full_library().encode("lift", 0.05)] * 2)
+    with pytest.raises(
+        ValueError, match=r"raw action has 7 entries but its RobotSpec .* describes 4"
+    ):
+        env.step(td)
+    assert [r.episode_steps for r in env.base_env._envs] == [0, 0]
+    env.close()

@@ -258,9 +258,9 @@ class PrimitiveTransform(Transform):
         batch, device = observation_spec.shape, observation_spec.device
         # A batched env answers attribute reads through its sub-envs, not while its specs are
         # being built: without the robot's control period, the count is bounded loosely.
-        spec = self._robot_spec
-        if spec is None and not isinstance(self.parent.base_env, BatchedEnvBase):
-            spec = getattr(self.parent.base_env, "robot_spec", None)
+        spec, base = self._robot_spec, None if self.parent is None else self.parent.base_env
+        if spec is None and not isinstance(base, BatchedEnvBase):
+            spec = getattr(base, "robot_spec", None)
         period = getattr(spec, "control_period", None)
         max_steps = torch.iinfo(torch.int32).max
         if isinstance(period, (int, float)) and period > 0:
