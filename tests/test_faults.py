@@ -93,8 +93,7 @@ def _mid_args(lib, name):
     return [0.5 * (lo + hi) for lo, hi in zip(primitive.low, primitive.high)]
 
 
-# ---------------------------------------------------------------------------- (a) NaN qpos
-# mid-primitive
+# ---------------------------------------------------------------- (a) NaN qpos mid-primitive
 def _check_instability_mid_primitive(suite: str, task: str, name: str) -> None:
     env = make_env(suite, task, seed=0)
     fresh = make_env(suite, task, seed=0)
@@ -142,7 +141,7 @@ def test_metaworld_instability_mid_primitive_truncates_and_the_next_episode_is_c
     _check_instability_mid_primitive("metaworld", "drawer-close", "lift")
 
 
-# ---------------------------------------------------------------------------- (b) NaN robot state
+# ---------------------------------------------------------------- (b) NaN robot state
 def _nan_state_from(robot, call: int) -> None:
     """From the robot's ``call``-th state read on, its end-effector position is NaN."""
     read = robot._sim_robot_state
@@ -188,11 +187,9 @@ def test_nan_robot_state_on_the_fast_path_truncates_instead_of_raising(call, ste
 
 
 class _NaNEePos(Transform):
-    """Writes NaN ``("robot", "ee_pos")`` from the robot's ``after``-th low-level step on (an env
-    that breaks).
+    """An env that breaks: NaN ``("robot", "ee_pos")`` from the robot's ``after``-th step on.
 
-    Counts the base robot's own steps: the PrimitiveTransform's parent holds a copy of this
-    transform.
+    It counts the base robot's own steps, as the PrimitiveTransform's parent holds a copy of it.
     """
 
     def __init__(self, after: int):
@@ -238,10 +235,9 @@ def test_nan_state_in_one_env_of_a_serial_env_truncates_only_that_env():
         env.close()
 
 
-# ---------------------------------------------------------------------------- (c) dying workers
+# ---------------------------------------------------------------- (c) dying workers
 class _Fail(Transform):
-    """Fails the worker at its ``at``-th step: ``raise``, ``exit`` (os._exit) or ``kill``
-    (SIGKILL)."""
+    """Fails the worker at its ``at``-th step: ``raise``, ``exit`` (``os._exit``) or ``kill``."""
 
     def __init__(self, mode: str, at: int = 2):
         super().__init__()

@@ -133,7 +133,7 @@ def test_flat_and_composite_layouts_give_identical_rollouts():
 
 def test_fast_and_generic_paths_give_the_same_trajectory():
     fast = Script(toy_raps())
-    # a transform before the primitive transform forces the generic TensorDict path
+    # a transform before the primitive transform forces the TensorDict driver
     generic_env = TransformedEnv(
         ToyRobotEnv("lift", randomize=False),
         Compose(StepCounter(), PrimitiveTransform(full_library())),
@@ -143,7 +143,7 @@ def test_fast_and_generic_paths_give_the_same_trajectory():
     for name, args in [("go_to_pose", (0.05, -0.03, -0.04)), ("grasp", (1.0,)), ("lift", (0.05,))]:
         a, b = fast(name, *args), generic(name, *args)
         assert a["low_level_steps"].item() == b["low_level_steps"].item()
-        # the generic path reads the state back from float32 tensors: equal up to that rounding
+        # read back from float32 tensors, the state is equal up to that rounding
         torch.testing.assert_close(a["observation"], b["observation"], rtol=0, atol=1e-6)
 
 
@@ -168,8 +168,7 @@ def test_stall_ends_a_grasp_once_the_fingers_stop():
     assert out["low_level_steps"].item() < 50 and out["robot", "gripper"].item() < 0.05
 
 
-# ---------------------------------------------------------------- pixels: rendered once per
-# primitive
+# ---------------------------------------------------------------- pixels: one render a primitive
 def test_pixels_rendered_exactly_once_per_primitive():
     env = make_env("toy", "lift", from_pixels=True, seed=0)
     robot = env.base_env
@@ -434,7 +433,7 @@ def test_driver_tensordict_on_a_single_env_gives_the_numpy_trajectory():
         a, b = numpy_run(name, *args), forced(name, *args)
         for key in ("low_level_steps", "primitive", "grip_command", "reward", "done", "success"):
             assert a[key].tolist() == b[key].tolist(), key
-        # the TensorDict driver reads the state back from float32 tensors: equal up to that
+        # read back from float32 tensors, the state is equal up to that rounding
         torch.testing.assert_close(a["observation"], b["observation"], rtol=0, atol=1e-6)
     assert numpy_run.env.base_env.episode_steps == forced.env.base_env.episode_steps
 

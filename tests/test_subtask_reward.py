@@ -1,6 +1,4 @@
-"""SubtaskReward: each subtask paid once, from the state an outer step ends in (the authors'
-Kitchen).
-"""
+"""SubtaskReward: each subtask paid once, from the state an outer step ends in (as in Kitchen)."""
 
 from __future__ import annotations
 

@@ -7,8 +7,8 @@ buffer, and its inverse pass. The same template here, on the toy robot with both
 
 PrimitiveTransform is an env-only transform (it steps the env below it): the no-env, model and
 replay-buffer checks assert the documented ``RuntimeError``. The batched checks assert that every
-execution path (each sub-env on its own numpy fast path; the generic TensorDict path around a
-batched env) gives the trajectory of a single env.
+driver (each sub-env on its own numpy driver; the TensorDict driver around a batched env) gives
+the trajectory of a single env.
 """
 
 from __future__ import annotations
@@ -44,9 +44,9 @@ COMPARED = (
 def _transform(layout: str, exits: bool = True) -> PrimitiveTransform:
     """With the early exits by default; ``exits=False``: the paper's fixed horizons.
 
-    The generic path reads the robot state back from float32 tensors, and finger contacts amplify
-    that rounding (~1e-5 of gripper opening mid-grasp), so a threshold exit may fire a step apart
-    on the two paths: the path comparisons run the fixed horizons.
+    The TensorDict driver reads the robot state back from float32 tensors, and finger contacts
+    amplify that rounding (~1e-5 of gripper opening mid-grasp), so a threshold exit may fire a step
+    apart on the two drivers: the driver comparisons run the fixed horizons.
     """
     if not exits:
         return PrimitiveTransform(full_library(), layout=layout)
@@ -84,7 +84,7 @@ def _run(env: EnvBase, layout: str, scripts) -> list[TensorDictBase]:
 def _assert_same_as_single_envs(
     batched: list[TensorDictBase], layout: str, atol: float, exits: bool = True
 ) -> None:
-    """Env ``i`` of the batch gave the outputs of one env (fast path) running ``SCRIPTS[i]``."""
+    """Env ``i`` of the batch gave the outputs of one env (numpy driver) running ``SCRIPTS[i]``."""
     for i, script in enumerate(SCRIPTS[: batched[0].shape[0]]):
         single = _run(_raps(layout, exits), layout, [script])
         for step, (b, s) in enumerate(zip(batched, single)):
@@ -117,9 +117,7 @@ def _check_layout_spec(env: EnvBase, layout: str) -> None:
 
 
 class TransformBase(abc.ABC):
-    """TorchRL's transform test template (``test/test_transforms.py``): every check a transform
-    needs.
-    """
+    """TorchRL's transform test template (``test/test_transforms.py``): every check it runs."""
 
     @abc.abstractmethod
     def test_single_trans_env_check(self, layout):
@@ -204,7 +202,7 @@ class TestPrimitiveTransform(TransformBase):
             env.close()
         env = TransformedEnv(SerialEnv(2, _robot), _transform(layout, exits=False))
         try:
-            # the generic path reads the state back from float32 tensors: equal up to that rounding
+            # read back from float32 tensors, the state is equal up to that rounding
             _assert_same_as_single_envs(_run(env, layout, SCRIPTS), layout, atol=1e-6, exits=False)
         finally:
             env.close()
@@ -237,7 +235,7 @@ class TestPrimitiveTransform(TransformBase):
             compose(td)
         with pytest.raises(RuntimeError, match=NO_ENV):
             compose.inv(td)
-        # the same Compose then given to an env works, on the fast path
+        # the same Compose then given to an env works, on the numpy driver
         env = TransformedEnv(_robot(), compose)
         check_env_specs(env)
         assert t.driver.robot is env.base_env

@@ -90,8 +90,9 @@ def decode_hybrid_action(
         f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
     )
     action = tensordict.get(action_key, None)
-    if not isinstance(action, TensorDictBase):  # a flat action given to a composite env
-        raise ValueError(f"expected {expected}, got {_describe(action)}")  # noqa: TRY004 (as the other layout errors)
+    # A flat action given to a composite env: a ValueError, as the other layout errors.
+    if not isinstance(action, TensorDictBase):
+        raise ValueError(f"expected {expected}, got {_describe(action)}")
     primitive = action.get("primitive", None)
     args = action.get("args", None)
     if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
@@ -123,10 +124,11 @@ class HybridActionCheck(Transform):
         action_key: the action entry.
 
     Examples:
+        >>> import functools
         >>> from torchrl.envs import SerialEnv, TransformedEnv
-        >>> from torchrl_raps.collectors import EnvFactory
+        >>> from torchrl_raps.envs import make_env
         >>> from torchrl_raps.primitives import full_library
-        >>> batched = SerialEnv(2, EnvFactory("toy", "lift"))
+        >>> batched = SerialEnv(2, functools.partial(make_env, "toy", "lift"))
         >>> env = TransformedEnv(batched, HybridActionCheck(full_library()))
         >>> td = env.reset()
         >>> td["action"] = torch.stack([full_library().encode("lift", 0.1)] * 2)

@@ -29,7 +29,7 @@ class RobotStateTransform(Transform):
     on every reset and step it reads the end-effector position, orientation and gripper opening
     from the sources you name and writes them as the contract asks (float32; see
     :mod:`torchrl_raps.contract`). Being before the primitive transform, it runs at every
-    low-level step (the primitive transform takes its generic path).
+    low-level step (the primitive transform runs on its TensorDict driver).
 
     The gripper reading is mapped linearly from ``gripper_range = (closed, open)`` onto [0, 1]
     and clipped. ``grip_sign=-1`` is for robots whose grip command ``+1`` opens: the grip entry of

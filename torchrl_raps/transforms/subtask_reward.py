@@ -1,6 +1,4 @@
-"""``SubtaskReward``: a multitask reward read at the end of each outer step, completed subtasks
-removed.
-"""
+"""``SubtaskReward``: a multitask reward read where each outer step ends, paid once a subtask."""
 
 from __future__ import annotations
 
@@ -16,19 +14,18 @@ __all__ = ["SubtaskReward"]
 class SubtaskReward(Transform):
     """Pays +1 for each subtask achieved in the state an outer step ends in, once per episode.
 
-    The authors' Kitchen multitask (``d4rl/kitchen/kitchen_envs.py``,
-    ``REMOVE_TASKS_WHEN_COMPLETE``)
-    computes the reward once per env step, from the state the primitive ended in, and removes a
-    subtask once it was rewarded; a subtask achieved only in the middle of a primitive earns
-    nothing. Placed after a :class:`~torchrl_raps.transforms.PrimitiveTransform` this does the
-    same: it reads the env's per-subtask flags of the final state, pays the ones not yet
-    completed, and keeps the completed set in the TensorDict (``completed_key``, in the spec, reset
-    per env), so ``step_mdp``, replay buffers and partial resets carry it.
+    The authors' Kitchen multitask (``REMOVE_TASKS_WHEN_COMPLETE`` in
+    ``d4rl/kitchen/kitchen_envs.py``) computes the reward once per env step, from the state the
+    primitive ended in, and removes a subtask once it was rewarded; a subtask achieved only in the
+    middle of a primitive earns nothing. Placed after a
+    :class:`~torchrl_raps.transforms.PrimitiveTransform` this does the same: it reads the env's
+    per-subtask flags of the final state, pays the ones not yet completed, and keeps the completed
+    set in the TensorDict (``completed_key``, in the spec, reset per env), so ``step_mdp``, replay
+    buffers and partial resets carry it.
 
     Args:
         num_subtasks: the number of subtasks (the length of the flags).
-        achieved_key: the env's bool ``(num_subtasks,)`` entry, True where a subtask is achieved
-            now.
+        achieved_key: the env's bool ``(num_subtasks,)`` entry, True where a subtask is done now.
         completed_key: where the subtasks already rewarded this episode are kept.
 
     Examples:
