@@ -15,6 +15,7 @@ writes its action); a driver takes the rest, until every env's rollout is over, 
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -32,6 +33,7 @@ from torchrl_raps.transforms.rollout import HeldRollout, PrimitiveRollout
 __all__ = [
     "DRIVERS",
     "CallResult",
+    "Driver",
     "NumpyDriver",
     "SUCCESS_KEY",
     "TensorDictDriver",
@@ -113,7 +115,36 @@ def states_from(tensordict: TensorDictBase) -> list[RobotState]:
     return [RobotState(p, q, float(g[0])) for p, q, g in zip(pos, quat, grip)]
 
 
-class NumpyDriver:
+class Driver(abc.ABC):
+    """What the transform asks of a driver: the start states, then the rest of the call."""
+
+    #: ``"numpy"`` or ``"tensordict"`` (logged, and the ``driver=`` value that asks for it).
+    name: str
+    reward_key: NestedKey
+    done_keys: list[NestedKey]
+
+    @abc.abstractmethod
+    def states(self, tensordict: TensorDictBase) -> list[RobotState]:
+        """The robot state of every env at the start of the call (``tensordict``: the input)."""
+
+    @abc.abstractmethod
+    def run(
+        self,
+        rollouts: Sequence[Rollout],
+        tensordict: TensorDictBase,
+        next_tensordict: TensorDictBase,
+    ) -> CallResult:
+        """Run every rollout to its end, from the first low-level step's output.
+
+        Args:
+            rollouts: one per env, as the inverse pass started them (its first step recorded
+                here, from ``next_tensordict``).
+            tensordict: the step input.
+            next_tensordict: the output of the first low-level step, taken by the env.
+        """
+
+
+class NumpyDriver(Driver):
     """Runs the call on an unbatched :class:`~torchrl_raps.contract.FastRobot`, on numpy.
 
     It calls only the robot's ``robot_state()``, ``step_low_level(action)`` and
@@ -138,12 +169,7 @@ class NumpyDriver:
         """The robot state at the start of the call (read from the simulator, in float64)."""
         return [self.robot.robot_state()]
 
-    def run(
-        self,
-        rollouts: Sequence[Rollout],
-        tensordict: TensorDictBase,
-        next_tensordict: TensorDictBase,
-    ) -> CallResult:
+    def run(self, rollouts, tensordict, next_tensordict) -> CallResult:
         (rollout,) = rollouts
         robot = self.robot
         state = robot.robot_state()
@@ -163,7 +189,7 @@ class NumpyDriver:
         )
 
 
-class TensorDictDriver:
+class TensorDictDriver(Driver):
     """Runs the call through ``parent._step``: one TensorDict per low-level step, any env.
 
     Each low-level step starts from the last one's output, so that the transforms before the
@@ -213,12 +239,7 @@ class TensorDictDriver:
             rollouts[i].record(states[i], rewards[i], bool(success[i]), done[i])
         return states
 
-    def run(
-        self,
-        rollouts: Sequence[Rollout],
-        tensordict: TensorDictBase,
-        next_tensordict: TensorDictBase,
-    ) -> CallResult:
+    def run(self, rollouts, tensordict, next_tensordict) -> CallResult:
         batch = next_tensordict.batch_size
         n = len(rollouts)
         states = self._record(rollouts, next_tensordict, np.ones(n, dtype=bool))
@@ -249,9 +270,7 @@ class TensorDictDriver:
                 result[mask] = out[mask]
 
 
-def choose_driver(
-    parent: EnvBase, request: str, action_key: NestedKey, action_dim: int
-) -> NumpyDriver | TensorDictDriver:
+def choose_driver(parent: EnvBase, request: str, action_key: NestedKey, action_dim: int) -> Driver:
     """The rule: the numpy driver where it can run, the TensorDict driver everywhere else.
 
     The numpy driver needs an unbatched base env that implements

@@ -26,8 +26,7 @@ from torchrl_raps.transforms.drivers import (
     DRIVERS,
     SUCCESS_KEY,
     CallResult,
-    NumpyDriver,
-    TensorDictDriver,
+    Driver,
     choose_driver,
     done_kind,
 )
@@ -179,7 +178,7 @@ class PrimitiveTransform(Transform):
         self._robot_spec = robot_spec
         # The calls started by the inverse pass, finished by _step (as MultiAction hands over).
         self._rollouts: list[PrimitiveRollout | HeldRollout] = []
-        self._driver: NumpyDriver | TensorDictDriver | None = None
+        self._driver: Driver | None = None
         self._contract_checked = False
 
     # ------------------------------------------------------------------ the env below
@@ -208,8 +207,11 @@ class PrimitiveTransform(Transform):
         return self._robot_spec
 
     def check_contract(self) -> None:
-        """Check that the env below can carry the library (:func:`~torchrl_raps.contract.
-        check_robot_contract`): raw action size, rotation, control period, robot keys.
+        """Check that the env below can carry the library: raw action size, rotation, control
+        period and robot keys (:func:`~torchrl_raps.contract.check_robot_contract`).
+
+        The one place the contract is checked: as the transform is appended to an unbatched env,
+        and before the first step of a batched one (or after a change of the transform stack).
         """
         parent = self.parent
         check_robot_contract(
@@ -221,9 +223,11 @@ class PrimitiveTransform(Transform):
         self._contract_checked = True
 
     @property
-    def driver(self) -> NumpyDriver | TensorDictDriver:
-        """The driver that runs the calls, chosen by :func:`~torchrl_raps.transforms.drivers.
-        choose_driver` at the first step, again after the transform stack changed.
+    def driver(self) -> Driver:
+        """The driver that runs the calls: the numpy or the TensorDict one.
+
+        Chosen by :func:`~torchrl_raps.transforms.drivers.choose_driver` (the rule, logged once)
+        at the first step, and again after a change of the transform stack.
         """
         if self._driver is None:
             if self.parent is None:
@@ -321,8 +325,11 @@ class PrimitiveTransform(Transform):
         return self._write_outputs(self.driver.run(rollouts, tensordict, next_tensordict))
 
     def _write_outputs(self, call: CallResult) -> TensorDictBase:
-        """The call's outputs, for either driver: reward, success (where the env writes it),
-        ``low_level_steps``, ``primitive``, ``grip_command`` and the env's done keys.
+        """Write the call's outputs, the same for both drivers.
+
+        The aggregated reward (at the parent's reward key), ``"success"`` (where the env writes
+        it), ``"low_level_steps"``, ``"primitive"``, ``"grip_command"``, and each of the parent's
+        done keys, from the driver's flags and the faults (a non-finite state truncates).
         """
         out, rollouts = call.output, call.rollouts
         batch, device = out.batch_size, out.device
