@@ -7,8 +7,8 @@ buffer, and its inverse pass. The same template here, on the toy robot with both
 
 PrimitiveTransform is an env-only transform (it steps the env below it): the no-env, model and
 replay-buffer checks assert the documented ``RuntimeError``. The batched checks assert that every
-execution path (each sub-env on its own numpy fast path; the generic TensorDict path around a
-batched env) gives the trajectory of a single env.
+driver (each sub-env on its own numpy driver; the TensorDict driver around a batched env) gives
+the trajectory of a single env.
 """
 
 from __future__ import annotations
@@ -44,9 +44,9 @@ COMPARED = (
 def _transform(layout: str, exits: bool = True) -> PrimitiveTransform:
     """With the early exits by default; ``exits=False``: the paper's fixed horizons.
 
-    The generic path reads the robot state back from float32 tensors, and finger contacts amplify
-    that rounding (~1e-5 of gripper opening mid-grasp), so a threshold exit may fire a step apart
-    on the two paths: the path comparisons run the fixed horizons.
+    The TensorDict driver reads the robot state back from float32 tensors, and finger contacts
+    amplify that rounding (~1e-5 of gripper opening mid-grasp), so a threshold exit may fire a step
+    apart on the two drivers: the driver comparisons run the fixed horizons.
     """
     if not exits:
         return PrimitiveTransform(full_library(), layout=layout)
@@ -84,7 +84,7 @@ def _run(env: EnvBase, layout: str, scripts) -> list[TensorDictBase]:
 def _assert_same_as_single_envs(
     batched: list[TensorDictBase], layout: str, atol: float, exits: bool = True
 ) -> None:
-    """Env ``i`` of the batch gave the outputs of one env (fast path) running ``SCRIPTS[i]``."""
+    """Env ``i`` of the batch gave the outputs of one env (numpy driver) running ``SCRIPTS[i]``."""
     for i, script in enumerate(SCRIPTS[: batched[0].shape[0]]):
         single = _run(_raps(layout, exits), layout, [script])
         for step, (b, s) in enumerate(zip(batched, single)):
@@ -117,9 +117,7 @@ def _check_layout_spec(env: EnvBase, layout: str) -> None:
 
 
 class TransformBase(abc.ABC):
-    """TorchRL's transform test template (``test/test_transforms.py``): every check a transform
-    needs.
-    """
+    """TorchRL's transform test template (``test/test_transforms.py``): every check it runs."""
 
     @abc.abstractmethod
     def test_single_trans_env_check(self, layout):
@@ -174,9 +172,8 @@ class TestPrimitiveTransform(TransformBase):
         env = _raps(layout)
         check_env_specs(env)
         _check_layout_spec(env, layout)
-        assert (
-            primitive_transform_of(env)._fast_robot() is env.base_env
-        )  # one env, nothing before: numpy path
+        # one env, nothing before: the numpy driver
+        assert primitive_transform_of(env).driver.robot is env.base_env
 
     def test_serial_trans_env_check(self, layout):
         env = SerialEnv(2, functools.partial(_raps, layout))
@@ -201,14 +198,13 @@ class TestPrimitiveTransform(TransformBase):
         try:
             check_env_specs(env)
             _check_layout_spec(env, layout)
-            assert (
-                primitive_transform_of(env)._fast_robot() is None
-            )  # batched below: the generic TensorDict path
+            # batched below: the TensorDict driver
+            assert primitive_transform_of(env).driver.name == "tensordict"
         finally:
             env.close()
         env = TransformedEnv(SerialEnv(2, _robot), _transform(layout, exits=False))
         try:
-            # the generic path reads the state back from float32 tensors: equal up to that rounding
+            # read back from float32 tensors, the state is equal up to that rounding
             _assert_same_as_single_envs(_run(env, layout, SCRIPTS), layout, atol=1e-6, exits=False)
         finally:
             env.close()
@@ -241,10 +237,10 @@ class TestPrimitiveTransform(TransformBase):
             compose(td)
         with pytest.raises(RuntimeError, match=NO_ENV):
             compose.inv(td)
-        # the same Compose then given to an env works, on the fast path
+        # the same Compose then given to an env works, on the numpy driver
         env = TransformedEnv(_robot(), compose)
         check_env_specs(env)
-        assert t._fast_robot() is env.base_env
+        assert t.driver.robot is env.base_env
         (out,) = _run(env, layout, [SCRIPTS[1][:1]])
         assert (
             out["primitive"].item() == full_library().index("lift")
@@ -337,15 +333,14 @@ class TestPrimitiveTransform(TransformBase):
 
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_a_transform_inserted_before_switches_to_the_generic_path(layout):
-    """The path is chosen at the first step; a change of the transform stack chooses it again."""
+    """The driver is chosen at the first step; a change of the transform stack chooses again."""
     env = TransformedEnv(_robot(), Compose(_transform(layout, exits=False)))
     t = primitive_transform_of(env)
     fast = _run(env, layout, [SCRIPTS[0][:1]])
-    assert t._fast_robot() is env.base_env
-    env.insert_transform(
-        0, StepCounter()
-    )  # now a transform sits before it: every step must pass it
-    assert t._fast_robot() is None
+    assert t.driver.robot is env.base_env
+    # now a transform sits before it: every step must pass it
+    env.insert_transform(0, StepCounter())
+    assert t.driver.name == "tensordict"
     generic = _run(env, layout, [SCRIPTS[0][:1]])
     assert generic[0]["low_level_steps"].item() == fast[0]["low_level_steps"].item()
     torch.testing.assert_close(generic[0]["observation"], fast[0]["observation"], rtol=0, atol=1e-6)

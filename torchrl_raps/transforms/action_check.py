@@ -12,14 +12,41 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.data import Bounded, Composite, OneHot, TensorSpec
 from torchrl.envs.transforms import Transform
 
 from torchrl_raps.primitives import Decision, PrimitiveLibrary
 
-__all__ = ["LAYOUTS", "HybridActionCheck", "decode_hybrid_action"]
+__all__ = ["LAYOUTS", "HybridActionCheck", "decode_hybrid_action", "hybrid_action_spec"]
 
 #: The hybrid action layouts (see :class:`~torchrl_raps.transforms.PrimitiveTransform`).
 LAYOUTS = ("flat", "composite")
+
+
+def hybrid_action_spec(
+    library: PrimitiveLibrary,
+    layout: str,
+    batch: torch.Size = torch.Size([]),
+    device: torch.device | str | None = None,
+) -> TensorSpec:
+    """The spec of the hybrid action in either layout.
+
+    Examples:
+        >>> from torchrl_raps.primitives import full_library
+        >>> hybrid_action_spec(full_library(), "flat").shape
+        torch.Size([37])
+        >>> hybrid_action_spec(full_library(), "composite")["primitive"].shape
+        torch.Size([14])
+    """
+    k, a = library.num_primitives, library.num_args
+    if layout == "flat":
+        return Bounded(-1.0, 1.0, batch + (k + a,), dtype=torch.float32, device=device)
+    return Composite(
+        primitive=OneHot(k, shape=batch + (k,), dtype=torch.int64, device=device),
+        args=Bounded(-1.0, 1.0, batch + (a,), dtype=torch.float32, device=device),
+        shape=batch,
+        device=device,
+    )
 
 
 def decode_hybrid_action(
@@ -63,8 +90,9 @@ def decode_hybrid_action(
         f"args: Bounded(-1, 1, {tuple(batch) + (a,)}) float}}"
     )
     action = tensordict.get(action_key, None)
-    if not isinstance(action, TensorDictBase):  # a flat action given to a composite env
-        raise ValueError(f"expected {expected}, got {_describe(action)}")  # noqa: TRY004 (as the other layout errors)
+    # A flat action given to a composite env: a ValueError, as the other layout errors.
+    if not isinstance(action, TensorDictBase):
+        raise ValueError(f"expected {expected}, got {_describe(action)}")
     primitive = action.get("primitive", None)
     args = action.get("args", None)
     if not isinstance(primitive, torch.Tensor) or primitive.shape != batch + (k,):
@@ -96,10 +124,11 @@ class HybridActionCheck(Transform):
         action_key: the action entry.
 
     Examples:
+        >>> import functools
         >>> from torchrl.envs import SerialEnv, TransformedEnv
-        >>> from torchrl_raps.envs import EnvFactory
+        >>> from torchrl_raps.envs import make_env
         >>> from torchrl_raps.primitives import full_library
-        >>> batched = SerialEnv(2, EnvFactory("toy", "lift"))
+        >>> batched = SerialEnv(2, functools.partial(make_env, "toy", "lift"))
         >>> env = TransformedEnv(batched, HybridActionCheck(full_library()))
         >>> td = env.reset()
         >>> td["action"] = torch.stack([full_library().encode("lift", 0.1)] * 2)
