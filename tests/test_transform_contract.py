@@ -127,7 +127,6 @@ class TransformBase(abc.ABC):
     def test_serial_trans_env_check(self, layout):
         """``SerialEnv`` of transformed envs."""
 
-    @pytest.mark.slow
     @abc.abstractmethod
     def test_parallel_trans_env_check(self, layout):
         """``ParallelEnv`` of transformed envs."""
@@ -136,7 +135,6 @@ class TransformBase(abc.ABC):
     def test_trans_serial_env_check(self, layout):
         """The transform around a ``SerialEnv``."""
 
-    @pytest.mark.slow
     @abc.abstractmethod
     def test_trans_parallel_env_check(self, layout):
         """The transform around a ``ParallelEnv``."""
@@ -184,6 +182,7 @@ class TestPrimitiveTransform(TransformBase):
         finally:
             env.close()
 
+    @pytest.mark.slow  # ParallelEnv workers start in fresh processes
     def test_parallel_trans_env_check(self, layout):
         env = ParallelEnv(2, functools.partial(_raps, layout), mp_start_method="spawn")
         try:
@@ -209,6 +208,7 @@ class TestPrimitiveTransform(TransformBase):
         finally:
             env.close()
 
+    @pytest.mark.slow  # ParallelEnv workers start in fresh processes
     def test_trans_parallel_env_check(self, layout):
         env = TransformedEnv(
             ParallelEnv(2, _robot, mp_start_method="spawn"), _transform(layout, exits=False)
