@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.envs.metaworld_fast import FastMetaworldStep, supports_fast_step
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 
 __all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
@@ -135,6 +136,11 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
         terminate_on_success: end the episode (terminated) at the first successful step.
         control: ``"native"`` or ``"sim_step"`` (see above).
+        fast_step: step the physics without Metaworld's per-step observation and dense reward
+            (:class:`~torchrl_raps.envs.metaworld_fast.FastMetaworldStep`: the same states,
+            success flags and observations, bit for bit), on the tasks it covers
+            (:data:`~torchrl_raps.envs.metaworld_fast.SUCCESS_CHECKS`); ``False``, or another
+            task: Metaworld's own ``step`` at every low-level step.
         device: torch device of the output.
 
     Examples:
@@ -154,6 +160,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
         control: str = "native",
+        fast_step: bool = True,
         device: str | torch.device = "cpu",
     ) -> None:
         short = _canonical_task(task)
@@ -189,6 +196,11 @@ class MetaworldRobotEnv(MujocoRobotEnv):
             ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL")
         )
         self._last = _StepCache()
+        self._fast = (
+            FastMetaworldStep(short, self.sim, relative=control == "sim_step")
+            if fast_step and supports_fast_step(short, self.sim)
+            else None
+        )
         self.task_seed: int | None = None
         timestep = float(self.model.opt.timestep)
         self._native_frame_skip = self.sim.frame_skip
@@ -234,10 +246,20 @@ class MetaworldRobotEnv(MujocoRobotEnv):
                 self.sim.frame_skip = 1
         self._last.obs = obs
         self._last.success = False
+        if self._fast is not None:
+            self._fast.reset(obs)
+
+    @property
+    def fast_step(self) -> bool:
+        """Whether low-level steps skip Metaworld's per-step observation and dense reward."""
+        return self._fast is not None
 
     def _sim_apply(self, action: np.ndarray) -> None:
-        # one bare Metaworld step: physics, obs (computed once), evaluate_state
         last = self._last
+        if self._fast is not None:
+            last.success = self._fast.step(action)
+            return
+        # one bare Metaworld step: physics, obs (computed once), evaluate_state
         if self.control == "sim_step":  # reset_mocap2body_xpos: the command is relative to the hand
             self.data.mocap_pos[0] = self._xpos[self._hand]
         last.obs, _, _, _, info = self.sim.step(action)
@@ -255,6 +277,8 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         )
 
     def _sim_observation(self) -> np.ndarray:
+        if self._fast is not None:
+            return self._fast.observation()
         return self._last.obs
 
     def _sim_success(self) -> bool:

@@ -1,0 +1,310 @@
+"""Metaworld's step without its per-step observation and dense reward, bit for bit.
+
+``SawyerXYZEnv.step`` (metaworld 3.1) does, at every step: move the mocap, ``mj_step``,
+``mj_rnePostConstraint``, re-place the goal sites, ``mj_forward``, build and clip the 39-D
+observation (this frame, the previous frame, the goal) and ``evaluate_state``, whose dense reward
+is most of the cost and whose success flag is one comparison. :class:`FastMetaworldStep` keeps
+the physics and drops the rest from the per-step path:
+
+- ``mj_step`` then ``mj_kinematics``: the poses the controller and the success check read. The
+  skipped ``mj_forward`` and ``mj_rnePostConstraint`` change no state (``qpos``, ``qvel``,
+  ``act``, the solver's warm start are written by the integrator only), and the goal sites placed
+  by hand are overwritten by the next kinematics in both paths.
+- success from the poses it depends on (:data:`SUCCESS_CHECKS`: each task's own
+  ``evaluate_state`` success line, the same floating-point operations on the same values).
+- the observation only when asked (:meth:`FastMetaworldStep.observation`, once per primitive
+  call), by Metaworld's own ``_get_obs`` after one ``mj_forward``. Its previous frame is the
+  observation Metaworld would have built after the step before: kept by Metaworld when that
+  state was observed, otherwise rebuilt from a copy of that state (``qpos`` and mocap) by
+  kinematics on a scratch ``MjData``.
+
+A task without an entry in :data:`SUCCESS_CHECKS` runs Metaworld's own ``step``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FastMetaworldStep", "SUCCESS_CHECKS", "compare_fast_step", "supports_fast_step"]
+
+# SawyerXYZEnv.set_xyz_action writes this mocap orientation at every step.
+_MOCAP_QUAT = np.array([1.0, 0.0, 1.0, 0.0])
+
+
+def _drawer_check(offset: tuple[float, float, float], radius: Callable[[Any], float]):
+    """Drawer tasks: ``||xpos(drawer_link) + offset - target|| <= radius`` (obs[4:7] is the
+    handle)."""
+
+    def build(sim) -> Callable[[], bool]:
+        xpos, body, shift = sim.data.xpos, sim.model.body("drawer_link").id, np.array(offset)
+        limit = radius(sim)
+
+        def success() -> bool:
+            error = xpos[body] + shift - sim._target_pos
+            return math.sqrt(error.dot(error)) <= limit
+
+        return success
+
+    return build
+
+
+def _sweep_into(sim) -> Callable[[], bool]:
+    """``||obj - (target_x, target_y, obj_z)|| <= 0.05``, obj = ``get_body_com("obj")``."""
+    xpos, body = sim.data.xpos, sim.model.body("obj").id
+
+    def success() -> bool:
+        obj = xpos[body]
+        error = obj - np.array([sim._target_pos[0], sim._target_pos[1], obj[2]])
+        return math.sqrt(error.dot(error)) <= 0.05
+
+    return success
+
+
+def _assembly(sim) -> Callable[[], bool]:
+    """``_reward_pos``: the nut's centre within 2 cm of the peg in x-y, and below its top."""
+    site_xpos, site = sim.data.site_xpos, sim.model.site("RoundNut").id
+
+    def success() -> bool:
+        error = sim._target_pos - site_xpos[site]
+        planar = error[:2]
+        return math.sqrt(planar.dot(planar)) < 0.02 and error[2] > 0.0
+
+    return success
+
+
+def _peg_unplug_side(sim) -> Callable[[], bool]:
+    """``||site(pegEnd) - target|| <= 0.07``."""
+    site_xpos, site = sim.data.site_xpos, sim.model.site("pegEnd").id
+
+    def success() -> bool:
+        error = site_xpos[site] - sim._target_pos
+        return math.sqrt(error.dot(error)) <= 0.07
+
+    return success
+
+
+#: Task -> builder of its success check on a Metaworld env (``reward_function_version="v2"``).
+SUCCESS_CHECKS: dict[str, Callable[[Any], Callable[[], bool]]] = {
+    "drawer-open": _drawer_check((0.0, -0.16, 0.0), lambda sim: 0.03),
+    "drawer-close": _drawer_check((0.0, -0.16, 0.05), lambda sim: sim.TARGET_RADIUS + 0.015),
+    "sweep-into": _sweep_into,
+    "assembly": _assembly,
+    "peg-unplug-side": _peg_unplug_side,
+}
+
+
+def supports_fast_step(task: str, sim) -> bool:
+    """Whether :class:`FastMetaworldStep` reproduces ``sim.step`` for this task exactly: a
+    success check, the v2 reward's success line, and the base class's step and observation."""
+    from metaworld.sawyer_xyz_env import SawyerXYZEnv
+
+    cls = type(sim)
+    inherited = all(
+        getattr(cls, name) is getattr(SawyerXYZEnv, name)
+        for name in ("step", "_get_obs", "set_xyz_action", "do_simulation")
+    )
+    one_mocap = sim.model.nmocap == 1  # Metaworld's step moves every mocap body, clips the first
+    return (
+        task in SUCCESS_CHECKS and sim.reward_function_version == "v2" and inherited and one_mocap
+    )
+
+
+class FastMetaworldStep:
+    """Metaworld's ``step`` for one task, success per step and the observation on demand.
+
+    Args:
+        task: the short task name (a key of :data:`SUCCESS_CHECKS`).
+        sim: the unwrapped Metaworld env (its ``frame_skip`` and ``action_scale`` are read at
+            every step, so the caller may change them).
+        relative: place the mocap at the hand before the action moves it (``control="sim_step"``).
+    """
+
+    __slots__ = (
+        "sim", "model", "data", "relative", "success", "pending", "obs", "_mj", "_hand",
+        "_xpos", "_qpos", "_ctrl", "_mocap_pos", "_box", "_target", "_scratch", "_prev_qpos",
+        "_prev_target",
+    )  # fmt: skip
+
+    def __init__(self, task: str, sim, *, relative: bool) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.sim, self.model, self.data = sim, sim.model, sim.data
+        self.relative = relative
+        self.success = SUCCESS_CHECKS[task](sim)
+        self._hand = sim.model.body("hand").id
+        # views into MjData's buffers (stable for its lifetime): a view costs ~0.4 us to make
+        data = sim.data
+        self._xpos, self._qpos, self._ctrl = data.xpos, data.qpos, data.ctrl
+        self._mocap_pos = data.mocap_pos
+        # steps since the observation was last built (0: ``obs`` is the current one)
+        self.pending = 0
+        self.obs: np.ndarray | None = None
+        self._target = self._prev_target = None
+        self._box = tuple(zip(sim.mocap_low.tolist(), sim.mocap_high.tolist()))
+        self._scratch = mujoco.MjData(sim.model)
+        self._prev_qpos = np.empty_like(data.qpos)
+
+    def reset(self, obs: np.ndarray) -> None:
+        """After Metaworld's own ``reset``: ``obs`` is current, its ``_prev_obs`` is set."""
+        self.obs = obs
+        self.pending = 0
+        self._box = tuple(zip(self.sim.mocap_low.tolist(), self.sim.mocap_high.tolist()))
+
+    def step(self, action: np.ndarray) -> bool:
+        """One step of an action already clipped to [-1, 1]; whether the task succeeds after it.
+
+        The mocap target is computed on Python floats (the same IEEE operations as Metaworld's
+        ``mocap_pos + action * action_scale`` and ``np.clip``): numpy's per-call cost on 3-vectors
+        is most of a step otherwise.
+        """
+        data, sim = self.data, self.sim
+        if self.pending:  # the state before this step was never observed: keep it
+            np.copyto(self._prev_qpos, self._qpos)
+            self._prev_target = self._target
+        else:  # the first step since an observation; later steps leave the orientation alone
+            data.mocap_quat[0] = _MOCAP_QUAT
+        self.pending += 1
+        dx, dy, dz, grip = action.tolist()
+        base = self._xpos[self._hand] if self.relative else self._mocap_pos[0]
+        x, y, z = base.tolist()
+        scale = sim.action_scale
+        (x_low, x_high), (y_low, y_high), (z_low, z_high) = self._box
+        target = (
+            min(max(x + dx * scale, x_low), x_high),
+            min(max(y + dy * scale, y_low), y_high),
+            min(max(z + dz * scale, z_low), z_high),
+        )
+        self._mocap_pos[0] = self._target = target
+        ctrl = self._ctrl
+        ctrl[0] = grip
+        ctrl[1] = -grip
+        mj = self._mj
+        mj.mj_step(self.model, data, sim.frame_skip)
+        # Metaworld's mj_forward after the step is not only for its observation: it writes the
+        # solver's warm start (qacc_warmstart) that the next mj_step starts from
+        mj.mj_forward(self.model, data)
+        sim.curr_path_length += 1
+        return self.success()
+
+    def observation(self) -> np.ndarray:
+        """The 39-D observation ``sim.step`` would have returned after the last step."""
+        if self.pending == 0:
+            return self.obs
+        sim = self.sim
+        if self.pending > 1:  # Metaworld's _prev_obs is older than the state before the last step
+            scratch = self._scratch
+            scratch.qpos[:] = self._prev_qpos
+            scratch.mocap_pos[0] = self._prev_target
+            scratch.mocap_quat[0] = _MOCAP_QUAT
+            self._mj.mj_kinematics(self.model, scratch)
+            sim.data = scratch
+            try:
+                sim._prev_obs = sim._get_curr_obs_combined_no_goal()
+            finally:
+                sim.data = self.data
+        space = sim.sawyer_observation_space
+        obs = np.clip(sim._get_obs(), a_max=space.high, a_min=space.low, dtype=np.float64)
+        sim._last_stable_obs = obs
+        self.obs = np.array(obs, dtype=np.float64)
+        self.pending = 0
+        return self.obs
+
+
+#: What :func:`compare_fast_step` compares after every call: the simulator state (and its derived
+#: poses), bit for bit. Not compared: ``cacc``/``cfrc_*`` (``mj_rnePostConstraint``'s outputs,
+#: which the fast step does not compute and nothing reads) and the goal sites Metaworld writes by
+#: hand (overwritten by the next ``mj_forward`` in both paths).
+COMPARED_DATA = (
+    "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "mocap_pos", "mocap_quat", "time", "xpos",
+    "xquat", "site_xpos", "qacc",
+)  # fmt: skip
+
+
+def _recorded(robot) -> list:
+    """Record every ``step_low_level`` result of ``robot`` (the list they are appended to)."""
+    results, step = [], robot.step_low_level
+
+    def recording(action):
+        result = step(action)
+        results.append(result)
+        return result
+
+    robot.step_low_level = recording
+    return results
+
+
+def compare_fast_step(
+    task: str, calls: int = 200, *, seed: int = 0, semantics: str = "paper", action_seed: int = 0
+) -> dict:
+    """Run the same random primitive calls on Metaworld's own step and on the fast one, and list
+    every difference.
+
+    Two RAPS envs of ``task`` (``fast_step=False`` and ``True``, the same seed) take the same
+    uniformly random flat actions, one episode after another. After every call the outputs
+    (observation, robot keys, reward, success, done flags, low-level steps), every low-level
+    step's result (reward, success, terminated, truncated), the :data:`COMPARED_DATA` of their
+    ``MjData``, Metaworld's ``_prev_obs`` and ``curr_path_length`` must be equal bit for bit.
+
+    Returns:
+        ``{"calls", "low_level_steps", "successes", "mismatches"}``, ``mismatches`` a list of
+        ``"call i: what"`` strings (empty: the paths agree).
+    """
+    import torch
+
+    from torchrl_raps.envs.make import make_env, primitive_transform_of
+
+    envs = [
+        make_env("metaworld", task, seed=seed, semantics=semantics, fast_step=fast)
+        for fast in (False, True)
+    ]
+    robots = [env.base_env for env in envs]
+    if not robots[1].fast_step:
+        raise ValueError(f"task {task!r} has no fast step (see SUCCESS_CHECKS)")
+    records = [_recorded(robot) for robot in robots]
+    flat_dim = primitive_transform_of(envs[0]).library.flat_dim
+    rng = np.random.default_rng(action_seed)
+    tds = [env.reset() for env in envs]
+    mismatches, steps, successes = [], 0, 0
+    for call in range(calls):
+        action = torch.as_tensor(rng.uniform(-1, 1, flat_dim), dtype=torch.float32)
+        for i, env in enumerate(envs):
+            tds[i]["action"] = action.clone()
+            tds[i] = env.step(tds[i])["next"]
+        old, new = tds
+        where = f"call {call}"
+        mismatches += [
+            f"{where}: {key}" for key in old.keys(True, True) if not torch.equal(old[key], new[key])
+        ]
+        if records[0] != records[1]:
+            mismatches.append(f"{where}: low-level results")
+        steps += len(records[0])
+        successes += sum(result.success for result in records[0])
+        for record in records:
+            record.clear()
+        data = [robot.data for robot in robots]
+        mismatches += [
+            f"{where}: data.{name}"
+            for name in COMPARED_DATA
+            if np.asarray(getattr(data[0], name)).tobytes()
+            != np.asarray(getattr(data[1], name)).tobytes()
+        ]
+        sims = [robot.sim for robot in robots]
+        if sims[0]._prev_obs.tobytes() != sims[1]._prev_obs.tobytes():
+            mismatches.append(f"{where}: _prev_obs")
+        if sims[0].curr_path_length != sims[1].curr_path_length:
+            mismatches.append(f"{where}: curr_path_length")
+        if old["done"].item():
+            tds = [env.reset() for env in envs]
+    for env in envs:
+        env.close()
+    return {
+        "calls": calls,
+        "low_level_steps": steps,
+        "successes": successes,
+        "mismatches": mismatches,
+    }
