@@ -185,9 +185,12 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         self._image_size = image_size
         self._hand = self.model.body("hand").id
         self._claws = (self.model.body("rightclaw").id, self.model.body("leftclaw").id)
-        # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate)
+        # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate):
+        # the hand's and the claws' rows, read at every step (a numpy call costs microseconds)
         self._xpos = self.data.xpos
-        self._xquat = self.data.xquat
+        self._hand_pos = self.data.xpos[self._hand]
+        self._hand_quat = self.data.xquat[self._hand]
+        self._claw_pos = tuple(self.data.xpos[claw] for claw in self._claws)
         # MuJoCo checks qpos/qvel/qacc for NaN or huge values at every step and, when one is bad,
         # resets the data itself (a finite but meaningless state: Metaworld may then report a
         # spurious success). Its warning counters are the signal; a NaN or huge ctrl (zeroed by
@@ -266,13 +269,12 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         last.success = info["success"] > 0.0
 
     def _sim_robot_state(self) -> RobotState:
-        xpos = self._xpos
-        right, left = self._claws
-        between = xpos[right] - xpos[left]
+        right, left = self._claw_pos
+        between = right - left
         opening = (math.sqrt(between.dot(between)) - _CLAW_CLOSED) / (_CLAW_OPEN - _CLAW_CLOSED)
         return RobotState(
-            ee_pos=xpos[self._hand].copy(),
-            ee_quat=self._xquat[self._hand].copy(),
+            ee_pos=self._hand_pos.copy(),
+            ee_quat=self._hand_quat.copy(),
             gripper=min(max(opening, 0.0), 1.0),
         )
 

@@ -124,8 +124,8 @@ class FastMetaworldStep:
     """
 
     __slots__ = (
-        "sim", "model", "data", "relative", "success", "pending", "obs", "_mj", "_hand",
-        "_xpos", "_qpos", "_ctrl", "_mocap_pos", "_box", "_target", "_scratch", "_prev_qpos",
+        "sim", "model", "data", "relative", "success", "pending", "obs", "_mj", "_hand_pos",
+        "_qpos", "_ctrl", "_mocap_pos", "_box", "_target", "_scratch", "_prev_qpos",
         "_prev_target",
     )  # fmt: skip
 
@@ -136,11 +136,11 @@ class FastMetaworldStep:
         self.sim, self.model, self.data = sim, sim.model, sim.data
         self.relative = relative
         self.success = SUCCESS_CHECKS[task](sim)
-        self._hand = sim.model.body("hand").id
-        # views into MjData's buffers (stable for its lifetime): a view costs ~0.4 us to make
+        # views into MjData's buffers (stable for its lifetime): each numpy call on the step's
+        # path costs microseconds, a fresh view included
         data = sim.data
-        self._xpos, self._qpos, self._ctrl = data.xpos, data.qpos, data.ctrl
-        self._mocap_pos = data.mocap_pos
+        self._hand_pos = data.xpos[sim.model.body("hand").id]
+        self._qpos, self._ctrl, self._mocap_pos = data.qpos, data.ctrl, data.mocap_pos[0]
         # steps since the observation was last built (0: ``obs`` is the current one)
         self.pending = 0
         self.obs: np.ndarray | None = None
@@ -170,8 +170,7 @@ class FastMetaworldStep:
             data.mocap_quat[0] = _MOCAP_QUAT
         self.pending += 1
         dx, dy, dz, grip = action.tolist()
-        base = self._xpos[self._hand] if self.relative else self._mocap_pos[0]
-        x, y, z = base.tolist()
+        x, y, z = (self._hand_pos if self.relative else self._mocap_pos).tolist()
         scale = sim.action_scale
         (x_low, x_high), (y_low, y_high), (z_low, z_high) = self._box
         target = (
@@ -179,10 +178,8 @@ class FastMetaworldStep:
             min(max(y + dy * scale, y_low), y_high),
             min(max(z + dz * scale, z_low), z_high),
         )
-        self._mocap_pos[0] = self._target = target
-        ctrl = self._ctrl
-        ctrl[0] = grip
-        ctrl[1] = -grip
+        self._mocap_pos[:] = self._target = target
+        self._ctrl[:] = (grip, -grip)
         mj = self._mj
         mj.mj_step(self.model, data, sim.frame_skip)
         # Metaworld's mj_forward after the step is not only for its observation: it writes the

@@ -63,7 +63,7 @@ class MujocoRobotEnv(RobotEnv):
 
         ``mj_resetData`` (every suite's reset) clears the counters.
         """
-        number = self.data.warning.number
+        number = self.data.warning.number.tolist()  # indexing a list, not numpy: ~10 us a step
         bad = [w for w in self._bad_warning_ids if number[w] > 0]
         if not bad:
             return None
