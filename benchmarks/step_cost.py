@@ -130,6 +130,60 @@ def time_floor(suite: str, robot, steps: int = _BARE_STEPS // 4) -> float | None
     return None
 
 
+def breakdown(rounds: int, calls: int, seed: int) -> list[str]:
+    """Where a fast Metaworld paper step's time goes, by subtraction over the same actions.
+
+    One pass of random primitive calls records the raw low-level actions; then, from the same
+    reset, the same actions are replayed through less and less of the stack: ``step_low_level``
+    + ``robot_state`` (the robot env, no primitive), the fast step alone, and its MuJoCo calls
+    plus the success check alone. Each row is the median [min-max] over rounds of us per step.
+    """
+    env = make_env("metaworld", SUITE_TASKS["metaworld"], seed=seed, semantics="paper")
+    robot = env.base_env
+    fast, model, data = robot._fast, robot.model, robot.data
+    actions: list[np.ndarray] = []
+    step_low_level = robot.step_low_level
+
+    def recording(action):
+        actions.append(np.array(action, copy=True))
+        return step_low_level(action)
+
+    def replay(step_fn) -> float:
+        env.set_seed(seed)
+        env.reset()
+        start = time.thread_time()
+        for action in actions:
+            step_fn(action)
+        return (time.thread_time() - start) / len(actions) * 1e6
+
+    def physics(action):
+        mujoco.mj_step(model, data)
+        mujoco.mj_forward(model, data)
+        fast.success()
+
+    def robot_step(action):
+        step_low_level(action)
+        robot.robot_state()
+
+    rows: dict[str, list[float]] = {
+        "whole call (env.step)": [], "robot env (step_low_level + robot_state)": [],
+        "fast step (FastMetaworldStep.step)": [], "mj_step + mj_forward + success check": [],
+        "mj_step": [],
+    }  # fmt: skip
+    for round_ in range(rounds):
+        actions.clear()
+        robot.step_low_level = recording
+        seconds, steps = time_calls(env, calls, seed + round_)
+        del robot.step_low_level
+        whole = seconds / steps * 1e6
+        values = [whole, replay(robot_step), replay(fast.step), replay(physics)]
+        values.append(replay(lambda action: mujoco.mj_step(model, data)))
+        for name, value in zip(rows, values):
+            rows[name].append(value)
+    env.close()
+    return [f"| {name} | {spread(values)} |" for name, values in rows.items()]
+
+
 def spread(values: list[float], fmt: str = "{:.0f}") -> str:
     """``median [min-max]``."""
     median, low, high = (
@@ -196,6 +250,9 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=5, help="primitive calls per variant a round")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--check", action="store_true", help="the exactness comparison instead")
+    parser.add_argument(
+        "--breakdown", action="store_true", help="where a Metaworld paper step's time goes"
+    )
     parser.add_argument("--check_calls", type=int, default=200)
     parser.add_argument("--check_task", action="append", help="default: the five paper tasks")
     args = parser.parse_args()
@@ -203,6 +260,10 @@ def main() -> None:
     if args.check:
         tasks = tuple(args.check_task or CHECK_TASKS)
         raise SystemExit(0 if run_check(args.check_calls, tasks) else 1)
+    if args.breakdown:
+        print("| replayed through | us per low-level step |\n|---|---|")
+        print("\n".join(breakdown(args.rounds, args.calls, args.seed)))
+        return
     print(f"{args.rounds} interleaved rounds of {args.calls} random primitive calls per variant; "
           "us per low-level step, median [min-max]; ratio to the round's bare physics")  # fmt: skip
     print("| suite | path | physics steps per low-level step | us per low-level step | ratio |")

@@ -116,17 +116,17 @@ class MetaworldRobotEnv(MujocoRobotEnv):
     for 5 simulator steps (12.5 ms). With ``control="sim_step"`` (how the authors' primitives drive
     the arm) one low-level step is one 2.5 ms simulator step and the mocap is set to
     ``hand + 0.1 m * a`` (clipped to the mocap box), success evaluated at every simulator step.
-    ``grip = +1`` closes in both. The end effector
-    is the ``hand`` body, the point the mocap weld drives and Metaworld's own ``get_endeff_pos()``
-    (``observation[:3]``); the fingertip centre ``tcp_center`` is 4.5 cm below it. The gripper
-    opening is the claw distance normalised between closed-on-nothing (0) and fully open (1).
+    ``grip = +1`` closes in both. The end effector is the ``hand`` body, the point the mocap weld
+    drives and Metaworld's own ``get_endeff_pos()`` (``observation[:3]``); the fingertip centre
+    ``tcp_center`` is 4.5 cm below it. The gripper opening is the claw distance normalised
+    between closed-on-nothing (0) and fully open (1).
     ``"observation"`` is Metaworld's 39-D MT observation (goal visible), ``"success"`` its
     ``info["success"]`` of each step; the reward is sparse success. At reset success is ``False``
     (Metaworld only evaluates success after a step).
 
-    The task configuration (object and goal positions) is ``metaworld.MT1(task,
-    seed).train_tasks[0]``
-    and stays fixed across resets until :meth:`set_seed` picks another.
+    The task configuration (object and goal positions) is
+    ``metaworld.MT1(task, seed).train_tasks[0]`` and stays fixed across resets until
+    :meth:`set_seed` picks another.
 
     Args:
         task: an MT50 task name, with or without ``-v3`` (see :data:`METAWORLD_TASKS`).
@@ -289,9 +289,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
     # ------------------------------------------------------------------ extras
     @property
     def tcp_center(self) -> np.ndarray:
-        """Metaworld's fingertip centre (4.5 cm below the hand); for tests, primitives never read
-        it.
-        """
+        """Metaworld's fingertip centre, 4.5 cm below the hand (tests read it, primitives never)."""
         return np.array(self.sim.tcp_center, copy=True)
 
     def close(self, *, raise_if_closed: bool = True) -> None:

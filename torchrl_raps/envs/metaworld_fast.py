@@ -6,17 +6,17 @@ observation (this frame, the previous frame, the goal) and ``evaluate_state``, w
 is most of the cost and whose success flag is one comparison. :class:`FastMetaworldStep` keeps
 the physics and drops the rest from the per-step path:
 
-- ``mj_step`` then ``mj_kinematics``: the poses the controller and the success check read. The
-  skipped ``mj_forward`` and ``mj_rnePostConstraint`` change no state (``qpos``, ``qvel``,
-  ``act``, the solver's warm start are written by the integrator only), and the goal sites placed
-  by hand are overwritten by the next kinematics in both paths.
+- ``mj_step`` then ``mj_forward``, as Metaworld does: that ``mj_forward`` is not only for the
+  observation, it writes the solver's warm start (``qacc_warmstart``) the next ``mj_step``
+  starts from, so skipping it changes the next state in the last bits. The skipped
+  ``mj_rnePostConstraint`` writes ``cacc``/``cfrc_*`` only (nothing reads them), and the goal
+  sites Metaworld places by hand are overwritten by that ``mj_forward`` in both paths.
 - success from the poses it depends on (:data:`SUCCESS_CHECKS`: each task's own
   ``evaluate_state`` success line, the same floating-point operations on the same values).
 - the observation only when asked (:meth:`FastMetaworldStep.observation`, once per primitive
-  call), by Metaworld's own ``_get_obs`` after one ``mj_forward``. Its previous frame is the
-  observation Metaworld would have built after the step before: kept by Metaworld when that
-  state was observed, otherwise rebuilt from a copy of that state (``qpos`` and mocap) by
-  kinematics on a scratch ``MjData``.
+  call), by Metaworld's own ``_get_obs``. Its previous frame is the observation Metaworld would
+  have built after the step before: kept by Metaworld when that state was observed, otherwise
+  rebuilt from a copy of that state (``qpos`` and mocap) by kinematics on a scratch ``MjData``.
 
 A task without an entry in :data:`SUCCESS_CHECKS` runs Metaworld's own ``step``.
 """
