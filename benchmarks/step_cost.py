@@ -215,8 +215,8 @@ def bench_suite(suite: str, rounds: int, calls: int, seed: int) -> list[str]:
         floor = time_floor(suite, last.base_env)
         if floor is not None:
             times["floor"].append(floor * 1e6)
-            physics = per_step[names[0]] if suite == "robosuite" else 1
-            ratios["floor"].append(floor / (bare * physics))
+            per_step["floor"] = per_step[names[0]] if suite == "robosuite" else 1
+            ratios["floor"].append(floor / (bare * per_step["floor"]))
     rows = [f"| {suite} {task} | `{name}` | {per_step.get(name, 1)} | {spread(times[name])} | "
             f"{spread(ratios[name], '{:.2f}')}x |"
             for name in times if times[name]]  # fmt: skip
