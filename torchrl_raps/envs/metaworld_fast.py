@@ -126,7 +126,7 @@ class FastMetaworldStep:
     __slots__ = (
         "sim", "model", "data", "relative", "success", "pending", "obs", "_mj", "_hand_pos",
         "_qpos", "_ctrl", "_mocap_pos", "_box", "_target", "_scratch", "_prev_qpos",
-        "_prev_target",
+        "_prev_target", "_last_qpos",
     )  # fmt: skip
 
     def __init__(self, task: str, sim, *, relative: bool) -> None:
@@ -147,7 +147,10 @@ class FastMetaworldStep:
         self._target = self._prev_target = None
         self._box = tuple(zip(sim.mocap_low.tolist(), sim.mocap_high.tolist()))
         self._scratch = mujoco.MjData(sim.model)
+        # the state (qpos, mocap target) after the last step and after the one before, copied
+        # as each step ends: Metaworld observes a state there, before anything else can touch it
         self._prev_qpos = np.empty_like(data.qpos)
+        self._last_qpos = np.empty_like(data.qpos)
 
     def reset(self, obs: np.ndarray) -> None:
         """After Metaworld's own ``reset``: ``obs`` is current, its ``_prev_obs`` is set."""
@@ -163,10 +166,7 @@ class FastMetaworldStep:
         is most of a step otherwise.
         """
         data, sim = self.data, self.sim
-        if self.pending:  # the state before this step was never observed: keep it
-            np.copyto(self._prev_qpos, self._qpos)
-            self._prev_target = self._target
-        else:  # the first step since an observation; later steps leave the orientation alone
+        if not self.pending:  # the first step since an observation; later ones keep the quat
             data.mocap_quat[0] = _MOCAP_QUAT
         self.pending += 1
         dx, dy, dz, grip = action.tolist()
@@ -178,7 +178,7 @@ class FastMetaworldStep:
             min(max(y + dy * scale, y_low), y_high),
             min(max(z + dz * scale, z_low), z_high),
         )
-        self._mocap_pos[:] = self._target = target
+        self._mocap_pos[:] = target
         self._ctrl[:] = (grip, -grip)
         mj = self._mj
         mj.mj_step(self.model, data, sim.frame_skip)
@@ -186,6 +186,10 @@ class FastMetaworldStep:
         # solver's warm start (qacc_warmstart) that the next mj_step starts from
         mj.mj_forward(self.model, data)
         sim.curr_path_length += 1
+        self._prev_qpos, self._last_qpos = self._last_qpos, self._prev_qpos
+        np.copyto(self._last_qpos, self._qpos)
+        self._prev_target = self._target
+        self._target = target
         return self.success()
 
     def observation(self) -> np.ndarray:
