@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from torchrl_raps.contract import RobotSpec, RobotState
+from torchrl_raps.envs.metaworld_fast import FastMetaworldStep, supports_fast_step
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 
 __all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
@@ -115,17 +116,17 @@ class MetaworldRobotEnv(MujocoRobotEnv):
     for 5 simulator steps (12.5 ms). With ``control="sim_step"`` (how the authors' primitives drive
     the arm) one low-level step is one 2.5 ms simulator step and the mocap is set to
     ``hand + 0.1 m * a`` (clipped to the mocap box), success evaluated at every simulator step.
-    ``grip = +1`` closes in both. The end effector
-    is the ``hand`` body, the point the mocap weld drives and Metaworld's own ``get_endeff_pos()``
-    (``observation[:3]``); the fingertip centre ``tcp_center`` is 4.5 cm below it. The gripper
-    opening is the claw distance normalised between closed-on-nothing (0) and fully open (1).
+    ``grip = +1`` closes in both. The end effector is the ``hand`` body, the point the mocap weld
+    drives and Metaworld's own ``get_endeff_pos()`` (``observation[:3]``); the fingertip centre
+    ``tcp_center`` is 4.5 cm below it. The gripper opening is the claw distance normalised
+    between closed-on-nothing (0) and fully open (1).
     ``"observation"`` is Metaworld's 39-D MT observation (goal visible), ``"success"`` its
     ``info["success"]`` of each step; the reward is sparse success. At reset success is ``False``
     (Metaworld only evaluates success after a step).
 
-    The task configuration (object and goal positions) is ``metaworld.MT1(task,
-    seed).train_tasks[0]``
-    and stays fixed across resets until :meth:`set_seed` picks another.
+    The task configuration (object and goal positions) is
+    ``metaworld.MT1(task, seed).train_tasks[0]`` and stays fixed across resets until
+    :meth:`set_seed` picks another.
 
     Args:
         task: an MT50 task name, with or without ``-v3`` (see :data:`METAWORLD_TASKS`).
@@ -135,6 +136,11 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
         terminate_on_success: end the episode (terminated) at the first successful step.
         control: ``"native"`` or ``"sim_step"`` (see above).
+        fast_step: step the physics without Metaworld's per-step observation and dense reward
+            (:class:`~torchrl_raps.envs.metaworld_fast.FastMetaworldStep`: the same states,
+            success flags and observations, bit for bit), on the tasks it covers
+            (:data:`~torchrl_raps.envs.metaworld_fast.SUCCESS_CHECKS`); ``False``, or another
+            task: Metaworld's own ``step`` at every low-level step.
         device: torch device of the output.
 
     Examples:
@@ -154,6 +160,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
         control: str = "native",
+        fast_step: bool = True,
         device: str | torch.device = "cpu",
     ) -> None:
         short = _canonical_task(task)
@@ -178,9 +185,12 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         self._image_size = image_size
         self._hand = self.model.body("hand").id
         self._claws = (self.model.body("rightclaw").id, self.model.body("leftclaw").id)
-        # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate)
+        # views into MjData's buffers (stable for its lifetime; mj_resetData does not reallocate):
+        # the hand's and the claws' rows, read at every step (a numpy call costs microseconds)
         self._xpos = self.data.xpos
-        self._xquat = self.data.xquat
+        self._hand_pos = self.data.xpos[self._hand]
+        self._hand_quat = self.data.xquat[self._hand]
+        self._claw_pos = tuple(self.data.xpos[claw] for claw in self._claws)
         # MuJoCo checks qpos/qvel/qacc for NaN or huge values at every step and, when one is bad,
         # resets the data itself (a finite but meaningless state: Metaworld may then report a
         # spurious success). Its warning counters are the signal; a NaN or huge ctrl (zeroed by
@@ -189,6 +199,11 @@ class MetaworldRobotEnv(MujocoRobotEnv):
             ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL")
         )
         self._last = _StepCache()
+        self._fast = (
+            FastMetaworldStep(short, self.sim, relative=control == "sim_step")
+            if fast_step and supports_fast_step(short, self.sim)
+            else None
+        )
         self.task_seed: int | None = None
         timestep = float(self.model.opt.timestep)
         self._native_frame_skip = self.sim.frame_skip
@@ -234,27 +249,38 @@ class MetaworldRobotEnv(MujocoRobotEnv):
                 self.sim.frame_skip = 1
         self._last.obs = obs
         self._last.success = False
+        if self._fast is not None:
+            self._fast.reset(obs)
+
+    @property
+    def fast_step(self) -> bool:
+        """Whether low-level steps skip Metaworld's per-step observation and dense reward."""
+        return self._fast is not None
 
     def _sim_apply(self, action: np.ndarray) -> None:
-        # one bare Metaworld step: physics, obs (computed once), evaluate_state
         last = self._last
+        if self._fast is not None:
+            last.success = self._fast.step(action)
+            return
+        # one bare Metaworld step: physics, obs (computed once), evaluate_state
         if self.control == "sim_step":  # reset_mocap2body_xpos: the command is relative to the hand
             self.data.mocap_pos[0] = self._xpos[self._hand]
         last.obs, _, _, _, info = self.sim.step(action)
         last.success = info["success"] > 0.0
 
     def _sim_robot_state(self) -> RobotState:
-        xpos = self._xpos
-        right, left = self._claws
-        between = xpos[right] - xpos[left]
+        right, left = self._claw_pos
+        between = right - left
         opening = (math.sqrt(between.dot(between)) - _CLAW_CLOSED) / (_CLAW_OPEN - _CLAW_CLOSED)
         return RobotState(
-            ee_pos=xpos[self._hand].copy(),
-            ee_quat=self._xquat[self._hand].copy(),
+            ee_pos=self._hand_pos.copy(),
+            ee_quat=self._hand_quat.copy(),
             gripper=min(max(opening, 0.0), 1.0),
         )
 
     def _sim_observation(self) -> np.ndarray:
+        if self._fast is not None:
+            return self._fast.observation()
         return self._last.obs
 
     def _sim_success(self) -> bool:
@@ -263,9 +289,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
     # ------------------------------------------------------------------ extras
     @property
     def tcp_center(self) -> np.ndarray:
-        """Metaworld's fingertip centre (4.5 cm below the hand); for tests, primitives never read
-        it.
-        """
+        """Metaworld's fingertip centre, 4.5 cm below the hand (tests read it, primitives never)."""
         return np.array(self.sim.tcp_center, copy=True)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
