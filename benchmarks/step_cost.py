@@ -22,7 +22,7 @@ Times are this thread's CPU time (``time.thread_time``: other processes barely m
 
 ``--check`` runs the exactness comparison instead: 200 random primitive calls per task on the
 five paper tasks, Metaworld's own step against the fast one, every output, low-level result and
-simulator state compared bit for bit (:func:`torchrl_raps.envs.metaworld_fast.compare_fast_step`).
+simulator state compared bit for bit (:func:`torchrl_raps.training.exactness.compare_fast_step`).
 
     python benchmarks/step_cost.py                       # all suites, 5 rounds
     python benchmarks/step_cost.py --suite metaworld --rounds 9
@@ -226,7 +226,7 @@ def bench_suite(suite: str, rounds: int, calls: int, seed: int) -> list[str]:
 
 
 def run_check(calls: int, tasks: tuple[str, ...]) -> bool:
-    from torchrl_raps.envs.metaworld_fast import compare_fast_step
+    from torchrl_raps.training.exactness import compare_fast_step
 
     print("| task | calls | low-level steps | successful steps | mismatches | seconds |")
     print("|---|---|---|---|---|---|")

@@ -28,9 +28,15 @@ FLOORS = {
         f"{PACKAGE}.modules",
         f"{PACKAGE}.objectives",
     ),
+    # a suite adapter knows nothing of primitives, nor of the assembly that joins it to them
     **{
-        f"{PACKAGE}.envs.{adapter}": (f"{PACKAGE}.primitives", f"{PACKAGE}.transforms")
-        for adapter in ("metaworld", "robosuite", "kitchen", "toy")
+        f"{PACKAGE}.envs.{adapter}": (
+            f"{PACKAGE}.primitives",
+            f"{PACKAGE}.transforms",
+            f"{PACKAGE}.envs.make",
+            f"{PACKAGE}.envs.stack",
+        )
+        for adapter in ("metaworld", "metaworld_fast", "robosuite", "kitchen", "toy")
     },
     f"{PACKAGE}.modules": (f"{PACKAGE}.envs", f"{PACKAGE}.transforms"),
     f"{PACKAGE}.objectives": (f"{PACKAGE}.transforms", f"{PACKAGE}.envs", f"{PACKAGE}.primitives"),

@@ -17,11 +17,8 @@ import torch
 pytest.importorskip("metaworld")
 
 from torchrl_raps.envs.metaworld import MetaworldRobotEnv  # noqa: E402
-from torchrl_raps.envs.metaworld_fast import (  # noqa: E402
-    COMPARED_DATA,
-    SUCCESS_CHECKS,
-    compare_fast_step,
-)
+from torchrl_raps.envs.metaworld_fast import SUCCESS_CHECKS  # noqa: E402
+from torchrl_raps.training.exactness import COMPARED_DATA, compare_fast_step  # noqa: E402
 
 TASKS = ("drawer-open", "drawer-close", "sweep-into", "assembly", "peg-unplug-side")
 

@@ -27,17 +27,17 @@ from torchrl.objectives.utils import (
     distance_loss,
 )
 
-from torchrl_raps.objectives.functional import (
+from torchrl_raps.objectives.hybrid_critics import (
+    critic_values,
+    critic_values_every_choice,
+    observation_keys_of,
+)
+from torchrl_raps.objectives.hybrid_functional import (
     hybrid_arg_mask,
     hybrid_policy_sample,
     hybrid_soft_value,
     hybrid_target_entropies,
     temperature_loss,
-)
-from torchrl_raps.objectives.hybrid_critics import (
-    critic_values,
-    critic_values_every_choice,
-    observation_keys_of,
 )
 
 __all__ = [
