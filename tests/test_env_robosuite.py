@@ -217,10 +217,9 @@ def test_workspace_limits_hold(lift):
         for _ in range(80):
             lift.step_low_level(push)
             ee = lift.robot_state().ee_pos
-            # the target is clipped to the box; a full-speed sweep overshoots a face by up to ~1.6
-            # cm
-            # for a few steps (robosuite's OSC holds no uncommanded axis, and brakes late), then
-            # back
+            # the target is clipped to the box; a full-speed sweep overshoots a face by up to
+            # ~1.6 cm for a few steps (robosuite's OSC holds no uncommanded axis, and brakes
+            # late), then comes back
             assert np.all(ee > low - 0.02) and np.all(ee < high + 0.02), (axis, sign, ee)
         bound = high[axis] if sign > 0 else low[axis]
         # it did go (nearly) all the way: x = 0.3 is at the edge of the Panda's reach there

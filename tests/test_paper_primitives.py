@@ -83,8 +83,7 @@ def _state(quat=(1.0, 0.0, 0.0, 0.0), gripper=1.0):
     return RobotState(np.array([0.1, 0.5, 0.2]), np.asarray(quat, dtype=np.float64), gripper)
 
 
-# ====================================================================== library level (no
-# simulator)
+# ====================================================== library level (no simulator)
 @pytest.mark.parametrize(
     "factory, k, a, scale",
     [
