@@ -3,13 +3,12 @@
 For the same seeded sequence of random primitive calls on the same simulator, it times:
 
   A. ``env.step`` of a RAPS env (``make_env(..., action_space="raps")``): the PrimitiveTransform
-  path;
+     path;
   B. a bare closed loop with no TorchRL: the same primitives' controller on the robot's numpy
      fast path (``PrimitiveRollout`` + ``robot.step_low_level``);
   D. the floor: B, with the first low-level step of each call taken by a bare
-  ``TransformedEnv.step``
-     (an identity transform + the same ``StepCounter``) on the same robot: what TorchRL's machinery
-     costs for one TensorDict step per primitive, with nothing of ours in it;
+     ``TransformedEnv.step`` (an identity transform + the same ``StepCounter``) on the same robot:
+     what TorchRL's machinery costs for one TensorDict step per primitive, with nothing of ours;
   C. a replay of the raw low-level actions A produced, straight into the simulator (``_sim_apply``).
 
 A, B and D run the same low-level actions (checked every round: same steps, final qpos equal). The
