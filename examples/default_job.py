@@ -26,7 +26,7 @@ import csv
 from pathlib import Path
 
 from torchrl_raps.training import as_flags, launch, plot_groups
-from torchrl_raps.training.run import refuse_an_earlier_run
+from torchrl_raps.training.run import TimeBreakdown, refuse_an_earlier_run
 
 SAC_RECIPE = Path(__file__).resolve().parent / "sac" / "sac.py"
 
@@ -137,6 +137,12 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         print(
             f"{action_space:<13}{seed:>5}{last3:>12.2f}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
             f"{summary['frames']:>9}{summary['low_level_steps']:>11}"
+        )
+        time = summary["time"]  # where the run's wall-clock went
+        evaluation_share = time["evaluation"]["share"] + time["snapshots"]["share"]
+        print(
+            f"{'':<18}time: {TimeBreakdown.format(time)}; evaluation + snapshots "
+            f"{evaluation_share:.0%}"
         )
         print(
             f"{'':<18}checkpoints: last {run_dir / 'checkpoint.pt'}, best "

@@ -32,6 +32,14 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, action_space
     assert len(rows) >= 2 and float(rows[-1]["frames"]) == 40
     assert (run_dir / "checkpoint.pt").exists()
     assert json.loads((run_dir / "config.json").read_text())["action_space"] == action_space
+    # the wall-clock's breakdown, in summary.json as in the returned summary
+    time = json.loads((run_dir / "summary.json").read_text())["time"]
+    assert list(time) == ["simulation", "updates", "evaluation", "snapshots", "other"]
+    assert all(part["seconds"] >= 0 for part in time.values())
+    total = sum(part["seconds"] for part in time.values())
+    assert total == pytest.approx(summary["wall_clock"], rel=0.01)
+    assert sum(part["share"] for part in time.values()) == pytest.approx(1.0, rel=0.01)
+    assert time["simulation"]["seconds"] > 0 and time["updates"]["seconds"] > 0
 
 
 @pytest.mark.slow  # Metaworld

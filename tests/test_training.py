@@ -12,12 +12,15 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs import StepCounter
 from torchrl.envs.utils import RandomPolicy
 
 from torchrl_raps.envs import make_env, make_library
 from torchrl_raps.training import RunLog, annotate_frame, describe_action, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from _helpers import toy_raps  # noqa: E402
 
 
 class _Scripted:
@@ -43,6 +46,41 @@ def test_evaluate_counts_success_and_primitive_usage():
     raw = make_env("toy", "reach", seed=0, horizon=3, action_space="raw")
     raw_result = evaluate(raw, _Scripted(torch.zeros(7)), episodes=1, max_steps=3)
     assert raw_result.primitive_counts == {} and "eval/return" in raw_result.metrics()
+
+
+class _Counting:
+    """Counts the policy's calls; ``noise``: a stochastic policy (a random action each call)."""
+
+    def __init__(self, action, noise: bool = False):
+        self.action, self.noise, self.calls = action, noise, 0
+
+    def __call__(self, td):
+        self.calls += 1
+        action = torch.rand_like(self.action) if self.noise else self.action.clone()
+        return td.set("action", action)
+
+
+@pytest.mark.parametrize(
+    "fixed_reset, noise, episodes_run",
+    [(True, False, 1), (False, False, 4), (True, True, 4)],
+    ids=["deterministic", "random-reset", "stochastic-policy"],
+)
+def test_evaluate_runs_one_episode_when_every_episode_would_be_the_same(
+    fixed_reset, noise, episodes_run
+):
+    env = toy_raps("reach", randomize=not fixed_reset)
+    env.append_transform(StepCounter(max_steps=3))
+    resets = []
+    reset = env.base_env._reset
+    env.base_env._reset = lambda td=None, **kw: resets.append(1) or reset(td, **kw)
+    policy = _Counting(env.action_spec.zero(), noise=noise)
+    result = evaluate(env, policy, episodes=4, max_steps=3)
+    assert result.episodes == episodes_run
+    # repeats_itself: two resets (and two policy calls on a fixed one); then 3 steps an episode
+    assert len(resets) == 2 + episodes_run - 1
+    assert policy.calls == 3 * episodes_run + (2 if fixed_reset else 0)
+    # skip_repeats=False: every episode, whatever the env
+    assert evaluate(env, policy, episodes=4, max_steps=3, skip_repeats=False).episodes == 4
 
 
 def test_evaluate_records_annotated_frames():
@@ -71,6 +109,7 @@ def test_checkpoint_resume_restores_models_optimizers_buffer_and_counters(tmp_pa
     rb.extend(TensorDict({"x": torch.arange(5.0)}, [5]))
     run = RunLog(tmp_path / "run", logger="csv", config={"seed": 0})
     run.counters.updates, run.counters.frames, run.counters.low_level_steps = 7, 40, 900
+    run.timer.seconds.update(simulation=3.0, updates=2.0)
     run.save({"model": model, "optim": optim}, rb)
 
     model2 = torch.nn.Linear(3, 2)
@@ -87,6 +126,13 @@ def test_checkpoint_resume_restores_models_optimizers_buffer_and_counters(tmp_pa
     assert optim2.state_dict()["state"][0]["step"] == optim.state_dict()["state"][0]["step"]
     assert len(rb2) == 5 and sorted(rb2[:5]["x"].tolist()) == [0, 1, 2, 3, 4]
     assert run2.wall_clock >= run.counters.wall_clock
+    # the time breakdown's totals go on from the snapshot's
+    assert run2.timer.seconds == {
+        "simulation": 3.0,
+        "updates": 2.0,
+        "evaluation": 0,
+        "snapshots": 0,
+    }
 
 
 @pytest.mark.slow

@@ -20,7 +20,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import json
 from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
@@ -432,17 +431,21 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- loop: prefill with random actions, pretrain, then collect, update, evaluate, checkpoint
     if not resumed or len(replay) < seq_len:  # (a resumed run without its buffer refills it)
         prefill_until = run.counters.frames + min(cfg.prefill_frames, cfg.total_frames)
-        while run.counters.frames < prefill_until or len(replay) < seq_len:
-            collect(random_action)
+        with run.timer("simulation"):
+            while run.counters.frames < prefill_until or len(replay) < seq_len:
+                collect(random_action)
     if not resumed:
-        for _ in range(cfg.pretrain_updates):
-            update()
+        with run.timer("updates"):
+            for _ in range(cfg.pretrain_updates):
+                update()
     result = None
+    # each phase is timed where it runs (run.timer): simulation, updates, evaluation, snapshots
     while True:
-        with set_exploration_type(ExplorationType.RANDOM):
+        with set_exploration_type(ExplorationType.RANDOM), run.timer("simulation"):
             episodes = [collect(policy) for _ in range(cfg.collect_episodes)]
-        for _ in range(cfg.updates_per_iteration):
-            metrics = update()
+        with run.timer("updates"):
+            for _ in range(cfg.updates_per_iteration):
+                metrics = update()
         batch = torch.cat(episodes)
         metrics.update(
             {
@@ -477,8 +480,8 @@ def main(argv: list[str] | None = None) -> dict:
         if finished:
             break
     progress.close()
-    summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
-    (run.run_dir / "summary.json").write_text(json.dumps(summary))
+    # summary.json: the last evaluation, the counters, and where the wall-clock went ("time")
+    summary = run.write_summary(success_rate=result.success_rate if result else 0.0)
     torchrl_logger.info(f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

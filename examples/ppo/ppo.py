@@ -17,7 +17,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import json
 from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
@@ -256,22 +255,26 @@ def main(argv: list[str] | None = None) -> dict:
         disable=not cfg.progress,
     )
     result = None
-    for batch in collector:
+    # each phase is timed where it runs (run.timer): simulation, updates, evaluation, snapshots
+    for batch in run.timer.iterate("simulation", collector):
         run.counters.frames += batch.numel()
         steps = batch["next", "low_level_steps"].sum() if raps else batch.numel()
         run.counters.low_level_steps += int(steps)
-        with torch.no_grad():
-            advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
-        data = batch.reshape(-1)
-        for _ in range(cfg.epochs):
-            for index in torch.randperm(data.numel()).split(minibatch_size):
-                losses = loss(data[index])
-                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-                optim.zero_grad()
-                total.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
-                optim.step()
-                run.counters.updates += 1
+        with run.timer("updates"):
+            with torch.no_grad():
+                advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
+            data = batch.reshape(-1)
+            for _ in range(cfg.epochs):
+                for index in torch.randperm(data.numel()).split(minibatch_size):
+                    losses = loss(data[index])
+                    total = (
+                        losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                    )
+                    optim.zero_grad()
+                    total.backward()
+                    grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
+                    optim.step()
+                    run.counters.updates += 1
         collector.update_policy_weights_()
 
         # the last minibatch's losses; the composite layout's per-leaf entropy TensorDict is skipped
@@ -310,8 +313,8 @@ def main(argv: list[str] | None = None) -> dict:
             break
     collector.shutdown()
     progress.close()
-    summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
-    (run.run_dir / "summary.json").write_text(json.dumps(summary))
+    # summary.json: the last evaluation, the counters, and where the wall-clock went ("time")
+    summary = run.write_summary(success_rate=result.success_rate if result else 0.0)
     torchrl_logger.info(f"ppo {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

@@ -17,7 +17,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import json
 from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
@@ -286,7 +285,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     horizon = episode_horizon(eval_env)
     result = None
-    for batch in collector:
+    # each phase is timed where it runs (run.timer): simulation, updates, evaluation, snapshots
+    for batch in run.timer.iterate("simulation", collector):
         batch = batch.reshape(-1)
         replay.extend(batch)
         run.counters.frames += batch.numel()
@@ -294,20 +294,21 @@ def main(argv: list[str] | None = None) -> dict:
             int(batch["next", "low_level_steps"].sum()) if raps else batch.numel()
         )
         if run.counters.frames >= cfg.init_random_frames:
-            for _ in range(cfg.updates_per_batch):
-                losses = loss(replay.sample().clone())
-                total = (
-                    losses["loss_actor"]
-                    + losses["loss_qvalue"]
-                    + sum(losses[k] for k in alpha_losses)
-                )
-                optim.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.grad_clip)
-                optim.step()
-                run.counters.updates += 1
-                if run.counters.updates % cfg.target_update_period == 0:
-                    target_update.step()
+            with run.timer("updates"):
+                for _ in range(cfg.updates_per_batch):
+                    losses = loss(replay.sample().clone())
+                    total = (
+                        losses["loss_actor"]
+                        + losses["loss_qvalue"]
+                        + sum(losses[k] for k in alpha_losses)
+                    )
+                    optim.zero_grad()
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.grad_clip)
+                    optim.step()
+                    run.counters.updates += 1
+                    if run.counters.updates % cfg.target_update_period == 0:
+                        target_update.step()
             run.log({f"losses/{k}": v.item() for k, v in losses.items() if v.numel() == 1})
         metrics = {
             "train/reward": batch["next", "reward"].mean().item(),
@@ -336,8 +337,8 @@ def main(argv: list[str] | None = None) -> dict:
             break
     collector.shutdown()
     progress.close()
-    summary = {"success_rate": result.success_rate if result else 0.0, **asdict(run.counters)}
-    (run.run_dir / "summary.json").write_text(json.dumps(summary))
+    # summary.json: the last evaluation, the counters, and where the wall-clock went ("time")
+    summary = run.write_summary(success_rate=result.success_rate if result else 0.0)
     torchrl_logger.info(f"{run_label(cfg)} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

@@ -19,6 +19,7 @@ from torchrl_raps.primitives import PrimitiveLibrary
 __all__ = [
     "EvalResult",
     "evaluate",
+    "repeats_itself",
     "annotate_frame",
     "save_video",
     "describe_action",
@@ -45,7 +46,8 @@ def count_primitives(library: PrimitiveLibrary, indices: torch.Tensor) -> Counte
 
 @dataclass
 class EvalResult:
-    """What one evaluation measured."""
+    """What one evaluation measured: ``success_rate`` and ``mean_return`` are over the
+    ``episodes`` it ran (one, when the others would have repeated it: see :func:`evaluate`)."""
 
     success_rate: float
     mean_return: float
@@ -98,6 +100,29 @@ def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 2) -> Path
     return path
 
 
+def repeats_itself(env: EnvBase, policy: TensorDictModuleBase) -> tuple[bool, TensorDictBase]:
+    """Whether every episode of ``policy`` on ``env`` is the same one, and a fresh reset.
+
+    It is when two resets give identical observations and the policy, in the current exploration
+    mode, gives identical actions on it twice: the simulators here step deterministically from a
+    state (MuJoCo, the toy robot), so the episodes that follow are copies. A Metaworld task at a
+    seed (its task configuration fixed) is such an env, with the deterministic policy; an env
+    that randomizes its reset (Robosuite's object placement) or a policy that samples is not.
+    The second reset is returned, to start the first episode from.
+    """
+    first, second = env.reset(), env.reset()
+    observations = list(env.observation_spec.keys(True, True))
+    same_reset = all(torch.equal(first[key], second[key]) for key in observations)
+    if not same_reset:
+        return False, second
+    actions = [policy(second.clone())["action"] for _ in range(2)]
+    if isinstance(actions[0], TensorDictBase):
+        same_action = (actions[0] == actions[1]).all()
+    else:
+        same_action = torch.equal(actions[0], actions[1])
+    return bool(same_action), second
+
+
 def evaluate(
     env: EnvBase,
     policy: TensorDictModuleBase,
@@ -106,9 +131,13 @@ def evaluate(
     max_steps: int,
     record_frames: bool = False,
     library: PrimitiveLibrary | None = None,
+    skip_repeats: bool = True,
 ) -> EvalResult:
-    """Roll the deterministic policy out for ``episodes`` episodes.
+    """Roll the deterministic policy out for ``episodes`` episodes, or once when they would all
+    be the same episode (``skip_repeats``, see :func:`repeats_itself`).
 
+    The success rate stays a fraction over the episodes evaluated (:attr:`EvalResult.episodes`):
+    one episode's success, when its ``episodes - 1`` copies were skipped.
     Success is the episode's ``"success"`` at any step (a task achieved mid-primitive counts).
     With ``record_frames`` the env must write ``"video_frame"`` (``make_env(video_size=...)``: a
     viewing size apart from the policy's input) or ``"pixels"``; each frame gets the action taken
@@ -125,9 +154,19 @@ def evaluate(
             library = None
     successes, returns, counts, frames = [], [], Counter(), []
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        start = None
+        if skip_repeats and episodes > 1:
+            repeats, start = repeats_itself(env, policy)
+            episodes = 1 if repeats else episodes
         for episode in range(episodes):
             rollout = env.rollout(
-                max_steps, policy, break_when_any_done=True, auto_cast_to_device=True
+                max_steps,
+                policy,
+                break_when_any_done=True,
+                auto_cast_to_device=True,
+                # the first episode starts from repeats_itself's reset
+                auto_reset=start is None or episode > 0,
+                tensordict=start if episode == 0 else None,
             )
             success = (
                 rollout["next", "success"] if ("next", "success") in rollout.keys(True) else None

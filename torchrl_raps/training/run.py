@@ -8,6 +8,8 @@ import datetime
 import json
 import shutil
 import time
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +41,7 @@ __all__ = [
     "Progress",
     "RunLog",
     "Schedule",
+    "TimeBreakdown",
     "EVAL_COLUMNS",
     "RUN_ENTRIES",
     "earlier_run",
@@ -103,6 +106,82 @@ class Counters:
     low_level_steps: int = 0  # simulator steps those took
     updates: int = 0  # gradient steps
     wall_clock: float = 0.0  # seconds of training, summed over resumed segments
+
+
+class TimeBreakdown:
+    """Seconds a run spent in each of its phases: :data:`PARTS` but ``"other"``, which is the
+    wall-clock less the rest (setup, logging, replay-buffer writes, weight syncs).
+
+    A recipe wraps each phase where it happens, so the loop reads as what it does:
+    ``with run.timer("updates"): ...`` and ``for batch in run.timer.iterate("simulation",
+    collector):`` (each ``next`` of the collector is simulation). The totals go into the
+    snapshots, so a resumed run's breakdown covers all its segments.
+
+    Examples:
+        >>> timer = TimeBreakdown()
+        >>> with timer("updates"):
+        ...     pass
+        >>> batches = list(timer.iterate("simulation", range(3)))
+        >>> parts = timer.summary(wall_clock=1.0)
+        >>> list(parts), round(sum(p["seconds"] for p in parts.values()), 6)
+        (['simulation', 'updates', 'evaluation', 'snapshots', 'other'], 1.0)
+    """
+
+    #: The phases, in the order they are reported; ``"other"`` is never timed, it is the rest.
+    PARTS = ("simulation", "updates", "evaluation", "snapshots", "other")
+
+    def __init__(self, seconds: dict[str, float] | None = None) -> None:
+        self.seconds = {part: 0.0 for part in self.PARTS[:-1]}
+        for part, value in (seconds or {}).items():
+            self._check(part)
+            self.seconds[part] = float(value)
+
+    def _check(self, part: str) -> None:
+        if part not in self.seconds:
+            raise ValueError(f"unknown phase {part!r}: expected one of {list(self.seconds)}")
+
+    @contextmanager
+    def __call__(self, part: str) -> Iterator[None]:
+        """Add the time spent in the ``with`` block to ``part``."""
+        self._check(part)
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[part] += time.perf_counter() - start
+
+    def iterate(self, part: str, iterable: Iterable) -> Iterator:
+        """Yield ``iterable``'s items, adding the time each ``next`` takes to ``part``."""
+        iterator = iter(iterable)
+        while True:
+            with self(part):
+                try:
+                    item = next(iterator)
+                except StopIteration:
+                    return
+            yield item
+
+    def summary(self, wall_clock: float) -> dict[str, dict[str, float]]:
+        """``{part: {"seconds": s, "share": s / wall_clock}}`` over :data:`PARTS`; the parts sum
+        to ``wall_clock`` (``"other"`` is what the timed ones leave, never below 0)."""
+        seconds = {**self.seconds, "other": max(wall_clock - sum(self.seconds.values()), 0.0)}
+        return {
+            part: {"seconds": value, "share": value / wall_clock if wall_clock > 0 else 0.0}
+            for part, value in seconds.items()
+        }
+
+    @staticmethod
+    def format(summary: dict[str, dict[str, float]]) -> str:
+        """One line: ``simulation 12.0 s (40%), updates ...`` from :meth:`summary`'s output.
+
+        Examples:
+            >>> TimeBreakdown.format({"updates": {"seconds": 3.0, "share": 0.75}})
+            'updates 3.0 s (75%)'
+        """
+        return ", ".join(
+            f"{part} {value['seconds']:.1f} s ({value['share']:.0%})"
+            for part, value in summary.items()
+        )
 
 
 class Schedule:
@@ -252,9 +331,11 @@ class RunLog:
         self._logger = None
         self._opened = False
         self.counters = Counters()
+        self.timer = TimeBreakdown()
         self._segment_start = time.perf_counter()
         self._best_success: float | None = None
         self._wall_clock_at_start = 0.0
+        self._said_repeats = False
 
     def _open(self) -> None:
         """Make the run directory at the first write: delete the earlier run (``overwrite``),
@@ -346,23 +427,48 @@ class RunLog:
         modules: dict[str, Any],
         replay_buffer=None,
     ):
-        """Evaluate the deterministic policy, log it (table, scalars, video), then snapshot.
+        """Evaluate the deterministic policy, log it (table, scalars, video), then snapshot; the
+        two are timed as :attr:`timer`'s ``"evaluation"`` and ``"snapshots"``.
 
         The snapshot is the last one; the models of the best evaluation so far (ties: the later
         one) are also kept, in :attr:`best_checkpoint_path`, without the replay buffer.
         """
         from torchrl_raps.training.evaluation import evaluate
 
-        result = evaluate(
-            env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames
-        )
-        self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
-        self.log_video(result.frames)
+        with self.timer("evaluation"):
+            result = evaluate(
+                env, policy, episodes=episodes, max_steps=max_steps, record_frames=record_frames
+            )
+            if result.episodes < episodes and not self._said_repeats:
+                self._said_repeats = True
+                torchrl_logger.info(
+                    f"the eval env resets to one state and the policy is deterministic: each "
+                    f"evaluation runs {result.episodes} episode, not {episodes} copies of it"
+                )
+            self.log_evaluation(result.success_rate, result.mean_return, result.metrics())
+            self.log_video(result.frames)
         best = self.best_success is None or result.success_rate >= self.best_success
         if best:
             self.best_success = result.success_rate
-        self.save(modules, replay_buffer, best=best)
+        with self.timer("snapshots"):
+            self.save(modules, replay_buffer, best=best)
         return result
+
+    def write_summary(self, **results: float) -> dict:
+        """Write ``summary.json`` (``results``, the counters, and the wall-clock's breakdown under
+        ``"time"``: :meth:`TimeBreakdown.summary`), log the breakdown, and return the summary."""
+        self.counters.wall_clock = self.wall_clock
+        summary = {
+            **results,
+            **asdict(self.counters),
+            "time": self.timer.summary(self.counters.wall_clock),
+        }
+        self._open()
+        (self.run_dir / "summary.json").write_text(json.dumps(summary))
+        torchrl_logger.info(
+            f"{self.counters.wall_clock:.1f} s: {TimeBreakdown.format(summary['time'])}"
+        )
+        return summary
 
     @property
     def best_checkpoint_path(self) -> Path:
@@ -409,6 +515,7 @@ class RunLog:
         kill_point("save:begin")
         state = {name: m.state_dict() for name, m in modules.items()}
         state["counters"] = asdict(self.counters)
+        state["time"] = dict(self.timer.seconds)  # at the same moment as counters.wall_clock
         state["rng"] = get_rng_state(self._envs)
         extra = {
             "counters": asdict(self.counters),
@@ -493,6 +600,7 @@ class RunLog:
                 ) from error
         self.counters = Counters(**state["counters"])
         self._wall_clock_at_start = self.counters.wall_clock
+        self.timer = TimeBreakdown(state.get("time"))  # snapshots from before it: none
         self.best_success = manifest.get("best_success")
         removed = truncate_csvs(self.run_dir, manifest.get("logger", {}))
         self._record_resume(manifest, removed)
