@@ -106,7 +106,8 @@ class PPOConfig(RecipeConfig):
     eval_every: int = 2_000
     """Outer steps between evaluations (each also writes a snapshot)."""
     eval_episodes: int = 10
-    """Episodes of the deterministic policy per evaluation."""
+    """Episodes of the deterministic policy per evaluation; one when the eval env resets to one
+    state (Metaworld at a seed): the others would repeat it."""
     video: bool = False
     """Write an annotated GIF of each evaluation's first episode."""
     video_size: Annotated[int, Domain.image_size] = 256

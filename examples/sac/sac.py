@@ -109,7 +109,8 @@ class SACConfig(RecipeConfig):
     eval_every: int = 500
     """Outer steps between evaluations (each also writes a snapshot)."""
     eval_episodes: int = 10
-    """Episodes of the deterministic policy per evaluation."""
+    """Episodes of the deterministic policy per evaluation; one when the eval env resets to one
+    state (Metaworld at a seed): the others would repeat it."""
     video: bool = False
     """Write an annotated GIF of each evaluation's first episode."""
     video_size: Annotated[int, Domain.image_size] = 256

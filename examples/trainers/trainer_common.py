@@ -1,5 +1,5 @@
 """What the two stock-trainer recipes share: the run's config fields, the env recipe, the
-collector, the trainer's run-level arguments, and the loss summary at the end.
+collector, the trainer's run-level arguments, and the loss and time summary at the end.
 
 The algorithm stays in each recipe (``sac_trainer.py``, ``ppo_trainer.py``): its networks, its
 loss, its optimiser and its trainer class with the algorithm's own arguments.
@@ -7,6 +7,7 @@ loss, its optimiser and its trainer class with the algorithm's own arguments.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -15,12 +16,11 @@ from torchrl._utils import logger as torchrl_logger
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import get_logger
 
-# EnvFactory moves to torchrl_raps.envs and make_collector to torchrl_raps.training.collectors with
-# the harness (issue 16)
 from torchrl_raps.envs import EnvFactory
 from torchrl_raps.training import LossHistory
 from torchrl_raps.training.collectors import CollectorKind, make_collector
 from torchrl_raps.training.config import Domain, Logger, RecipeConfig, check_collector
+from torchrl_raps.training.run import TimeBreakdown
 
 
 @dataclass
@@ -103,17 +103,54 @@ def run_arguments(cfg: Any, name: str) -> dict[str, Any]:
     )
 
 
+class TrainerPhases:
+    """Times a stock trainer's phases from its hooks (its loop is TorchRL's, not ours to wrap).
+
+    Simulation: from the end of an iteration's updates (or the start) to the collected batch's
+    first ``batch_process`` hook, after the trainer's own (the replay buffer's write); updates:
+    ``pre_optim_steps`` to ``post_steps``. These recipes neither evaluate nor snapshot.
+    """
+
+    def __init__(self, trainer: Any) -> None:
+        self.timer = TimeBreakdown()
+        self.start = self._mark = time.perf_counter()
+        self._updating = False
+        trainer.register_op("batch_process", self._collected)
+        trainer.register_op("pre_optim_steps", self._updates_begin)
+        trainer.register_op("post_steps", self._updates_end)
+
+    def _collected(self, batch: Any) -> Any:
+        now = time.perf_counter()
+        self.timer.seconds["simulation"] += now - self._mark
+        self._mark = now
+        return batch
+
+    def _updates_begin(self) -> None:
+        self._mark, self._updating = time.perf_counter(), True
+
+    def _updates_end(self) -> None:
+        now = time.perf_counter()
+        if self._updating:  # no updates during the random warm-up
+            self.timer.seconds["updates"] += now - self._mark
+        self._mark, self._updating = now, False
+
+
 def train(trainer: Any, cfg: Any, name: str, watched_loss: str) -> dict:
     """Run the trainer (it shuts the collector down at the end); returns the per-batch average
-    losses and the frames collected, and logs how ``watched_loss`` moved.
+    losses, the frames collected and where the wall-clock went (``"time"``, as the other recipes'
+    ``summary.json``), and logs how ``watched_loss`` moved and the time breakdown.
     """
     history = LossHistory()
     trainer.register_op("post_optim_complete_log", history)
+    phases = TrainerPhases(trainer)
     trainer.train()
+    wall_clock = time.perf_counter() - phases.start
+    breakdown = phases.timer.summary(wall_clock)
+    torchrl_logger.info(f"{name} {wall_clock:.1f} s: {TimeBreakdown.format(breakdown)}")
     if history.losses:
         first, last = history.losses[0][watched_loss], history.losses[-1][watched_loss]
         torchrl_logger.info(
             f"{name} {cfg.collector}x{cfg.workers}: {trainer.collected_frames} frames, "
             f"{len(history.losses)} batches; {watched_loss} {first:.4f} -> {last:.4f}"
         )
-    return {"losses": history.losses, "frames": trainer.collected_frames}
+    return {"losses": history.losses, "frames": trainer.collected_frames, "time": breakdown}
