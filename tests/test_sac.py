@@ -77,6 +77,8 @@ def test_resume_continues_from_the_saved_counters(tmp_path):
     assert second["frames"] == 60  # 40 restored + 20 new, not 60 new
     assert second["updates"] > first["updates"]
     assert second["low_level_steps"] > first["low_level_steps"]
+    # the time breakdown adds the new segment to the restored totals
+    assert second["time"]["updates"]["seconds"] > first["time"]["updates"]["seconds"]
     frames = [float(r["frames"]) for r in evaluations(run_dir)]
     assert frames == sorted(frames) and frames[-1] == 60
 
