@@ -9,6 +9,7 @@ low-level step (MuJoCo resets a blown-up ``MjData`` itself and only its warnings
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -21,6 +22,11 @@ __all__ = ["MujocoRobotEnv", "DEFAULT_BAD_WARNINGS"]
 #: The MuJoCo warnings that flag a blown-up simulation (``mjtWarning`` names): bad accelerations,
 #: positions and velocities (NaN, inf or huge; MuJoCo then resets the data itself).
 DEFAULT_BAD_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
+
+# Each MjData's warning counters (a view into it): ``data.warning`` builds its wrappers anew on
+# every access (~10 us a step). Keyed by the MjData itself, so a suite that replaces its data, or
+# a copied env, gets the view of its own.
+_WARNING_COUNTERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 class MujocoRobotEnv(RobotEnv):
@@ -63,7 +69,11 @@ class MujocoRobotEnv(RobotEnv):
 
         ``mj_resetData`` (every suite's reset) clears the counters.
         """
-        number = self.data.warning.number.tolist()  # indexing a list, not numpy: ~10 us a step
+        data = self.data
+        counters = _WARNING_COUNTERS.get(data)
+        if counters is None:
+            counters = _WARNING_COUNTERS[data] = data.warning.number
+        number = counters.tolist()  # indexing a list, not numpy
         bad = [w for w in self._bad_warning_ids if number[w] > 0]
         if not bad:
             return None

@@ -30,6 +30,25 @@ __all__ = ["RobotEnv"]
 )
 
 
+#: The results of the default sparse reward, by (success, terminated, truncated): a frozen
+#: ``LowLevelResult`` costs microseconds to build, and one instance serves every such step.
+_SPARSE_RESULTS = {
+    (success, terminated, truncated): LowLevelResult(
+        float(success), success, terminated, truncated
+    )
+    for success in (False, True)
+    for terminated in (False, True)
+    for truncated in (False, True)
+}
+_UNSTABLE_RESULT = LowLevelResult(0.0, False, False, True)
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _in_unit_box(values: list[float]) -> bool:
+    """Whether every value is in [-1, 1] (False for NaN)."""
+    return -1.0 <= min(values) and max(values) <= 1.0
+
+
 class _StepState:
     """What changes every simulator step, on a plain object: attribute writes on an ``EnvBase``
     go through ``nn.Module.__setattr__`` (~5 us each), five of them a step were 9% of a toy step."""
@@ -83,6 +102,8 @@ class RobotEnv(EnvBase):
         self.max_episode_steps = max_episode_steps
         self.terminate_on_success = terminate_on_success
         self._step_state = _StepState()
+        # whether _sim_reward is the default float(success) (step_low_level's shared results)
+        self._sparse_reward = type(self)._sim_reward is RobotEnv._sim_reward
         self._make_specs(observation_size)
 
     # ------------------------------------------------------------------ hooks for suites
@@ -148,7 +169,12 @@ class RobotEnv(EnvBase):
         """
         step = self._step_state
         step.robot = None
-        self._sim_apply(np.clip(action, -1.0, 1.0))
+        # np.clip costs microseconds and returns an equal float64 copy of an action already in
+        # [-1, 1] (a controller's always is): such an action goes to the simulator as it is.
+        # Anything else (another dtype or shape included) is clipped as before.
+        if not (action.dtype is _FLOAT64 and action.ndim == 1 and _in_unit_box(action.tolist())):
+            action = np.clip(action, -1.0, 1.0)
+        self._sim_apply(action)
         step.robot = None
         step.episode_steps += 1
         problem = self._sim_instability()
@@ -157,15 +183,19 @@ class RobotEnv(EnvBase):
                 f"{type(self).__name__}: simulator unstable ({problem}); truncating the episode."
             )
             step.success = False
-            return LowLevelResult(0.0, False, False, True)
+            return _UNSTABLE_RESULT
         success = bool(self._sim_success())
         step.success = success
-        reward = self._sim_reward(success)
         terminated = self.terminate_on_success and success
         truncated = (
             self.max_episode_steps is not None and step.episode_steps >= self.max_episode_steps
         )
-        return LowLevelResult(reward, success, terminated, truncated and not terminated)
+        truncated = truncated and not terminated
+        # the default reward is float(success), and the flags are bools unless a subclass set
+        # terminate_on_success to something else
+        if self._sparse_reward and (terminated is True or terminated is False):
+            return _SPARSE_RESULTS[success, terminated, truncated]
+        return LowLevelResult(self._sim_reward(success), success, terminated, truncated)
 
     def robot_output(self) -> dict:
         """Observation and robot keys of the current state, as a (nested) dict of tensors."""

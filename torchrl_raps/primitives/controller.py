@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from torchrl_raps.contract import RobotSpec, RobotState
@@ -34,23 +36,31 @@ def controller_action(
     path). A component whose target is ``None`` is commanded zero. The gripper component is
     ``grip_command``. Gains default to the robot's own (``spec``).
     """
-    action = np.zeros(spec.action_dim)
+    # Python floats, one np.array at the end: each numpy call on 3-vectors costs microseconds,
+    # and the float operations (subtract, multiply, divide, abs, max) round exactly as numpy's
+    command = [0.0] * spec.action_dim
     if phase.position is not None:
         gain = spec.position_gain if position_gain is None else position_gain
-        action[:3] = _fit_unit_box(gain * (phase.position - state.ee_pos) / spec.metres_per_unit)
+        scale = spec.metres_per_unit
+        error = zip(phase.position.tolist(), state.ee_pos.tolist())
+        command[:3] = _fit_unit_box([gain * (target - now) / scale for target, now in error])
     if spec.has_rotation and phase.orientation is not None:
         gain = spec.rotation_gain if rotation_gain is None else rotation_gain
         error = quat_to_rotation_vector(
             quat_multiply(phase.orientation, quat_conjugate(state.ee_quat))
         )
-        action[3:6] = _fit_unit_box(gain * error / spec.radians_per_unit)
-    action[-1] = grip_command
-    return action
+        command[3:6] = _fit_unit_box((gain * error / spec.radians_per_unit).tolist())
+    command[-1] = float(grip_command)
+    return np.array(command)
 
 
-def _fit_unit_box(command: np.ndarray) -> np.ndarray:
-    largest = np.abs(command).max()
-    return command / largest if largest > 1.0 else command
+def _fit_unit_box(command: list[float]) -> list[float]:
+    """Scale ``command`` down as a whole into [-1, 1], as ``command / np.abs(command).max()``."""
+    largest = max(map(abs, command))
+    # numpy's max is NaN when an entry is, and a NaN largest scales nothing
+    if largest > 1.0 and not any(map(math.isnan, command)):
+        return [value / largest for value in command]
+    return command
 
 
 def phase_error(state: RobotState, phase: Phase) -> float | None:

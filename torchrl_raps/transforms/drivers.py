@@ -179,10 +179,13 @@ class NumpyDriver(Driver):
         rollout.record(state, reward, False if success is None else bool(success), done[0])
         if rollout.finished:
             return CallResult(next_tensordict, rollouts, terminated, truncated, done)
+        # bound methods looked up once: hundreds of low-level steps a call
+        step_low_level, robot_state = robot.step_low_level, robot.robot_state
+        next_action, record = rollout.next_action, rollout.record
         while not rollout.finished:
-            result = robot.step_low_level(rollout.next_action(state))
-            state = robot.robot_state()
-            rollout.record(state, result.reward, result.success, result.done)
+            result = step_low_level(next_action(state))
+            state = robot_state()
+            record(state, result.reward, result.success, result.terminated or result.truncated)
         _set_nested(next_tensordict, robot.robot_output())
         return CallResult(
             next_tensordict, rollouts, [result.terminated], [result.truncated], [result.done]
