@@ -33,9 +33,7 @@ __all__ = ["RobotEnv"]
 #: The results of the default sparse reward, by (success, terminated, truncated): a frozen
 #: ``LowLevelResult`` costs microseconds to build, and one instance serves every such step.
 _SPARSE_RESULTS = {
-    (success, terminated, truncated): LowLevelResult(
-        float(success), success, terminated, truncated
-    )
+    (success, terminated, truncated): LowLevelResult(float(success), success, terminated, truncated)
     for success in (False, True)
     for terminated in (False, True)
     for truncated in (False, True)

@@ -37,13 +37,16 @@ def controller_action(
     ``grip_command``. Gains default to the robot's own (``spec``).
     """
     # Python floats, one np.array at the end: each numpy call on 3-vectors costs microseconds,
-    # and the float operations (subtract, multiply, divide, abs, max) round exactly as numpy's
+    # and on float64 values (gains and scales made floats) Python's subtract, multiply, divide,
+    # abs and max round exactly as numpy's
     command = [0.0] * spec.action_dim
     if phase.position is not None:
-        gain = spec.position_gain if position_gain is None else position_gain
-        scale = spec.metres_per_unit
-        error = zip(phase.position.tolist(), state.ee_pos.tolist())
-        command[:3] = _fit_unit_box([gain * (target - now) / scale for target, now in error])
+        gain = float(spec.position_gain if position_gain is None else position_gain)
+        scale = float(spec.metres_per_unit)
+        (x, y, z), (x_now, y_now, z_now) = phase.position.tolist(), state.ee_pos.tolist()
+        command[:3] = _fit_unit_box(
+            [gain * (x - x_now) / scale, gain * (y - y_now) / scale, gain * (z - z_now) / scale]
+        )
     if spec.has_rotation and phase.orientation is not None:
         gain = spec.rotation_gain if rotation_gain is None else rotation_gain
         error = quat_to_rotation_vector(
