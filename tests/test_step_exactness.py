@@ -99,3 +99,100 @@ def test_compare_fast_step_reports_a_difference():
     finally:
         SUCCESS_CHECKS["drawer-close"] = original
     assert any("success" in line or "reward" in line for line in result["mismatches"])
+
+
+# ---------------------------------------------------------------- the per-step Python's fast forms
+# The robot env, the controller and the driver use Python floats, shared results and cached views
+# on the per-step path (helper G); these tests hold each to the numpy form it replaced.
+
+
+def _numpy_controller_action(spec, state, phase, grip_command, position_gain, rotation_gain):
+    """The controller as it was on numpy (commit c6eeea4), the reference for the float form."""
+    from torchrl_raps.primitives.quaternion import (
+        quat_conjugate,
+        quat_multiply,
+        quat_to_rotation_vector,
+    )
+
+    def fit(command):
+        largest = np.abs(command).max()
+        return command / largest if largest > 1.0 else command
+
+    action = np.zeros(spec.action_dim)
+    if phase.position is not None:
+        gain = spec.position_gain if position_gain is None else position_gain
+        action[:3] = fit(gain * (phase.position - state.ee_pos) / spec.metres_per_unit)
+    if spec.has_rotation and phase.orientation is not None:
+        gain = spec.rotation_gain if rotation_gain is None else rotation_gain
+        error = quat_to_rotation_vector(
+            quat_multiply(phase.orientation, quat_conjugate(state.ee_quat))
+        )
+        action[3:6] = fit(gain * error / spec.radians_per_unit)
+    action[-1] = grip_command
+    return action
+
+
+@pytest.mark.parametrize("has_rotation", [False, True])
+def test_controller_action_is_the_numpy_formula_bit_for_bit(has_rotation):
+    from torchrl_raps.contract import RobotSpec, RobotState
+    from torchrl_raps.primitives import controller_action
+    from torchrl_raps.primitives.primitive import Phase
+
+    rng = np.random.default_rng(0)
+    spec = RobotSpec(
+        metres_per_unit=0.01,
+        radians_per_unit=0.05,
+        has_rotation=has_rotation,
+        position_gain=0.7,
+        rotation_gain=0.9,
+        control_period=0.01,
+    )
+    scaled = 0
+    for i in range(500):
+        # errors from sub-millimetre (unscaled commands) to decimetres (scaled into the box)
+        size = 10.0 ** rng.uniform(-5, -0.5)
+        quat = rng.normal(size=4)
+        state = RobotState(rng.normal(size=3), quat / np.linalg.norm(quat), float(rng.uniform()))
+        target = rng.normal(size=4)
+        phase = Phase(
+            1.0,
+            None if i % 7 == 0 else state.ee_pos + size * rng.normal(size=3),
+            None if i % 5 == 0 else target / np.linalg.norm(target),
+            None,
+            ("position",),
+        )
+        gains = (None, None) if i % 2 else (float(rng.uniform(0.1, 2)), float(rng.uniform(0.1, 2)))
+        grip = float(rng.uniform(-1, 1))
+        fast = controller_action(spec, state, phase, grip, *gains)
+        reference = _numpy_controller_action(spec, state, phase, grip, *gains)
+        assert fast.dtype == reference.dtype == np.float64
+        assert fast.tobytes() == reference.tobytes(), (i, fast, reference)
+        scaled += int(np.abs(fast[:3]).max() == 1.0)
+    assert 50 < scaled < 450, "both the scaled and the unscaled branch must be exercised"
+
+
+def test_step_low_level_gives_the_simulator_the_clipped_action():
+    """An action in [-1, 1] reaches ``_sim_apply`` as it is, any other as ``np.clip`` makes it;
+    the results are the shared ones only where their values are the step's."""
+    from torchrl_raps.envs.toy import ToyRobotEnv
+
+    robot = ToyRobotEnv("lift", seed=0, has_rotation=False, max_episode_steps=3)
+    robot.reset()
+    applied = []
+    apply = robot._sim_apply
+    robot.__dict__["_sim_apply"] = lambda action: (applied.append(action), apply(action))
+    inside = np.array([0.5, -1.0, 1.0, 0.0])
+    outside = np.array([1.5, -3.0, 0.25, np.inf])
+    low_precision = np.array([0.5, 2.0, 0.0, -0.5], dtype=np.float32)
+    results = [robot.step_low_level(a) for a in (inside, outside, low_precision)]
+    assert applied[0] is inside
+    for given, expected in zip(applied[1:], (outside, low_precision)):
+        reference = np.clip(expected, -1.0, 1.0)
+        assert given.dtype == reference.dtype and given.tobytes() == reference.tobytes()
+    assert [(r.reward, r.success, r.terminated, r.truncated) for r in results] == [
+        (0.0, False, False, False),
+        (0.0, False, False, False),
+        (0.0, False, False, True),
+    ]
+    assert type(results[0].reward) is float and results[2].done
+    robot.close()
