@@ -43,7 +43,8 @@ _FLOAT64 = np.dtype(np.float64)
 
 
 def _in_unit_box(values: list[float]) -> bool:
-    """Whether every value is in [-1, 1] (False for NaN)."""
+    """Whether every value is in [-1, 1]. A NaN may pass (``min``/``max`` skip it in some
+    orders): ``np.clip`` returns a NaN as it is, so the simulator gets the same value."""
     return -1.0 <= min(values) and max(values) <= 1.0
 
 
