@@ -27,7 +27,7 @@ simulator state compared bit for bit (:func:`torchrl_raps.training.exactness.com
     python benchmarks/step_cost.py                       # all suites, 5 rounds
     python benchmarks/step_cost.py --suite metaworld --rounds 9
     python benchmarks/step_cost.py --check               # 200 calls x 5 tasks (long: minutes)
-    PYTHONPATH=/work/main python benchmarks/step_cost.py # an older checkout (no fast_step)
+    PYTHONPATH=../reference python benchmarks/step_cost.py # an older checkout (no fast_step)
 """
 
 from __future__ import annotations

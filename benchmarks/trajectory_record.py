@@ -10,7 +10,7 @@ terminated, truncated), the call's outputs (observation, robot keys, reward, don
 This checks a speed change of the per-step Python (robot env, controller, rollout, driver)
 against the code before it, which ``step_cost.py --check`` cannot (its two paths share that code):
 
-    PYTHONPATH=/work/ref python benchmarks/trajectory_record.py --out /tmp/before.npz
+    PYTHONPATH=../reference python benchmarks/trajectory_record.py --out /tmp/before.npz
     PYTHONPATH=$PWD python benchmarks/trajectory_record.py --out /tmp/after.npz
     python benchmarks/trajectory_record.py --compare /tmp/before.npz /tmp/after.npz
 """

@@ -103,7 +103,7 @@ def test_compare_fast_step_reports_a_difference():
 
 # ---------------------------------------------------------------- the per-step Python's fast forms
 # The robot env, the controller and the driver use Python floats, shared results and cached views
-# on the per-step path (helper G); these tests hold each to the numpy form it replaced.
+# on the per-step path; these tests hold each to the numpy form it replaced.
 
 
 def _numpy_controller_action(spec, state, phase, grip_command, position_gain, rotation_gain):
