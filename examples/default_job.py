@@ -23,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
 import csv
+import shlex
 from pathlib import Path
 
 from torchrl_raps.training import as_flags, launch, plot_groups
@@ -37,6 +38,8 @@ SAC_RECIPE = Path(__file__).resolve().parent / "sac" / "sac.py"
 # 0.11, within seed noise).
 DEFAULT_LOSS = "hybrid"
 DEFAULT_SEMANTICS = "paper"
+#: A run counts as solved when the mean of its last 3 evaluations reaches this.
+SOLVED = 0.8
 
 
 def evaluation_summary(run_dir: Path) -> tuple[float, float, float]:
@@ -58,7 +61,8 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         "--budget_minutes",
         type=float,
         default=14.0,
-        help="wall-clock training budget per run (the whole job: ~15 min)",
+        help="wall-clock training budget per run, a total: on --resume true the runs train up to "
+        "this many minutes in all, earlier segments included (the whole job: ~15 min)",
     )
     parser.add_argument(
         "--seeds", type=int, nargs="+", default=[0], help="a RAPS and a raw run each"
@@ -149,6 +153,44 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
             f"{run_dir / 'best_checkpoint.pt'}"
         )
     print("plot:", plot_groups(groups, root / "success.png"))
+    unsolved = [
+        (job[job.index("--action_space") + 1], int(job[job.index("--seed") + 1]), last3)
+        for job in jobs
+        if (last3 := evaluation_summary(Path(job[job.index("--run_dir") + 1]))[2]) < SOLVED
+    ]
+    for action_space, seed, last3 in unsolved:
+        print(
+            f"NOT SOLVED: {action_space} seed {seed} ended its {args.budget_minutes:g}-minute "
+            f"budget with a last-3 mean of {last3:.2f} (solved: >= {SOLVED:g})"
+        )
+    if any(action_space == "raps" for action_space, _, _ in unsolved):
+        seeds = sorted({seed for action_space, seed, _ in unsolved if action_space == "raps"})
+        print(
+            "to continue those runs for as long again (--budget_minutes is a total):\n  "
+            + shlex.join(
+                [
+                    "python",
+                    "examples/default_job.py",
+                    "--seeds",
+                    *map(str, seeds),
+                    "--run_dir",
+                    str(root),
+                    "--resume",
+                    "true",
+                    "--budget_minutes",
+                    f"{2 * args.budget_minutes:g}",
+                    "--loss",
+                    args.loss,
+                    "--semantics",
+                    args.semantics,
+                    "--suite",
+                    args.suite,
+                    "--task",
+                    args.task,
+                    *recipe_flags,
+                ]
+            )  # fmt: skip
+        )
     return results
 
 

@@ -41,6 +41,20 @@ def test_a_short_default_job_prints_both_runs_and_keeps_best_and_last(tmp_path, 
     for action_space in ("raps", "raw"):
         run_dir = tmp_path / f"sac-{action_space}-s0"
         assert (run_dir / "checkpoint.pt").exists() and (run_dir / "best_checkpoint.pt").exists()
+    raps_last3 = default_job.evaluation_summary(tmp_path / "sac-raps-s0")[2]
+    if raps_last3 >= default_job.SOLVED:
+        assert "NOT SOLVED: raps" not in out
+        return
+    # unsolved: said plainly, with the command that continues it; that command works
+    assert "NOT SOLVED: raps seed 0 ended its 0.05-minute budget with a last-3 mean of" in out
+    command = out.split("(--budget_minutes is a total):\n")[1].splitlines()[0].split()
+    assert command[:2] == ["python", "examples/default_job.py"]
+    assert command[command.index("--budget_minutes") + 1] == "0.1"
+    first = {r["frames"] for r in results["raps"]}
+    again = default_job.main(command[2:])
+    assert again["raps"][0]["frames"] > max(first)  # resumed, not restarted
+    # the budget is a total: the two segments together trained about 0.1 minutes, not 0.15
+    assert again["raps"][0]["wall_clock"] < 0.1 * 60 + 5
 
 
 def test_earlier_runs_are_refused_before_any_run_starts(tmp_path):

@@ -177,6 +177,26 @@ def test_plot_names_a_missing_run(tmp_path):
         load_run(tmp_path)
 
 
+def test_the_budget_is_a_total_over_resumed_segments():
+    import time
+
+    from torchrl_raps.training import Schedule
+
+    before = time.perf_counter()
+    resumed = Schedule(100, 10, budget_minutes=1.0, frames=50, elapsed=45.0)
+    assert 14.0 < resumed.deadline - before < 15.5  # 60 s in all, 45 of them spent
+    assert resumed.check(60) == (True, False)
+    with pytest.raises(
+        ValueError, match=r"already trained 1.0 minutes, its whole --budget_minutes 1 "
+    ):
+        Schedule(100, 10, budget_minutes=1.0, frames=50, elapsed=60.0)
+    from torchrl_raps.training import Progress
+
+    bar = Progress(100, budget_minutes=1.0, frames=50, elapsed=45.0, disable=True)
+    assert (bar.bar.total, bar.bar.n) == (60, 45)  # the bar shows the run, not the segment
+    bar.close()
+
+
 def test_progress_runs_over_the_budget_that_ends_the_run():
     from torchrl_raps.training import Counters, Progress
 

@@ -61,7 +61,9 @@ class DreamerConfig(RecipeConfig):
     total_frames: int = 25_000
     """Outer steps to collect (primitive calls for RAPS)."""
     budget_minutes: float | None = None
-    """Wall-clock cap, checked after each iteration; None: no cap."""
+    """Training wall-clock cap of the whole run in minutes, checked after each iteration; None: no
+    cap. A total, like total_frames: resumed segments count, so a 14-minute run resumed with
+    --budget_minutes 35 trains 21 more minutes."""
     semantics: str | None = None
     """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
     paper's suites)."""
@@ -371,13 +373,18 @@ def main(argv: list[str] | None = None) -> dict:
     resumed = cfg.resume and run.resume(state, replay if cfg.save_buffer else None)
 
     schedule = Schedule(
-        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
+        cfg.total_frames,
+        cfg.eval_every,
+        cfg.budget_minutes,
+        frames=run.counters.frames,
+        elapsed=run.counters.wall_clock,  # a resumed run's earlier segments count
     )
     # The bar runs over the budget when one is set (what ends the run), else over the frames.
     progress = Progress(
         cfg.total_frames,
         cfg.budget_minutes,
         run.counters.frames,
+        elapsed=run.counters.wall_clock,
         desc=f"dreamer-{cfg.action_space}",
         disable=not cfg.progress,
     )

@@ -65,7 +65,9 @@ class PPOConfig(RecipeConfig):
     total_frames: int = 100_000
     """Outer steps to collect (primitive calls for RAPS)."""
     budget_minutes: float | None = None
-    """Wall-clock cap, checked after each batch; None: no cap."""
+    """Training wall-clock cap of the whole run in minutes, checked after each batch; None: no
+    cap. A total, like total_frames: resumed segments count, so a 14-minute run resumed with
+    --budget_minutes 35 trains 21 more minutes."""
     workers: int = 1
     """Envs, one process each (more than 1: a multi-process collector); paper: 12."""
     frames_per_batch: int = 500
@@ -246,12 +248,17 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- loop: collect, advantages, epochs of minibatch updates, evaluate, checkpoint
     schedule = Schedule(
-        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
+        cfg.total_frames,
+        cfg.eval_every,
+        cfg.budget_minutes,
+        frames=run.counters.frames,
+        elapsed=run.counters.wall_clock,  # a resumed run's earlier segments count
     )
     progress = Progress(  # over the budget when one is set (what ends the run), else the frames
         cfg.total_frames,
         cfg.budget_minutes,
         run.counters.frames,
+        elapsed=run.counters.wall_clock,
         desc=f"ppo-{cfg.action_space}",  # one loss: the action space says what runs
         disable=not cfg.progress,
     )

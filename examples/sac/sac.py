@@ -66,7 +66,9 @@ class SACConfig(RecipeConfig):
     total_frames: int = 20_000
     """Outer steps to collect (primitive calls for RAPS)."""
     budget_minutes: float | None = None
-    """Wall-clock cap, checked after each batch; None: no cap."""
+    """Training wall-clock cap of the whole run in minutes, checked after each batch; None: no
+    cap. A total, like total_frames: resumed segments count, so a 14-minute run resumed with
+    --budget_minutes 35 trains 21 more minutes."""
     frames_per_batch: int = 10
     """Outer steps collected between two rounds of updates."""
     init_random_frames: Annotated[int, Domain.non_negative] = 500
@@ -274,12 +276,17 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---- loop: collect, store, update, evaluate, checkpoint
     schedule = Schedule(
-        cfg.total_frames, cfg.eval_every, cfg.budget_minutes, frames=run.counters.frames
+        cfg.total_frames,
+        cfg.eval_every,
+        cfg.budget_minutes,
+        frames=run.counters.frames,
+        elapsed=run.counters.wall_clock,  # a resumed run's earlier segments count
     )
     progress = Progress(  # over the budget when one is set (what ends the run), else the frames
         cfg.total_frames,
         cfg.budget_minutes,
         run.counters.frames,
+        elapsed=run.counters.wall_clock,
         desc=run_label(cfg),
         disable=not cfg.progress,
         position=cfg.progress_position,

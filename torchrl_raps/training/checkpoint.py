@@ -72,7 +72,7 @@ BUFFER = "replay_buffer"
 #: sizes, learning rates, seeds, semantics, ...) changes the run: resuming with it raises.
 MAY_CHANGE_ON_RESUME = frozenset(
     {
-        "budget_minutes",  # wall-clock cap of the new segment
+        "budget_minutes",  # wall-clock cap of the whole run (a larger one continues it)
         "total_frames",  # where the run ends
         "eval_every",
         "eval_episodes",  # evaluation cadence and size

@@ -188,15 +188,22 @@ class Schedule:
     """When a recipe's loop evaluates and when it stops.
 
     It evaluates at the first batch, each time the frame counter enters a new multiple of
-    ``eval_every``, and at the end; it stops at ``total_frames`` or when ``budget_minutes`` of
-    wall-clock have passed (checked once per batch, so a run may overshoot by one batch).
+    ``eval_every``, and at the end; it stops at ``total_frames`` or when the run's training
+    wall-clock reaches ``budget_minutes`` (checked once per batch, so a run may overshoot by one
+    batch). Both are totals over the run, resumed segments included, as the logged counters are:
+    a 14-minute run resumed with ``budget_minutes=35`` trains 21 more minutes.
 
     Args:
         total_frames: outer steps to collect in all (resumed segments included).
         eval_every: outer steps between evaluations.
-        budget_minutes: wall-clock cap of this segment, or ``None``.
+        budget_minutes: wall-clock cap of the whole run (resumed segments included), or ``None``.
         frames: the counter at start; a resumed run does not evaluate again at the frames it resumed
             from.
+        elapsed: seconds of training the run already has (``RunLog.counters.wall_clock`` after a
+            resume); they count against ``budget_minutes``.
+
+    Raises:
+        ValueError: when a resumed run has already spent ``budget_minutes``, naming what it spent.
 
     Examples:
         >>> schedule = Schedule(total_frames=30, eval_every=20)
@@ -210,10 +217,20 @@ class Schedule:
         eval_every: int,
         budget_minutes: float | None = None,
         frames: int = 0,
+        elapsed: float = 0.0,
     ) -> None:
         self.total_frames = total_frames
         self.eval_every = eval_every
-        self.deadline = time.perf_counter() + 60 * budget_minutes if budget_minutes else None
+        self.deadline = None
+        if budget_minutes:
+            left = 60 * budget_minutes - elapsed
+            if left <= 0:
+                raise ValueError(
+                    f"the run has already trained {elapsed / 60:.1f} minutes, its whole "
+                    f"--budget_minutes {budget_minutes:g} (a total, resumed segments included): "
+                    "give a larger --budget_minutes to continue it"
+                )
+            self.deadline = time.perf_counter() + left
         self._last_eval = frames // eval_every if frames else -1
 
     def check(self, frames: int) -> tuple[bool, bool]:
@@ -236,8 +253,11 @@ class Progress:
 
     Args:
         total_frames: the frame target of the run.
-        budget_minutes: the wall-clock cap of this segment, or ``None``.
+        budget_minutes: the wall-clock cap of the whole run (resumed segments included), or
+            ``None``.
         frames: the frame counter at start (a resumed run).
+        elapsed: the training seconds the run already has (a resumed run): where a timed bar
+            starts.
         desc, disable, position: as ``tqdm``'s.
     """
 
@@ -247,6 +267,7 @@ class Progress:
         budget_minutes: float | None,
         frames: int = 0,
         *,
+        elapsed: float = 0.0,
         desc: str = "",
         disable: bool = False,
         position: int = 0,
@@ -254,8 +275,11 @@ class Progress:
         import tqdm
 
         self.budget = 60.0 * budget_minutes if budget_minutes else None
+        self._elapsed_at_start = elapsed
         total, initial, unit = (
-            (round(self.budget), 0, "s") if self.budget else (total_frames, frames, "frame")
+            (round(self.budget), min(round(elapsed), round(self.budget)), "s")
+            if self.budget
+            else (total_frames, frames, "frame")
         )
         self.bar = tqdm.tqdm(
             total=total, initial=initial, unit=unit, desc=desc, disable=disable, position=position
@@ -269,7 +293,11 @@ class Progress:
         elapsed = time.perf_counter() - self._start
         if success is not None:
             self._success = success
-        self.bar.n = min(round(elapsed), self.bar.total) if self.budget else counters.frames
+        self.bar.n = (
+            min(round(self._elapsed_at_start + elapsed), self.bar.total)
+            if self.budget
+            else counters.frames
+        )
         postfix = {"updates": counters.updates}
         if self._success is not None:
             postfix["success"] = f"{self._success:.2f}"
