@@ -29,8 +29,10 @@ def test_sac_paper_preset_is_the_papers_sac_table():
         and paper["alpha_init"] == 0.1
         and paper["hidden"] == 1024
     )
+    assert paper["batch_size"] == 512
     defaults = sac_config.SACConfig()
-    assert (defaults.batch_size, defaults.lr, defaults.tau) == (512, 2e-4, 0.01)  # as the paper
+    assert (defaults.lr, defaults.tau) == (2e-4, 0.01)  # as the paper
+    assert defaults.batch_size == 256  # the paper's 512 costs twice the CPU time per update
 
 
 def test_ppo_paper_preset_is_the_papers_ppo_table():

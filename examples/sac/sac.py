@@ -75,8 +75,11 @@ class SACConfig(RecipeConfig):
     """Random-action warm-up steps; paper: 2500; 500 here: a 15-minute CPU budget."""
     updates_per_batch: int = 10
     """Gradient steps after each batch."""
-    batch_size: int = 512
-    """Transitions per gradient step."""
+    batch_size: int = 256
+    """Transitions per gradient step; paper: 512. 256 here: an update costs about half, so a
+    14-minute CPU run makes ~1.7x the updates and primitive calls; on drawer-open, seeds 0 and 1
+    solved at 1,260 and 1,510 updates and held to 3,000+, where 512 never solved seed 0 (1,760
+    updates) and lost seed 1 (solved at 760, 0.00 from 1,510)."""
     buffer_size: int = 100_000
     """Replay buffer capacity, in transitions."""
     lr: float = 2e-4
@@ -165,6 +168,7 @@ PRESETS = {  # --preset NAME
         from_pixels=True,
         frame_stack=4,
         init_random_frames=2500,
+        batch_size=512,
         alpha_lr=1e-4,
         target_update_period=2,
         alpha_init=0.1,
