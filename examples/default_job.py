@@ -159,10 +159,14 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         if (last3 := evaluation_summary(Path(job[job.index("--run_dir") + 1]))[2]) < SOLVED
     ]
     for action_space, seed, last3 in unsolved:
-        print(
-            f"NOT SOLVED: {action_space} seed {seed} ended its {args.budget_minutes:g}-minute "
-            f"budget with a last-3 mean of {last3:.2f} (solved: >= {SOLVED:g})"
-        )
+        if action_space == "raps":
+            print(
+                f"NOT SOLVED: raps seed {seed} ended its {args.budget_minutes:g}-minute budget "
+                f"with a last-3 mean of {last3:.2f} (solved: >= {SOLVED:g})"
+            )
+    raw_unsolved = [seed for action_space, seed, _ in unsolved if action_space == "raw"]
+    if raw_unsolved:  # the baseline the paper expects to fail, said once
+        print(f"raw actions: not solved on seeds {raw_unsolved} (last-3 mean < {SOLVED:g})")
     if any(action_space == "raps" for action_space, _, _ in unsolved):
         seeds = sorted({seed for action_space, seed, _ in unsolved if action_space == "raps"})
         print(
