@@ -2,9 +2,13 @@
 
 RAPS uses the hybrid distribution of ``make_actor``: a categorical over the K primitives (a signed
 one-hot in the flat action, or an int64 one-hot with ``--layout composite``) and a tanh-Gaussian
-over their A arguments, with the exact joint log-prob that the PPO ratio needs. Raw actions use a
-tanh-Gaussian over the ee-delta. The discount is the paper's 1 - 1/H for RAPS (H: the primitive
-horizon, 5 single-task, 15 multitask), 0.99 for raw actions.
+over their A arguments. The PPO ratio scores the chosen primitive and only its own arguments,
+log pi(k|s) + log pi(a_k|s,k) (``--score_args chosen``): the unchosen ones are not executed, and
+summing their log-probs would put a dozen dimensions of noise into every ratio. The entropy bonus
+is H(k) + sum_k pi(k|s) H(a_k|s,k), with a weight each (``--entropy_primitive``,
+``--entropy_args``). Raw actions use a tanh-Gaussian over the ee-delta. The discount is the
+paper's 1 - 1/H for RAPS (H: the primitive horizon, 5 single-task, 15 multitask), 0.99 for raw
+actions.
 
     python examples/ppo/ppo.py --suite metaworld --task drawer-open --action_space raps
     python examples/ppo/ppo.py --workers 4           # make_collector: one env per process
@@ -28,7 +32,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
-from torchrl_raps.modules import make_actor, make_critic
+from torchrl_raps.modules import arg_mask, make_actor, make_critic, rescore_actions
 from torchrl_raps.training import (
     Progress,
     RunLog,
@@ -80,8 +84,15 @@ class PPOConfig(RecipeConfig):
     """Adam learning rate."""
     clip_epsilon: Annotated[float, Domain.open_unit] = 0.2
     """PPO's ratio clip."""
-    entropy_coeff: Annotated[float, Domain.non_negative] = 0.01
-    """Weight of the entropy bonus."""
+    score_args: Literal["chosen", "all"] = "chosen"
+    """RAPS only: which args the log-prob and the entropy count. "chosen": the chosen primitive's,
+    log pi(k|s) + log pi(a_k|s,k) (H-PPO, MP-DQN); "all": every primitive's args, whether the env
+    runs them or not (this package's earlier PPO, kept for comparison)."""
+    entropy_primitive: Annotated[float, Domain.non_negative] = 0.01
+    """RAPS only: weight of the primitive choice's entropy H(k)."""
+    entropy_args: Annotated[float, Domain.non_negative] = 0.01
+    """Weight of the args' entropy, sum_k pi(k|s) H(a_k|s,k) with --score_args chosen (raw
+    actions: of the action's entropy)."""
     critic_coeff: float = 0.5
     """Weight of the critic loss."""
     max_grad_norm: float = 0.5
@@ -201,22 +212,26 @@ def main(argv: list[str] | None = None) -> dict:
     torchrl_logger.info(f"ppo {cfg.action_space}: episodes of H={horizon} steps, gamma={gamma:.3f}")
 
     # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
+    # RAPS: pi(k|s) pi(a|s,k); with --score_args chosen only the chosen primitive's args are scored
     actor = make_actor(
         train_env,
         library=library,
         from_pixels=cfg.from_pixels,
         hidden=cfg.hidden,
         num_layers=cfg.num_layers,
+        arg_mask=arg_mask(library) if raps and cfg.score_args == "chosen" else None,
     )
     critic = make_critic(
         train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers
     )
     advantage = GAE(gamma=gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+    # raw: stock ClipPPOLoss's entropy bonus; RAPS: the two entropies with their own weights, below
     loss = ClipPPOLoss(
         actor,
         critic,
         clip_epsilon=cfg.clip_epsilon,
-        entropy_coeff=cfg.entropy_coeff,
+        entropy_bonus=not raps,
+        entropy_coeff=cfg.entropy_args,
         critic_coeff=cfg.critic_coeff,
         loss_critic_type="l2",
         normalize_advantage=True,
@@ -269,15 +284,26 @@ def main(argv: list[str] | None = None) -> dict:
         steps = batch["next", "low_level_steps"].sum() if raps else batch.numel()
         run.counters.low_level_steps += int(steps)
         with run.timer("updates"):
+            if raps and cfg.layout == "composite":  # the stored log-probs, as the loss scores them
+                rescore_actions(actor, batch)
             with torch.no_grad():
                 advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
             data = batch.reshape(-1)
             for _ in range(cfg.epochs):
                 for index in torch.randperm(data.numel()).split(minibatch_size):
-                    losses = loss(data[index])
-                    total = (
-                        losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-                    )
+                    minibatch = data[index]
+                    losses = loss(minibatch)
+                    total = losses["loss_objective"] + losses["loss_critic"]
+                    if raps:  # H(k) and sum_k pi(k|s) H(a_k|s,k), each with its weight
+                        dist = actor.get_dist(minibatch)
+                        losses["entropy_primitive"] = dist.primitive_entropy().mean()
+                        losses["entropy_args"] = dist.args_entropy().mean()
+                        total = total - (
+                            cfg.entropy_primitive * losses["entropy_primitive"]
+                            + cfg.entropy_args * losses["entropy_args"]
+                        )
+                    else:
+                        total = total + losses["loss_entropy"]
                     optim.zero_grad()
                     total.backward()
                     grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)

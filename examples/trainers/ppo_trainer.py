@@ -34,7 +34,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.trainers.algorithms import PPOTrainer
 
 from torchrl_raps.envs import primitive_transform_of
-from torchrl_raps.modules import make_actor, make_critic
+from torchrl_raps.modules import arg_mask, make_actor, make_critic
 from torchrl_raps.training.config import Domain, parse_config, resolve_gamma
 
 from trainer_common import DEBUG, TrainerConfig, collector_of, env_recipe, run_arguments, train
@@ -95,8 +95,14 @@ def main(argv: list[str] | None = None, *, env: Callable[[], EnvBase] | None = N
     proof_env = env()  # to size the networks from the specs
 
     # ---- agent: hybrid actor (exact log-prob of primitive + args), state value, stock ClipPPOLoss
+    library = primitive_transform_of(proof_env).library
+    # log-probs and entropy of the chosen primitive's args only (flat layout: the trainer's stock
+    # loop stores the collector's log-probs; the composite layout's would count every arg)
     actor = make_actor(
-        proof_env, hidden=cfg.hidden, library=primitive_transform_of(proof_env).library
+        proof_env,
+        hidden=cfg.hidden,
+        library=library,
+        arg_mask=arg_mask(library) if cfg.layout == "flat" else None,
     )
     critic = make_critic(proof_env, hidden=cfg.hidden)
     loss = ClipPPOLoss(

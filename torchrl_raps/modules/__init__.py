@@ -12,9 +12,11 @@ from torchrl_raps.modules.actors import (
     make_composite_actor,
     make_hybrid_actor,
     make_tanh_normal_actor,
+    rescore_actions,
 )
 from torchrl_raps.modules.distributions import (
     HybridActionDistribution,
+    HybridCompositeDistribution,
     TanhNormalWithEntropy,
     tanh_normal_entropy,
 )
@@ -41,6 +43,7 @@ __all__ = [
     "ConvEncoder",
     "DreamerRAPSWorldModel",
     "HybridActionDistribution",
+    "HybridCompositeDistribution",
     "HybridHead",
     "HybridQValueNetwork",
     "LayerNormGRUCell",
@@ -63,5 +66,6 @@ __all__ = [
     "make_qvalue",
     "make_tanh_normal_actor",
     "QValueNetwork",
+    "rescore_actions",
     "tanh_normal_entropy",
 ]

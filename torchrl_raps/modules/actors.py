@@ -12,16 +12,30 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import CompositeDistribution, InteractionType, TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import (
+    InteractionType,
+    TensorDictModule,
+    set_composite_lp_aggregate,
+)
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
 
-from torchrl_raps.modules.distributions import HybridActionDistribution, TanhNormalWithEntropy
+from torchrl_raps.modules.distributions import (
+    HybridActionDistribution,
+    HybridCompositeDistribution,
+    TanhNormalWithEntropy,
+)
 from torchrl_raps.modules.heads import HybridHead, TanhNormalHead  # noqa: F401  (doctests)
 
-__all__ = ["make_composite_actor", "make_hybrid_actor", "make_tanh_normal_actor"]
+__all__ = [
+    "make_composite_actor",
+    "make_hybrid_actor",
+    "make_tanh_normal_actor",
+    "rescore_actions",
+]
 
 
 def make_hybrid_actor(
@@ -34,6 +48,7 @@ def make_hybrid_actor(
     return_log_prob: bool = True,
     low: float = -1.0,
     high: float = 1.0,
+    arg_mask: torch.Tensor | None = None,
 ) -> ProbabilisticActor:
     """A :class:`~torchrl.modules.ProbabilisticActor` over the **flat** layout
     (:class:`HybridActionDistribution`).
@@ -47,6 +62,9 @@ def make_hybrid_actor(
         action_key: where the flat action is written.
         return_log_prob: also write ``"action_log_prob"`` (one tensor of batch shape; PPO needs it).
         low, high: bounds of the flat action.
+        arg_mask: which args each primitive reads, bool ``(K, A)``
+            (:func:`~torchrl_raps.modules.arg_mask`): log-probs and entropy count only the chosen
+            primitive's args (what PPO should score); ``None``: every arg.
 
     The intermediate ``"logits"``, ``"loc"`` and ``"scale"`` entries are written too. Sampling
     follows the exploration type: ``RANDOM`` (the default, and what collectors set) draws a sample,
@@ -67,7 +85,12 @@ def make_hybrid_actor(
         out_keys=[action_key],
         spec=spec,
         distribution_class=HybridActionDistribution,
-        distribution_kwargs={"num_primitives": num_primitives, "low": low, "high": high},
+        distribution_kwargs={
+            "num_primitives": num_primitives,
+            "low": low,
+            "high": high,
+            "arg_mask": arg_mask,
+        },
         return_log_prob=return_log_prob,
         default_interaction_type=InteractionType.RANDOM,
     )
@@ -80,10 +103,12 @@ def make_composite_actor(
     spec: TensorSpec | None = None,
     action_key: NestedKey = "action",
     return_log_prob: bool = True,
+    arg_mask: torch.Tensor | None = None,
 ) -> ProbabilisticActor:
     """A :class:`~torchrl.modules.ProbabilisticActor` over the **composite** layout.
 
-    A tensordict :class:`~tensordict.nn.CompositeDistribution` of a
+    A tensordict :class:`~tensordict.nn.CompositeDistribution`
+    (:class:`~torchrl_raps.modules.HybridCompositeDistribution`) of a
     :class:`~torchrl.modules.OneHotCategorical` for ``(action_key, "primitive")`` (int64 one-hot)
     and a :class:`TanhNormalWithEntropy` in ``[-1, 1]`` for ``(action_key, "args")``. The network
     is the same as for :func:`make_hybrid_actor` (``(logits, loc, scale)``); its outputs are
@@ -102,6 +127,10 @@ def make_composite_actor(
         spec: the composite action spec (``env.action_spec``).
         action_key: the composite action entry.
         return_log_prob: also write the per-leaf log-probs.
+        arg_mask: which args each primitive reads, bool ``(K, A)``: the args leaf's log-prob and
+            entropy count only the chosen primitive's args
+            (:class:`~torchrl_raps.modules.distributions.HybridCompositeDistribution`); ``None``:
+            every arg, as tensordict's plain ``CompositeDistribution``.
 
     Examples:
         >>> net = nn.Sequential(nn.Linear(5, 16), nn.ELU(), HybridHead(16, 3, 4))
@@ -126,11 +155,12 @@ def make_composite_actor(
         in_keys=["params"],
         out_keys=[(*action, "primitive"), (*action, "args")],
         spec=spec,
-        distribution_class=CompositeDistribution,
+        distribution_class=HybridCompositeDistribution,
         distribution_kwargs={
             "distribution_map": {"primitive": OneHotCategorical, "args": TanhNormalWithEntropy},
             "name_map": {"primitive": (*action, "primitive"), "args": (*action, "args")},
             "extra_kwargs": {"args": {"event_dims": 1}},
+            **({} if arg_mask is None else {"arg_mask": arg_mask}),
         },
         return_log_prob=return_log_prob,
         default_interaction_type=InteractionType.RANDOM,
@@ -177,3 +207,27 @@ def make_tanh_normal_actor(
         return_log_prob=return_log_prob,
         default_interaction_type=InteractionType.RANDOM,
     )
+
+
+def rescore_actions(actor: ProbabilisticActor, tensordict: TensorDictBase) -> TensorDictBase:
+    """Write the actor's log-probs of the actions ``tensordict`` holds, as its loss scores them.
+
+    TorchRL's ``ProbabilisticActor`` scores a :class:`~tensordict.nn.CompositeDistribution`'s
+    sample leaf by leaf (``torchrl.modules.distributions.sample_and_log_prob``), so a composite
+    actor with ``arg_mask`` writes the args' log-prob of **every** arg at collection, while its
+    distribution's ``log_prob`` (what :class:`~torchrl.objectives.ClipPPOLoss` computes) counts
+    only the chosen primitive's. Rescoring the batch with the weights that collected it makes the
+    stored behaviour log-probs the same measure; a flat actor needs none of this.
+
+    Args:
+        actor: the composite actor (:func:`make_composite_actor`) with the collection's weights.
+        tensordict: a collected batch, with the composite ``"action"``.
+
+    Returns:
+        ``tensordict``, its per-leaf ``*_log_prob`` entries replaced (without autograd).
+    """
+    with torch.no_grad():
+        dist = actor.get_dist(tensordict)
+        with set_composite_lp_aggregate(False):
+            scored = dist.log_prob(tensordict.select(*actor.out_keys, strict=False))
+    return tensordict.update(scored)

@@ -9,10 +9,18 @@ from numbers import Number
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tensordict.nn import CompositeDistribution, composite_lp_aggregate, set_composite_lp_aggregate
+from tensordict.utils import unravel_key
 from torch import distributions as D
 from torchrl.modules.distributions import TanhNormal
 
-__all__ = ["HybridActionDistribution", "TanhNormalWithEntropy", "tanh_normal_entropy"]
+__all__ = [
+    "HybridActionDistribution",
+    "HybridCompositeDistribution",
+    "TanhNormalWithEntropy",
+    "chosen_args_entropy",
+    "tanh_normal_entropy",
+]
 
 _LOG2 = math.log(2.0)
 
@@ -141,14 +149,20 @@ class HybridActionDistribution(D.Distribution):
     reparameterised.
 
     ``log_prob(action)`` is exact and returns one tensor of batch shape, the primitive's
-    ``log softmax(logits)[argmax(action[..., :K])]`` plus the args'
-    ``TanhNormal(loc, scale).log_prob(action[..., K:])``
-    (the args of all ``A`` dims are scored, as in the authors' Dreamer; ``action`` may be any flat
-    action, e.g. from a replay buffer or ``library.encode``; args at exactly ``low``/``high`` are
-    clamped inside by TorchRL's safe ``atanh``).
+    ``log softmax(logits)[argmax(action[..., :K])]`` plus the args' tanh-normal log-prob
+    (``action`` may be any flat action, e.g. from a replay buffer or ``library.encode``; args at
+    exactly ``low``/``high`` are clamped inside by TorchRL's safe ``atanh``). Which args are
+    scored depends on ``arg_mask``:
 
-    ``entropy()`` = exact categorical entropy + the tanh-normal entropy by Gauss-Hermite quadrature
-    (deterministic and differentiable; see :func:`tanh_normal_entropy` for its accuracy).
+    * ``arg_mask=None``: all ``A`` of them, whatever the primitive (the authors' Dreamer does);
+    * ``arg_mask`` (bool ``(K, A)``, :func:`~torchrl_raps.modules.arg_mask`): only the chosen
+      primitive's, ``log pi(k|s) + log pi(a_k|s, k)``, as H-PPO and MP-DQN score a parameterised
+      action. The args the env does not execute then add no noise to a PPO ratio.
+
+    ``entropy()`` = :meth:`primitive_entropy` (exact) + :meth:`args_entropy`: the tanh-normal
+    entropy of all args, or with ``arg_mask`` the chosen primitive's in expectation,
+    ``sum_k pi(k|s) H(a_k|s, k)``; by Gauss-Hermite quadrature (deterministic and differentiable;
+    see :func:`tanh_normal_entropy` for its accuracy).
     ``mode`` / ``deterministic_sample`` = signed one-hot of ``argmax(logits)`` (straight-through
     gradient, like the sample) and ``tanh(loc)`` scaled to ``[low, high]``.
 
@@ -162,6 +176,8 @@ class HybridActionDistribution(D.Distribution):
         num_primitives: ``K``; checked against ``logits`` when given.
         low, high: bounds of the flat action (``Bounded(-1, 1)`` for :class:`PrimitiveTransform`).
         entropy_points: Gauss-Hermite nodes of the args' entropy.
+        arg_mask: which args each primitive reads, bool ``(K, A)``: score and count the entropy
+            of the chosen primitive's args only; ``None``: of all args.
 
     Examples:
         >>> logits, loc, scale = torch.zeros(5, 3), torch.zeros(5, 4), torch.ones(5, 4)
@@ -173,6 +189,13 @@ class HybridActionDistribution(D.Distribution):
         True
         >>> dist.deterministic_sample[0, :3]
         tensor([ 1., -1., -1.])
+        >>> mask = torch.tensor([[True, False, False, False], [False, True, True, False],
+        ...                      [False, False, False, True]])
+        >>> action = torch.tensor([[1.0, -1.0, -1.0, 0.5, 0.9, -0.9, 0.0]])  # primitive 0, arg 0
+        >>> other = action.clone(); other[0, 4:] = 0.2  # args primitive 0 does not read
+        >>> one = HybridActionDistribution(logits[:1], loc[:1], scale[:1], arg_mask=mask)
+        >>> bool(one.log_prob(action) == one.log_prob(other))
+        True
     """
 
     arg_constraints: dict = {}
@@ -188,6 +211,7 @@ class HybridActionDistribution(D.Distribution):
         low: float = -1.0,
         high: float = 1.0,
         entropy_points: int = 32,
+        arg_mask: torch.Tensor | None = None,
     ) -> None:
         for name, value in (("logits", logits), ("loc", loc), ("scale", scale)):
             if not isinstance(value, torch.Tensor) or value.ndim < 1:
@@ -221,6 +245,7 @@ class HybridActionDistribution(D.Distribution):
         self.args_dist = TanhNormalWithEntropy(
             loc, scale, low=self.low, high=self.high, event_dims=1, entropy_points=entropy_points
         )
+        self.arg_mask = _check_arg_mask(arg_mask, self.num_primitives, self.num_args, loc)
         super().__init__(
             batch_shape=logits.shape[:-1],
             event_shape=torch.Size([self.num_primitives + self.num_args]),
@@ -254,6 +279,21 @@ class HybridActionDistribution(D.Distribution):
         log_probs = self.logits.expand(index.shape + (self.num_primitives,))
         return log_probs.gather(-1, index.unsqueeze(-1)).squeeze(-1)
 
+    def _args_log_prob(
+        self, index: torch.Tensor, args: torch.Tensor, pre_tanh: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The args' log-prob: all ``A`` of them, or (``arg_mask``) primitive ``index``'s."""
+        if self.arg_mask is None:
+            if pre_tanh is None:
+                return self.args_dist.log_prob(args)
+            return _tanh_normal_log_prob(self.args_dist, pre_tanh).sum(-1)
+        per_arg = (
+            _tanh_normal_log_prob(self.args_dist, pre_tanh)
+            if pre_tanh is not None
+            else _tanh_normal_per_arg(self.args_dist).log_prob(args)
+        )
+        return (per_arg * self.arg_mask[index].to(per_arg.dtype)).sum(-1)
+
     # ------------------------------------------------------------------ sampling
     def rsample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> torch.Tensor:
         """A flat action with straight-through primitive scores and reparameterised args."""
@@ -275,7 +315,12 @@ class HybridActionDistribution(D.Distribution):
         """
         sample_shape = torch.Size(sample_shape)
         index = self._sample_index(sample_shape)
-        args, args_log_prob = self.args_dist.rsample_and_log_prob(sample_shape)
+        if self.arg_mask is None:
+            args, args_log_prob = self.args_dist.rsample_and_log_prob(sample_shape)
+        else:
+            pre_tanh = self.args_dist.base_dist.rsample(sample_shape)
+            args = _squash(self.args_dist, pre_tanh)
+            args_log_prob = self._args_log_prob(index, args, pre_tanh)
         action = torch.cat([self._scores(index, self.probs), args], -1)
         return action, self._categorical_log_prob(index) + args_log_prob
 
@@ -285,7 +330,13 @@ class HybridActionDistribution(D.Distribution):
         """A detached sample and its (differentiable) log-prob, scored from the same draw."""
         sample_shape = torch.Size(sample_shape)
         index = self._sample_index(sample_shape)
-        args, args_log_prob = self.args_dist.sample_and_log_prob(sample_shape)
+        if self.arg_mask is None:
+            args, args_log_prob = self.args_dist.sample_and_log_prob(sample_shape)
+        else:
+            with torch.no_grad():
+                pre_tanh = self.args_dist.base_dist.sample(sample_shape)
+                args = _squash(self.args_dist, pre_tanh)
+            args_log_prob = self._args_log_prob(index, args, pre_tanh)
         with torch.no_grad():
             action = torch.cat([self._scores(index, self.probs), args], -1)
         return action, self._categorical_log_prob(index) + args_log_prob
@@ -319,8 +370,8 @@ class HybridActionDistribution(D.Distribution):
                 f"got shape {tuple(value.shape)}"
             )
         index = value[..., : self.num_primitives].argmax(-1)
-        return self._categorical_log_prob(index) + self.args_dist.log_prob(
-            value[..., self.num_primitives :]
+        return self._categorical_log_prob(index) + self._args_log_prob(
+            index, value[..., self.num_primitives :]
         )
 
     def primitive_log_prob(self, value: torch.Tensor) -> torch.Tensor:
@@ -328,8 +379,15 @@ class HybridActionDistribution(D.Distribution):
         return self._categorical_log_prob(value[..., : self.num_primitives].argmax(-1))
 
     def entropy(self) -> torch.Tensor:
-        """Exact categorical entropy + tanh-normal entropy of the args (Gauss-Hermite)."""
-        return self.primitive_entropy() + self.args_dist.entropy()
+        """:meth:`primitive_entropy` + :meth:`args_entropy`."""
+        return self.primitive_entropy() + self.args_entropy()
+
+    def args_entropy(self) -> torch.Tensor:
+        """The args' tanh-normal entropy (Gauss-Hermite): of all args, or with ``arg_mask`` of
+        the chosen primitive's in expectation, ``sum_k pi(k|s) H(a_k|s, k)``."""
+        if self.arg_mask is None:
+            return self.args_dist.entropy()
+        return chosen_args_entropy(self.probs, _tanh_normal_per_arg(self.args_dist), self.arg_mask)
 
     def primitive_entropy(self) -> torch.Tensor:
         """Entropy of the primitive choice alone (exact)."""
@@ -342,6 +400,161 @@ class HybridActionDistribution(D.Distribution):
             f"K={self.num_primitives}, "
             f"A={self.num_args}, low={self.low}, high={self.high})"
         )
+
+
+class HybridCompositeDistribution(CompositeDistribution):
+    """The RAPS **composite** action's distribution, scoring only the chosen primitive's args.
+
+    A tensordict :class:`~tensordict.nn.CompositeDistribution` of a one-hot categorical (the
+    ``"primitive"`` leaf) and a :class:`TanhNormalWithEntropy` over all ``A`` args (the ``"args"``
+    leaf), whose log-prob and entropy follow ``arg_mask`` as :class:`HybridActionDistribution`'s
+    do: the args leaf's log-prob is ``log pi(a_k|s, k)``, ``k`` the sample's primitive, and its
+    entropy ``sum_k pi(k|s) H(a_k|s, k)``. Without ``arg_mask`` it is the plain composite (every
+    arg scored). Sampling is the plain composite's.
+
+    Args:
+        params, distribution_map, name_map, extra_kwargs, log_prob_key, entropy_key: as
+            :class:`~tensordict.nn.CompositeDistribution`; ``distribution_map`` has the keys
+            ``"primitive"`` and ``"args"``.
+        arg_mask: which args each primitive reads, bool ``(K, A)``, or ``None``.
+    """
+
+    def __init__(self, params, distribution_map: dict, *, arg_mask=None, **kwargs) -> None:
+        super().__init__(params, distribution_map, **kwargs)
+        names = {unravel_key(k): unravel_key(v) for k, v in (kwargs.get("name_map") or {}).items()}
+        self._primitive = names.get("primitive", "primitive")
+        self._args = names.get("args", "args")
+        args = self.dists[self._args]
+        self.arg_mask = None
+        if arg_mask is not None:
+            logits = self.dists[self._primitive].logits
+            self.arg_mask = _check_arg_mask(arg_mask, logits.shape[-1], args.loc.shape[-1], logits)
+            self.dists[self._args] = _ChosenArgs(args, self.dists[self._primitive], self.arg_mask)
+
+    def log_prob_composite(self, sample, *, include_sum: bool | None = None):
+        if self.arg_mask is None:
+            return super().log_prob_composite(sample, include_sum=include_sum)
+        if include_sum is None:
+            include_sum = composite_lp_aggregate()
+        primitive_lp = self.dists[self._primitive].log_prob(sample.get(self._primitive))
+        args_lp = self.dists[self._args].chosen_log_prob(
+            sample.get(self._args), sample.get(self._primitive)
+        )
+        entries = {
+            _with_suffix(self._primitive, "_log_prob"): primitive_lp,
+            _with_suffix(self._args, "_log_prob"): args_lp,
+        }
+        if include_sum:
+            entries[self.log_prob_key] = primitive_lp + args_lp
+        if composite_lp_aggregate():
+            return sample.update(entries)
+        return sample.empty(recurse=True).update(entries).filter_empty_()
+
+    def log_prob(self, sample):
+        if self.arg_mask is None:
+            return super().log_prob(sample)
+        if not composite_lp_aggregate():
+            with set_composite_lp_aggregate(False):
+                return self.log_prob_composite(sample)
+        return self.dists[self._primitive].log_prob(sample.get(self._primitive)) + self.dists[
+            self._args
+        ].chosen_log_prob(sample.get(self._args), sample.get(self._primitive))
+
+    def primitive_entropy(self) -> torch.Tensor:
+        """Entropy of the primitive choice (exact)."""
+        return self.dists[self._primitive].entropy()
+
+    def args_entropy(self) -> torch.Tensor:
+        """The args' entropy: all of them, or with ``arg_mask`` the chosen primitive's in
+        expectation."""
+        return self.dists[self._args].entropy()
+
+
+class _ChosenArgs(TanhNormalWithEntropy):
+    """The args leaf of :class:`HybridCompositeDistribution` with ``arg_mask``: its
+    ``entropy()`` counts the args the chosen primitive reads, in expectation over the primitive;
+    :meth:`chosen_log_prob` scores a sample's primitive's args. Sampling is the leaf's own."""
+
+    def __init__(self, args: TanhNormalWithEntropy, primitive, arg_mask: torch.Tensor) -> None:
+        root = args.root_dist
+        super().__init__(
+            root.loc,
+            root.scale,
+            low=args.low,
+            high=args.high,
+            event_dims=args._event_dims,
+            entropy_points=args.entropy_points,
+        )
+        self._primitive = primitive
+        self._arg_mask = arg_mask
+
+    def chosen_log_prob(self, args: torch.Tensor, primitive_onehot: torch.Tensor) -> torch.Tensor:
+        per_arg = _tanh_normal_per_arg(self).log_prob(args)
+        mask = self._arg_mask[primitive_onehot.argmax(-1)].to(per_arg.dtype)
+        return (per_arg * mask).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        return chosen_args_entropy(
+            self._primitive.probs, _tanh_normal_per_arg(self), self._arg_mask
+        )
+
+
+def _with_suffix(key, suffix: str):
+    """``key`` with ``suffix`` on its last name (tensordict's log-prob and entropy entries)."""
+    if isinstance(key, str):
+        return key + suffix
+    return (*key[:-1], key[-1] + suffix)
+
+
+def _check_arg_mask(
+    arg_mask: torch.Tensor | None, num_primitives: int, num_args: int, like: torch.Tensor
+) -> torch.Tensor | None:
+    """``arg_mask`` as a bool ``(K, A)`` tensor on ``like``'s device, or ``None``."""
+    if arg_mask is None:
+        return None
+    if not isinstance(arg_mask, torch.Tensor) or arg_mask.shape != (num_primitives, num_args):
+        raise ValueError(
+            f"arg_mask must be a bool tensor of shape (K, A) = ({num_primitives}, {num_args}) "
+            f"(which args each primitive reads), got {_describe(arg_mask)}"
+        )
+    return arg_mask.to(device=like.device, dtype=torch.bool)
+
+
+def _tanh_normal_per_arg(dist: TanhNormalWithEntropy) -> TanhNormalWithEntropy:
+    """The same tanh-normal with no event dim: log-probs and entropies per arg."""
+    root = dist.root_dist
+    return TanhNormalWithEntropy(
+        root.loc,
+        root.scale,
+        low=dist.low,
+        high=dist.high,
+        event_dims=0,
+        entropy_points=dist.entropy_points,
+    )
+
+
+def _squash(dist: TanhNormal, pre_tanh: torch.Tensor) -> torch.Tensor:
+    """``pre_tanh`` through the tanh-normal's transform: the action in ``[low, high]``."""
+    return dist.transforms[0](pre_tanh)
+
+
+def _tanh_normal_log_prob(dist: TanhNormal, pre_tanh: torch.Tensor) -> torch.Tensor:
+    """Per-arg log-prob of the action ``pre_tanh`` maps to, scored from ``pre_tanh`` (exact where
+    the tanh saturates, as TorchRL's ``rsample_and_log_prob``), with no sum over the args."""
+    normal = dist.base_dist
+    while isinstance(normal, D.Independent):
+        normal = normal.base_dist
+    transform = dist.transforms[0]
+    return normal.log_prob(pre_tanh) - transform.log_abs_det_jacobian(pre_tanh, transform(pre_tanh))
+
+
+def chosen_args_entropy(
+    probs: torch.Tensor, per_arg: TanhNormalWithEntropy, arg_mask: torch.Tensor
+) -> torch.Tensor:
+    """``sum_k probs_k sum_{j in mask_k} H_j``: the entropy of the args the chosen primitive
+    reads, in expectation over the primitive (``per_arg``: a tanh-normal with no event dim)."""
+    weights = probs @ arg_mask.to(probs.dtype)  # (..., A): how likely each arg is read
+    return (weights * per_arg.entropy()).sum(-1)
 
 
 def _describe(value) -> str:

@@ -58,6 +58,7 @@ def make_actor(
     min_std: float | None = None,
     std_bias: float = 0.0,
     return_log_prob: bool | None = None,
+    arg_mask: torch.Tensor | None = None,
 ) -> ProbabilisticActor:
     """The actor for an env: hybrid (flat RAPS), composite (composite RAPS) or tanh-normal (raw).
 
@@ -90,6 +91,9 @@ def make_actor(
             sets the noise) and to ``0.1`` otherwise.
         return_log_prob: also write the log-prob(s) of the action; default ``not relaxed`` (PPO
             needs it, SAC recomputes it).
+        arg_mask: RAPS only: which args each primitive reads, bool ``(K, A)``
+            (:func:`~torchrl_raps.modules.arg_mask`); log-probs and entropy then count only the
+            chosen primitive's args. ``None``: every arg (the authors' Dreamer actor).
 
     Returns:
         A :class:`~torchrl.modules.ProbabilisticActor` reading ``in_keys`` and writing ``"action"``
@@ -122,6 +126,11 @@ def make_actor(
     else:
         layout, num_primitives, num_args = action_layout(env, library)
     params = {"mean_scale": mean_scale, "min_std": min_std, "std_bias": std_bias}
+    if arg_mask is not None and layout == "raw":
+        raise ValueError(
+            "arg_mask says which args each primitive reads: it needs a RAPS env with the flat or "
+            "composite layout, not raw actions or relaxed=True"
+        )
     if layout == "raw":
         low, high = _bounds(spec)
         head = TanhNormalHead(hidden, spec.shape[-1], **params)
@@ -132,7 +141,9 @@ def make_actor(
     head = HybridHead(hidden, num_primitives, num_args, **params)
     network = observation_features(env, keys, hidden, num_layers, conv_channels, head)
     if layout == "composite":
-        return make_composite_actor(network, keys, spec=spec, return_log_prob=return_log_prob)
+        return make_composite_actor(
+            network, keys, spec=spec, return_log_prob=return_log_prob, arg_mask=arg_mask
+        )
     low, high = _bounds(spec)
     if not (isinstance(low, float) and isinstance(high, float)):
         raise ValueError(
@@ -146,6 +157,7 @@ def make_actor(
         low=low,
         high=high,
         return_log_prob=return_log_prob,
+        arg_mask=arg_mask,
     )
 
 
