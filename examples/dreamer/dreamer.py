@@ -133,6 +133,10 @@ class DreamerConfig(RecipeConfig):
     """Channel multiplier of the pixel encoder and decoder (paper)."""
     actor_layers: int = 4
     """Hidden layers of the actor."""
+    arg_std: float | None = None
+    """Pre-tanh std of the actor's args (raw: of its action) held constant, with no gradient;
+    paper: 0.1 (the authors' configs set init_std=0, which makes softplus(s - inf) + 0.1 a
+    constant 0.1); None: learned, softplus(s) + 0.1, about 0.79 at init."""
     value_layers: int = 3
     """Hidden layers of the value."""
     explore_prob: Annotated[float, Domain.probability] = 0.3
@@ -188,7 +192,11 @@ PRESETS = {
         progress=False,
     ),
     "paper": dict(
-        batch_episodes=None, buffer_size=1_000_000, collect_episodes=12, updates_per_iteration=20
+        batch_episodes=None,
+        buffer_size=1_000_000,
+        collect_episodes=12,
+        updates_per_iteration=20,
+        arg_std=0.1,
     ),
 }
 
@@ -271,7 +279,11 @@ def make_agent(
         channels=cfg.conv_channels,
     ).to(device)
     actor = make_latent_actor(
-        world_model, num_primitives=num_primitives, hidden=cfg.hidden, num_layers=cfg.actor_layers
+        world_model,
+        num_primitives=num_primitives,
+        hidden=cfg.hidden,
+        num_layers=cfg.actor_layers,
+        arg_std=cfg.arg_std,
     ).to(device)
     value_loss = DreamerRAPSValueLoss(
         make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),

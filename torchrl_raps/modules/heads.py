@@ -9,10 +9,22 @@ from torch import nn
 __all__ = ["HybridHead", "TanhNormalHead"]
 
 
-def _gaussian_params(raw_loc, raw_scale, mean_scale: float, min_std: float, std_bias: float):
+def _gaussian_params(
+    raw_loc, raw_scale, mean_scale: float, min_std: float, std_bias: float, fixed_std: float | None
+):
     loc = mean_scale * torch.tanh(raw_loc / mean_scale)
+    if fixed_std is not None:  # a constant: no gradient reaches the std outputs
+        return loc, torch.full_like(loc, fixed_std)
     scale = F.softplus(raw_scale + std_bias) + min_std
     return loc, scale
+
+
+def _check_fixed_std(fixed_std: float | None) -> float | None:
+    if fixed_std is None:
+        return None
+    if not (isinstance(fixed_std, (int, float)) and 0 < fixed_std < float("inf")):
+        raise ValueError(f"fixed_std must be a finite float > 0 or None, got {fixed_std!r}")
+    return float(fixed_std)
 
 
 class TanhNormalHead(nn.Module):
@@ -27,6 +39,8 @@ class TanhNormalHead(nn.Module):
         mean_scale: bound of the pre-tanh mean.
         min_std: lower bound of the pre-tanh std.
         std_bias: added to the raw std before the softplus.
+        fixed_std: a constant pre-tanh std instead (no gradient): the authors' Dreamer with
+            ``init_std=0``, whose ``softplus(s + log(e^0 - 1)) + 0.1`` is 0.1 for every ``s``.
 
     Examples:
         >>> loc, scale = TanhNormalHead(8, 3)(torch.zeros(2, 8))
@@ -42,15 +56,19 @@ class TanhNormalHead(nn.Module):
         mean_scale: float = 5.0,
         min_std: float = 0.1,
         std_bias: float = 0.0,
+        fixed_std: float | None = None,
     ) -> None:
         super().__init__()
+        self.fixed_std = _check_fixed_std(fixed_std)
         self.linear = nn.Linear(in_features, 2 * num_args)
         self.num_args = num_args
         self.mean_scale, self.min_std, self.std_bias = mean_scale, min_std, std_bias
 
     def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raw_loc, raw_scale = self.linear(features).split([self.num_args, self.num_args], -1)
-        return _gaussian_params(raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias)
+        return _gaussian_params(
+            raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias, self.fixed_std
+        )
 
 
 class HybridHead(nn.Module):
@@ -63,7 +81,7 @@ class HybridHead(nn.Module):
         in_features: size of the features.
         num_primitives: ``K``.
         num_args: ``A``.
-        mean_scale, min_std, std_bias: see :class:`TanhNormalHead`.
+        mean_scale, min_std, std_bias, fixed_std: see :class:`TanhNormalHead`.
 
     Examples:
         >>> logits, loc, scale = HybridHead(8, 4, 6)(torch.zeros(2, 8))
@@ -80,8 +98,10 @@ class HybridHead(nn.Module):
         mean_scale: float = 5.0,
         min_std: float = 0.1,
         std_bias: float = 0.0,
+        fixed_std: float | None = None,
     ) -> None:
         super().__init__()
+        self.fixed_std = _check_fixed_std(fixed_std)
         self.linear = nn.Linear(in_features, num_primitives + 2 * num_args)
         self.num_primitives, self.num_args = num_primitives, num_args
         self.mean_scale, self.min_std, self.std_bias = mean_scale, min_std, std_bias
@@ -91,6 +111,6 @@ class HybridHead(nn.Module):
             [self.num_primitives, self.num_args, self.num_args], -1
         )
         loc, scale = _gaussian_params(
-            raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias
+            raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias, self.fixed_std
         )
         return logits, loc, scale

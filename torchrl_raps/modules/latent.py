@@ -53,8 +53,13 @@ def make_latent_actor(
     num_primitives: int | None,
     hidden: int = 400,
     num_layers: int = 4,
+    arg_std: float | None = None,
 ) -> ProbabilisticActor:
     """The Dreamer actor on the latent ``("state", "belief")``: RAPS' 4 x 400 ELU MLP.
+
+    ``arg_std``: a constant pre-tanh std of the args (raw: of the action), as the authors' Dreamer
+    configs have it (``init_std=0`` makes it 0.1, with no gradient); ``None``: learned,
+    ``softplus(s) + 0.1`` (about 0.79 at init).
 
     With ``num_primitives=K`` it is the hybrid actor of
     :func:`~torchrl_raps.modules.make_hybrid_actor` over the flat ``K + A`` action
@@ -74,13 +79,14 @@ def make_latent_actor(
     features = world_model.rssm.stoch + world_model.rssm.deter
     action_dim = world_model.action_dim
     if num_primitives is None:
-        net = _LatentNet(features, hidden, num_layers, TanhNormalHead(hidden, action_dim))
+        head = TanhNormalHead(hidden, action_dim, fixed_std=arg_std)
+        net = _LatentNet(features, hidden, num_layers, head)
         return make_tanh_normal_actor(net, _LATENT_KEYS, return_log_prob=False)
     if not 0 < num_primitives < action_dim:
         raise ValueError(
             f"num_primitives must be in (0, action_dim={action_dim}), got {num_primitives}"
         )
-    head = HybridHead(hidden, num_primitives, action_dim - num_primitives)
+    head = HybridHead(hidden, num_primitives, action_dim - num_primitives, fixed_std=arg_std)
     return make_hybrid_actor(
         _LatentNet(features, hidden, num_layers, head),
         _LATENT_KEYS,
