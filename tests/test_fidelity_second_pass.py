@@ -48,3 +48,33 @@ def test_the_paper_dreamer_actor_has_a_constant_arg_std_of_0_1(num_primitives):
 def test_fixed_std_is_checked():
     with pytest.raises(ValueError, match="fixed_std must be a finite float > 0 or None"):
         HybridHead(4, 2, 3, fixed_std=0.0)
+
+
+def test_paper_scores_are_clipped_to_0_1_before_the_argmax_ties_to_the_lowest_index():
+    # N1: PW:435/781 and KMT:286/562-565: clip(scale * scores, 0, 1), then numpy's argmax
+    import numpy as np
+
+    from torchrl_raps.primitives import kitchen_library, metaworld_library, robosuite_library
+
+    metaworld, kitchen = metaworld_library(), kitchen_library()
+    assert (metaworld.score_scale, robosuite_library(task="Lift").score_scale) == (1.0, 1.0)
+    assert kitchen.score_scale == 1.4
+    rest = [-1.0] * 7
+    assert metaworld.choose(np.array([0.2, 1.5, 3.0, *rest])) == 1  # 1.5, 3.0 both clip to 1
+    assert metaworld.choose(np.array([-0.5, -0.2, -0.9, *rest])) == 0  # all clip to 0: a tie
+    assert metaworld.choose(np.array([0.1, 0.4, 0.3, *rest])) == 1  # inside [0, 1]: the argmax
+    # Kitchen: x 1.4 first, so every score >= 1/1.4 = 0.714 saturates and ties
+    assert kitchen.choose(np.array([0.2, 0.72, 0.9, *[0.0] * 9])) == 1
+    assert kitchen.choose(np.array([0.2, 0.70, 0.9, *[0.0] * 9])) == 2
+    # through decode, with the args: the same choice
+    action = np.concatenate([[0.2, 1.5, 3.0, *rest], np.zeros(metaworld.num_args)])
+    assert metaworld.decode(action).index == 1
+    # the tuned libraries keep the plain argmax; a signed one-hot decodes the same either way
+    tuned = metaworld_library(semantics="tuned", control_period=0.0125)
+    assert tuned.score_scale is None and tuned.choose(np.array([0.2, 1.5, 3.0, *rest])) == 2
+    for lib in (metaworld, kitchen, tuned):
+        for name in lib.names:
+            assert (
+                lib.names[lib.decode(lib.encode(name, *[0.0] * lib.primitive(name).num_args)).index]
+                == name
+            )

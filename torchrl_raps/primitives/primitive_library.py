@@ -45,6 +45,11 @@ class PrimitiveLibrary:
         position_gain: the controller's P-gain on position error, as the fraction of the error
             commanded per low-level step; ``None``: the robot's own ``RobotSpec.position_gain``.
         rotation_gain: the same for orientation error.
+        score_scale: the flat layout's scores are multiplied by this, then clipped to
+            ``[0, 1]`` before the argmax, ties going to the lowest index, as the authors decode
+            them (their ``"paper"`` libraries: 1, Kitchen 1.4). ``None`` (the default): a plain
+            argmax of the scores. A signed one-hot (``encode``, a hybrid actor's sample) decodes
+            to the same primitive either way; a continuous relaxation's scores do not.
 
     Examples:
         >>> from torchrl_raps.primitives import metaworld_library
@@ -64,6 +69,7 @@ class PrimitiveLibrary:
         semantics: str = "custom",
         position_gain: float | None = None,
         rotation_gain: float | None = None,
+        score_scale: float | None = None,
     ) -> None:
         primitives = tuple(primitives)
         for p in primitives:
@@ -74,6 +80,9 @@ class PrimitiveLibrary:
         for name, gain in (("position_gain", position_gain), ("rotation_gain", rotation_gain)):
             if gain is not None and not (_is_real(gain) and 0 < gain <= 10):
                 raise ValueError(f"{name} must be in (0, 10] or None, got {gain!r}")
+        if score_scale is not None and not (_is_real(score_scale) and 0 < score_scale < 1e6):
+            raise ValueError(f"score_scale must be a finite float > 0 or None, got {score_scale!r}")
+        self.score_scale = None if score_scale is None else float(score_scale)
         self.semantics = semantics
         self.position_gain = position_gain
         self.rotation_gain = rotation_gain
@@ -197,12 +206,27 @@ class PrimitiveLibrary:
         return {"primitive": onehot, "args": flat[..., k:].clone()}
 
     def decode(self, action: np.ndarray | torch.Tensor) -> Decision:
-        """Decode one flat action (``K + A``): argmax of the scores, that primitive's args."""
+        """Decode one flat action (``K + A``): argmax of the scores (:meth:`choose`), that
+        primitive's args."""
         action = _as_float_array(
             action, (self.flat_dim,), f"flat action (K + A = {self.flat_dim},)"
         )
         k = self.num_primitives
-        return self._decision(int(np.argmax(action[:k])), action[k:])
+        return self._decision(self.choose(action[:k]), action[k:])
+
+    def choose(self, scores: np.ndarray) -> int:
+        """The primitive K scores pick: the argmax, of ``clip(score_scale * scores, 0, 1)`` when
+        the library has a ``score_scale``; ties go to the lowest index (numpy's argmax).
+
+        Examples:
+            >>> from torchrl_raps.primitives import metaworld_library
+            >>> lib = metaworld_library()  # the authors' decode: clip to [0, 1], then argmax
+            >>> lib.choose(np.array([0.2, 1.5, 3.0, *[-1.0] * 7]))  # 1.5 and 3.0 tie at 1
+            1
+        """
+        if self.score_scale is not None:
+            scores = np.clip(self.score_scale * scores, 0.0, 1.0)
+        return int(np.argmax(scores))
 
     def decode_composite(
         self, primitive: np.ndarray | torch.Tensor, args: np.ndarray | torch.Tensor

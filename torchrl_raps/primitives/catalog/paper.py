@@ -194,6 +194,8 @@ def _ordered(primitives: dict[str, Primitive], order: tuple[str, ...], overrides
             p.drives,
             p.rotates,
         )
+    # the authors decode the flat scores as clip(scale * scores, 0, 1), then argmax
+    kwargs.setdefault("score_scale", 1.0)
     return PrimitiveLibrary([primitives[n] for n in order], semantics="paper", **kwargs)
 
 
@@ -321,6 +323,7 @@ def kitchen_paper_library(horizons: dict[str, float] | None = None) -> Primitive
         horizons,
         position_gain=_K_GAIN,
         rotation_gain=_K_ROTATION_GAIN,
+        score_scale=_KITCHEN_SCALE,  # KitchenV0 multiplies the whole action by 1.4 first
     )
 
 
