@@ -78,8 +78,9 @@ class SACConfig(RecipeConfig):
     batch_size: int = 256
     """Transitions per gradient step; paper: 512. 256 here: an update costs about half, so a
     14-minute CPU run makes ~1.7x the updates and primitive calls; on drawer-open, seeds 0 and 1
-    solved at 1,260 and 1,510 updates and held to 3,000+, where 512 never solved seed 0 (1,760
-    updates) and lost seed 1 (solved at 760, 0.00 from 1,510)."""
+    solved at 1,260 and 1,510 updates and held to 3,000+, where 512 had not solved seed 0 by
+    1,760 updates and lost seed 1 (solved at 760, 0.00 from 1,510). Over 5 seeds 3 held
+    (README, "Quick start")."""
     buffer_size: int = 100_000
     """Replay buffer capacity, in transitions."""
     lr: float = 2e-4
