@@ -1,8 +1,8 @@
 """Policy networks for RAPS: hybrid action distributions, encoders, heads, actors, factories.
 
-Layers, one way: ``distributions``, ``encoders`` and ``heads`` know only tensors; ``actors`` wraps a
-network into a :class:`~torchrl.modules.ProbabilisticActor`; ``factories`` and ``hybrid_sac`` build
-networks from an env's specs (and, where the specs cannot say it, a
+Layers, one way: ``tanh_normal``, ``distributions``, ``composite``, ``encoders`` and ``heads`` know
+only tensors; ``actors`` wraps a network into a :class:`~torchrl.modules.ProbabilisticActor`;
+``factories`` and ``hybrid_sac`` build networks from an env's specs (and, where the specs cannot say it, a
 :class:`~torchrl_raps.primitives.PrimitiveLibrary` passed in).
 """
 
@@ -14,12 +14,8 @@ from torchrl_raps.modules.actors import (
     make_tanh_normal_actor,
     rescore_actions,
 )
-from torchrl_raps.modules.distributions import (
-    HybridActionDistribution,
-    HybridCompositeDistribution,
-    TanhNormalWithEntropy,
-    tanh_normal_entropy,
-)
+from torchrl_raps.modules.composite import HybridCompositeDistribution
+from torchrl_raps.modules.distributions import HybridActionDistribution
 from torchrl_raps.modules.encoders import CatInputs, ConvEncoder, StateEncoder
 from torchrl_raps.modules.exploration import explore_hybrid
 from torchrl_raps.modules.factories import QValueNetwork, make_actor, make_critic, make_qvalue
@@ -31,6 +27,7 @@ from torchrl_raps.modules.hybrid_sac import (
     make_hybrid_sac_actor,
 )
 from torchrl_raps.modules.latent import imagine, make_latent_actor, make_latent_value
+from torchrl_raps.modules.tanh_normal import TanhNormalWithEntropy, tanh_normal_entropy
 from torchrl_raps.modules.world_model import (
     RSSM,
     DreamerRAPSWorldModel,

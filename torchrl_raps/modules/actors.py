@@ -23,12 +23,10 @@ from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
 
-from torchrl_raps.modules.distributions import (
-    HybridActionDistribution,
-    HybridCompositeDistribution,
-    TanhNormalWithEntropy,
-)
+from torchrl_raps.modules.composite import HybridCompositeDistribution
+from torchrl_raps.modules.distributions import HybridActionDistribution
 from torchrl_raps.modules.heads import HybridHead, TanhNormalHead  # noqa: F401  (doctests)
+from torchrl_raps.modules.tanh_normal import TanhNormalWithEntropy
 
 __all__ = [
     "make_composite_actor",
@@ -129,7 +127,7 @@ def make_composite_actor(
         return_log_prob: also write the per-leaf log-probs.
         arg_mask: which args each primitive reads, bool ``(K, A)``: the args leaf's log-prob and
             entropy count only the chosen primitive's args
-            (:class:`~torchrl_raps.modules.distributions.HybridCompositeDistribution`); ``None``:
+            (:class:`~torchrl_raps.modules.HybridCompositeDistribution`); ``None``:
             every arg, as tensordict's plain ``CompositeDistribution``.
 
     Examples:

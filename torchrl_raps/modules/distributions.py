@@ -2,134 +2,18 @@
 
 from __future__ import annotations
 
-import math
-from functools import lru_cache
-from numbers import Number
-
-import numpy as np
 import torch
 import torch.nn.functional as F
-from tensordict.nn import CompositeDistribution, composite_lp_aggregate, set_composite_lp_aggregate
-from tensordict.utils import unravel_key
 from torch import distributions as D
-from torchrl.modules.distributions import TanhNormal
 
-__all__ = [
-    "HybridActionDistribution",
-    "HybridCompositeDistribution",
-    "TanhNormalWithEntropy",
-    "chosen_args_entropy",
-    "tanh_normal_entropy",
-]
+from torchrl_raps.modules.tanh_normal import (
+    TanhNormalWithEntropy,
+    _squash,
+    _tanh_normal_log_prob,
+    _tanh_normal_per_arg,
+)
 
-_LOG2 = math.log(2.0)
-
-
-@lru_cache(maxsize=8)
-def _hermite_gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
-    nodes, weights = np.polynomial.hermite.hermgauss(points)
-    # E_{z ~ N(0, 1)}[f(z)] ~= sum_i w_i f(sqrt(2) x_i) / sqrt(pi)
-    return nodes * math.sqrt(2.0), weights / math.sqrt(math.pi)
-
-
-def _log_abs_dtanh(x: torch.Tensor) -> torch.Tensor:
-    """``log(1 - tanh(x)^2)``, computed stably as ``2 (log 2 - x - softplus(-2x))``."""
-    return 2.0 * (_LOG2 - x - F.softplus(-2.0 * x))
-
-
-def tanh_normal_entropy(
-    loc: torch.Tensor,
-    scale: torch.Tensor,
-    *,
-    low: torch.Tensor | float = -1.0,
-    high: torch.Tensor | float = 1.0,
-    points: int = 32,
-) -> torch.Tensor:
-    """Element-wise entropy of ``low + (high - low) (tanh(X) + 1) / 2`` with ``X ~ N(loc, scale)``.
-
-    ``H = H(N(loc, scale)) + E[log(1 - tanh(X)^2)] + log((high - low) / 2)``. The expectation has no
-    closed form; it is computed by Gauss-Hermite quadrature with ``points`` nodes: deterministic and
-    differentiable in ``loc`` and ``scale``. With 32 nodes the absolute error is below 1e-7 for
-    ``scale <= 1``, about 3e-3 at ``scale = 3`` and 3e-2 at ``scale = 5`` (where the entropy is
-    about -6 nats per dimension), growing with ``scale`` because ``log cosh`` is analytic only in a
-    strip.
-
-    Args:
-        loc: pre-tanh mean.
-        scale: pre-tanh standard deviation (same shape as ``loc`` or broadcastable).
-        low, high: the bounds of the affine map after the tanh.
-        points: number of Gauss-Hermite nodes.
-
-    Returns:
-        The entropy per element, shape ``broadcast(loc, scale)``.
-
-    Examples:
-        >>> h = tanh_normal_entropy(torch.zeros(2), torch.full((2,), 0.01))
-        >>> torch.allclose(h, torch.distributions.Normal(0.0, 0.01).entropy().expand(2), atol=1e-4)
-        True
-    """
-    nodes, weights = _hermite_gauss(points)
-    nodes_t = torch.as_tensor(nodes, dtype=loc.dtype, device=loc.device)
-    weights_t = torch.as_tensor(weights, dtype=loc.dtype, device=loc.device)
-    x = loc.unsqueeze(-1) + scale.unsqueeze(-1) * nodes_t
-    expected_log_jacobian = (_log_abs_dtanh(x) * weights_t).sum(-1)
-    normal_entropy = 0.5 + 0.5 * math.log(2 * math.pi) + torch.log(scale)
-    half_range = torch.as_tensor((high - low) / 2.0, dtype=loc.dtype, device=loc.device)
-    return normal_entropy + expected_log_jacobian + torch.log(half_range)
-
-
-class TanhNormalWithEntropy(TanhNormal):
-    """:class:`torchrl.modules.TanhNormal` with a deterministic, differentiable ``entropy()``.
-
-    TorchRL's ``TanhNormal`` has no ``entropy``, so losses fall back to a one-sample Monte-Carlo
-    estimate; this subclass computes it by Gauss-Hermite quadrature (:func:`tanh_normal_entropy`).
-    Everything else (sampling, ``log_prob``, ``deterministic_sample = tanh(loc)``) is TorchRL's.
-
-    Args:
-        loc, scale, low, high, event_dims: as :class:`~torchrl.modules.TanhNormal`.
-        entropy_points: Gauss-Hermite nodes of the entropy.
-        upscale, tanh_loc: as :class:`~torchrl.modules.TanhNormal` (``tanh_loc`` off by default:
-            ``loc`` is the pre-tanh mean; the entropy is computed from the root Normal either way).
-
-    Examples:
-        >>> dist = TanhNormalWithEntropy(torch.zeros(4, 3), torch.ones(4, 3))
-        >>> dist.entropy().shape
-        torch.Size([4])
-    """
-
-    def __init__(
-        self,
-        loc: torch.Tensor,
-        scale: torch.Tensor,
-        low: torch.Tensor | Number = -1.0,
-        high: torch.Tensor | Number = 1.0,
-        event_dims: int | None = None,
-        *,
-        entropy_points: int = 32,
-        upscale: torch.Tensor | Number = 5.0,
-        tanh_loc: bool = False,
-    ) -> None:
-        # upscale / tanh_loc keep TanhNormal's keywords working (its get_mode rebuilds
-        # type(self)(...))
-        super().__init__(
-            loc,
-            scale,
-            upscale=upscale,
-            low=low,
-            high=high,
-            event_dims=event_dims,
-            tanh_loc=tanh_loc,
-        )
-        self.entropy_points = entropy_points
-
-    def entropy(self) -> torch.Tensor:
-        root = self.root_dist
-        per_element = tanh_normal_entropy(
-            root.loc, root.scale, low=self.low, high=self.high, points=self.entropy_points
-        )
-        if self._event_dims > 0:
-            per_element = per_element.flatten(-self._event_dims).sum(-1)
-        return per_element
+__all__ = ["HybridActionDistribution", "chosen_args_entropy"]
 
 
 class HybridActionDistribution(D.Distribution):
@@ -402,110 +286,6 @@ class HybridActionDistribution(D.Distribution):
         )
 
 
-class HybridCompositeDistribution(CompositeDistribution):
-    """The RAPS **composite** action's distribution, scoring only the chosen primitive's args.
-
-    A tensordict :class:`~tensordict.nn.CompositeDistribution` of a one-hot categorical (the
-    ``"primitive"`` leaf) and a :class:`TanhNormalWithEntropy` over all ``A`` args (the ``"args"``
-    leaf), whose log-prob and entropy follow ``arg_mask`` as :class:`HybridActionDistribution`'s
-    do: the args leaf's log-prob is ``log pi(a_k|s, k)``, ``k`` the sample's primitive, and its
-    entropy ``sum_k pi(k|s) H(a_k|s, k)``. Without ``arg_mask`` it is the plain composite (every
-    arg scored). Sampling is the plain composite's.
-
-    Args:
-        params, distribution_map, name_map, extra_kwargs, log_prob_key, entropy_key: as
-            :class:`~tensordict.nn.CompositeDistribution`; ``distribution_map`` has the keys
-            ``"primitive"`` and ``"args"``.
-        arg_mask: which args each primitive reads, bool ``(K, A)``, or ``None``.
-    """
-
-    def __init__(self, params, distribution_map: dict, *, arg_mask=None, **kwargs) -> None:
-        super().__init__(params, distribution_map, **kwargs)
-        names = {unravel_key(k): unravel_key(v) for k, v in (kwargs.get("name_map") or {}).items()}
-        self._primitive = names.get("primitive", "primitive")
-        self._args = names.get("args", "args")
-        args = self.dists[self._args]
-        self.arg_mask = None
-        if arg_mask is not None:
-            logits = self.dists[self._primitive].logits
-            self.arg_mask = _check_arg_mask(arg_mask, logits.shape[-1], args.loc.shape[-1], logits)
-            self.dists[self._args] = _ChosenArgs(args, self.dists[self._primitive], self.arg_mask)
-
-    def log_prob_composite(self, sample, *, include_sum: bool | None = None):
-        if self.arg_mask is None:
-            return super().log_prob_composite(sample, include_sum=include_sum)
-        if include_sum is None:
-            include_sum = composite_lp_aggregate()
-        primitive_lp = self.dists[self._primitive].log_prob(sample.get(self._primitive))
-        args_lp = self.dists[self._args].chosen_log_prob(
-            sample.get(self._args), sample.get(self._primitive)
-        )
-        entries = {
-            _with_suffix(self._primitive, "_log_prob"): primitive_lp,
-            _with_suffix(self._args, "_log_prob"): args_lp,
-        }
-        if include_sum:
-            entries[self.log_prob_key] = primitive_lp + args_lp
-        if composite_lp_aggregate():
-            return sample.update(entries)
-        return sample.empty(recurse=True).update(entries).filter_empty_()
-
-    def log_prob(self, sample):
-        if self.arg_mask is None:
-            return super().log_prob(sample)
-        if not composite_lp_aggregate():
-            with set_composite_lp_aggregate(False):
-                return self.log_prob_composite(sample)
-        return self.dists[self._primitive].log_prob(sample.get(self._primitive)) + self.dists[
-            self._args
-        ].chosen_log_prob(sample.get(self._args), sample.get(self._primitive))
-
-    def primitive_entropy(self) -> torch.Tensor:
-        """Entropy of the primitive choice (exact)."""
-        return self.dists[self._primitive].entropy()
-
-    def args_entropy(self) -> torch.Tensor:
-        """The args' entropy: all of them, or with ``arg_mask`` the chosen primitive's in
-        expectation."""
-        return self.dists[self._args].entropy()
-
-
-class _ChosenArgs(TanhNormalWithEntropy):
-    """The args leaf of :class:`HybridCompositeDistribution` with ``arg_mask``: its
-    ``entropy()`` counts the args the chosen primitive reads, in expectation over the primitive;
-    :meth:`chosen_log_prob` scores a sample's primitive's args. Sampling is the leaf's own."""
-
-    def __init__(self, args: TanhNormalWithEntropy, primitive, arg_mask: torch.Tensor) -> None:
-        root = args.root_dist
-        super().__init__(
-            root.loc,
-            root.scale,
-            low=args.low,
-            high=args.high,
-            event_dims=args._event_dims,
-            entropy_points=args.entropy_points,
-        )
-        self._primitive = primitive
-        self._arg_mask = arg_mask
-
-    def chosen_log_prob(self, args: torch.Tensor, primitive_onehot: torch.Tensor) -> torch.Tensor:
-        per_arg = _tanh_normal_per_arg(self).log_prob(args)
-        mask = self._arg_mask[primitive_onehot.argmax(-1)].to(per_arg.dtype)
-        return (per_arg * mask).sum(-1)
-
-    def entropy(self) -> torch.Tensor:
-        return chosen_args_entropy(
-            self._primitive.probs, _tanh_normal_per_arg(self), self._arg_mask
-        )
-
-
-def _with_suffix(key, suffix: str):
-    """``key`` with ``suffix`` on its last name (tensordict's log-prob and entropy entries)."""
-    if isinstance(key, str):
-        return key + suffix
-    return (*key[:-1], key[-1] + suffix)
-
-
 def _check_arg_mask(
     arg_mask: torch.Tensor | None, num_primitives: int, num_args: int, like: torch.Tensor
 ) -> torch.Tensor | None:
@@ -518,34 +298,6 @@ def _check_arg_mask(
             f"(which args each primitive reads), got {_describe(arg_mask)}"
         )
     return arg_mask.to(device=like.device, dtype=torch.bool)
-
-
-def _tanh_normal_per_arg(dist: TanhNormalWithEntropy) -> TanhNormalWithEntropy:
-    """The same tanh-normal with no event dim: log-probs and entropies per arg."""
-    root = dist.root_dist
-    return TanhNormalWithEntropy(
-        root.loc,
-        root.scale,
-        low=dist.low,
-        high=dist.high,
-        event_dims=0,
-        entropy_points=dist.entropy_points,
-    )
-
-
-def _squash(dist: TanhNormal, pre_tanh: torch.Tensor) -> torch.Tensor:
-    """``pre_tanh`` through the tanh-normal's transform: the action in ``[low, high]``."""
-    return dist.transforms[0](pre_tanh)
-
-
-def _tanh_normal_log_prob(dist: TanhNormal, pre_tanh: torch.Tensor) -> torch.Tensor:
-    """Per-arg log-prob of the action ``pre_tanh`` maps to, scored from ``pre_tanh`` (exact where
-    the tanh saturates, as TorchRL's ``rsample_and_log_prob``), with no sum over the args."""
-    normal = dist.base_dist
-    while isinstance(normal, D.Independent):
-        normal = normal.base_dist
-    transform = dist.transforms[0]
-    return normal.log_prob(pre_tanh) - transform.log_abs_det_jacobian(pre_tanh, transform(pre_tanh))
 
 
 def chosen_args_entropy(
