@@ -2,8 +2,8 @@
 
 Layers, one way: ``tanh_normal``, ``distributions``, ``composite``, ``encoders`` and ``heads`` know
 only tensors; ``actors`` wraps a network into a :class:`~torchrl.modules.ProbabilisticActor`;
-``factories`` and ``hybrid_sac`` build networks from an env's specs (and, where the specs cannot say it, a
-:class:`~torchrl_raps.primitives.PrimitiveLibrary` passed in).
+``factories`` and ``hybrid_sac`` build networks from an env's specs (and, where the specs cannot
+say it, a :class:`~torchrl_raps.primitives.PrimitiveLibrary` passed in).
 """
 
 from __future__ import annotations
