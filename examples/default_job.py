@@ -133,11 +133,14 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         f"{'frames':>9}{'low-level':>11}"
     )
     results: dict[str, list[dict]] = {"raps": [], "raw": []}
+    unsolved: dict[str, list[tuple[int, float]]] = {"raps": [], "raw": []}  # (seed, last-3 mean)
     for job, summary in zip(jobs, summaries):
         action_space, seed = job[job.index("--action_space") + 1], job[job.index("--seed") + 1]
         run_dir = Path(job[job.index("--run_dir") + 1])
         best, final, last3 = evaluation_summary(run_dir)
         results[action_space].append(summary)
+        if last3 < SOLVED:
+            unsolved[action_space].append((int(seed), last3))
         print(
             f"{action_space:<13}{seed:>5}{last3:>12.2f}{final:>11.2f}{best:>10.2f}{summary['updates']:>9}"
             f"{summary['frames']:>9}{summary['low_level_steps']:>11}"
@@ -153,22 +156,16 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
             f"{run_dir / 'best_checkpoint.pt'}"
         )
     print("plot:", plot_groups(groups, root / "success.png"))
-    unsolved = [
-        (job[job.index("--action_space") + 1], int(job[job.index("--seed") + 1]), last3)
-        for job in jobs
-        if (last3 := evaluation_summary(Path(job[job.index("--run_dir") + 1]))[2]) < SOLVED
-    ]
-    for action_space, seed, last3 in unsolved:
-        if action_space == "raps":
-            print(
-                f"NOT SOLVED: raps seed {seed} ended its {args.budget_minutes:g}-minute budget "
-                f"with a last-3 mean of {last3:.2f} (solved: >= {SOLVED:g})"
-            )
-    raw_unsolved = [seed for action_space, seed, _ in unsolved if action_space == "raw"]
-    if raw_unsolved:  # the baseline the paper expects to fail, said once
-        print(f"raw actions: not solved on seeds {raw_unsolved} (last-3 mean < {SOLVED:g})")
-    if any(action_space == "raps" for action_space, _, _ in unsolved):
-        seeds = sorted({seed for action_space, seed, _ in unsolved if action_space == "raps"})
+    for seed, last3 in unsolved["raps"]:
+        print(
+            f"NOT SOLVED: raps seed {seed} ended its {args.budget_minutes:g}-minute budget "
+            f"with a last-3 mean of {last3:.2f} (solved: >= {SOLVED:g})"
+        )
+    if unsolved["raw"]:  # the baseline the paper expects to fail, said once
+        raw_seeds = [seed for seed, _ in unsolved["raw"]]
+        print(f"raw actions: not solved on seeds {raw_seeds} (last-3 mean < {SOLVED:g})")
+    if unsolved["raps"]:
+        seeds = [seed for seed, _ in unsolved["raps"]]
         print(
             "to continue those runs for as long again (--budget_minutes is a total):\n  "
             + shlex.join(

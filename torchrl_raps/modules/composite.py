@@ -7,7 +7,11 @@ import torch
 from tensordict.nn import CompositeDistribution, composite_lp_aggregate, set_composite_lp_aggregate
 from tensordict.utils import unravel_key
 
-from torchrl_raps.modules.distributions import _check_arg_mask, chosen_args_entropy
+from torchrl_raps.modules.distributions import (
+    _check_arg_mask,
+    chosen_args_entropy,
+    chosen_args_log_prob,
+)
 from torchrl_raps.modules.tanh_normal import TanhNormalWithEntropy, _tanh_normal_per_arg
 
 __all__ = ["HybridCompositeDistribution"]
@@ -98,16 +102,14 @@ class _ChosenArgs(TanhNormalWithEntropy):
         )
         self._primitive = primitive
         self._arg_mask = arg_mask
+        self._per_arg = _tanh_normal_per_arg(self)
 
     def chosen_log_prob(self, args: torch.Tensor, primitive_onehot: torch.Tensor) -> torch.Tensor:
-        per_arg = _tanh_normal_per_arg(self).log_prob(args)
-        mask = self._arg_mask[primitive_onehot.argmax(-1)].to(per_arg.dtype)
-        return (per_arg * mask).sum(-1)
+        per_arg = self._per_arg.log_prob(args)
+        return chosen_args_log_prob(per_arg, primitive_onehot.argmax(-1), self._arg_mask)
 
     def entropy(self) -> torch.Tensor:
-        return chosen_args_entropy(
-            self._primitive.probs, _tanh_normal_per_arg(self), self._arg_mask
-        )
+        return chosen_args_entropy(self._primitive.probs, self._per_arg, self._arg_mask)
 
 
 def _with_suffix(key, suffix: str):

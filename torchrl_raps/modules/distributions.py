@@ -13,7 +13,7 @@ from torchrl_raps.modules.tanh_normal import (
     _tanh_normal_per_arg,
 )
 
-__all__ = ["HybridActionDistribution", "chosen_args_entropy"]
+__all__ = ["HybridActionDistribution", "chosen_args_entropy", "chosen_args_log_prob"]
 
 
 class HybridActionDistribution(D.Distribution):
@@ -130,6 +130,7 @@ class HybridActionDistribution(D.Distribution):
             loc, scale, low=self.low, high=self.high, event_dims=1, entropy_points=entropy_points
         )
         self.arg_mask = _check_arg_mask(arg_mask, self.num_primitives, self.num_args, loc)
+        self._args_per_arg: TanhNormalWithEntropy | None = None
         super().__init__(
             batch_shape=logits.shape[:-1],
             event_shape=torch.Size([self.num_primitives + self.num_args]),
@@ -166,17 +167,22 @@ class HybridActionDistribution(D.Distribution):
     def _args_log_prob(
         self, index: torch.Tensor, args: torch.Tensor, pre_tanh: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """The args' log-prob: all ``A`` of them, or (``arg_mask``) primitive ``index``'s."""
+        """The args' log-prob: all ``A`` of them, or (``arg_mask``) primitive ``index``'s, scored
+        from ``pre_tanh`` when the caller drew it (exact where the tanh saturates)."""
         if self.arg_mask is None:
-            if pre_tanh is None:
-                return self.args_dist.log_prob(args)
-            return _tanh_normal_log_prob(self.args_dist, pre_tanh).sum(-1)
+            return self.args_dist.log_prob(args)
         per_arg = (
             _tanh_normal_log_prob(self.args_dist, pre_tanh)
             if pre_tanh is not None
-            else _tanh_normal_per_arg(self.args_dist).log_prob(args)
+            else self._per_arg().log_prob(args)
         )
-        return (per_arg * self.arg_mask[index].to(per_arg.dtype)).sum(-1)
+        return chosen_args_log_prob(per_arg, index, self.arg_mask)
+
+    def _per_arg(self) -> TanhNormalWithEntropy:
+        """The args' tanh-normal with no event dim, built once (log-prob and entropy use it)."""
+        if self._args_per_arg is None:
+            self._args_per_arg = _tanh_normal_per_arg(self.args_dist)
+        return self._args_per_arg
 
     # ------------------------------------------------------------------ sampling
     def rsample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> torch.Tensor:
@@ -271,7 +277,7 @@ class HybridActionDistribution(D.Distribution):
         the chosen primitive's in expectation, ``sum_k pi(k|s) H(a_k|s, k)``."""
         if self.arg_mask is None:
             return self.args_dist.entropy()
-        return chosen_args_entropy(self.probs, _tanh_normal_per_arg(self.args_dist), self.arg_mask)
+        return chosen_args_entropy(self.probs, self._per_arg(), self.arg_mask)
 
     def primitive_entropy(self) -> torch.Tensor:
         """Entropy of the primitive choice alone (exact)."""
@@ -298,6 +304,14 @@ def _check_arg_mask(
             f"(which args each primitive reads), got {_describe(arg_mask)}"
         )
     return arg_mask.to(device=like.device, dtype=torch.bool)
+
+
+def chosen_args_log_prob(
+    per_arg: torch.Tensor, index: torch.Tensor, arg_mask: torch.Tensor
+) -> torch.Tensor:
+    """``sum_{j in mask_k} log pi(a_j)``: the log-prob of the args primitive ``index`` reads, from
+    the per-arg log-probs ``(..., A)``."""
+    return (per_arg * arg_mask[index].to(per_arg.dtype)).sum(-1)
 
 
 def chosen_args_entropy(
