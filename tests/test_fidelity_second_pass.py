@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
 
+from torchrl_raps.contract import RobotSpec, hold_grip_command
+from torchrl_raps.envs import make_env, primitive_transform_of
 from torchrl_raps.modules import DreamerRAPSWorldModel, HybridHead, TanhNormalHead
 from torchrl_raps.modules.latent import make_latent_actor
 
@@ -78,3 +81,61 @@ def test_paper_scores_are_clipped_to_0_1_before_the_argmax_ties_to_the_lowest_in
                 lib.names[lib.decode(lib.encode(name, *[0.0] * lib.primitive(name).num_args)).index]
                 == name
             )
+
+
+# ---------------------------------------------------------------- #3 / N9: Metaworld's held fingers
+def _metaworld_opening(robot, right: float) -> float:
+    """The env's gripper opening with the fingers' joints at ``(right, max(-right, -0.03))``."""
+    import mujoco
+
+    data = mujoco.MjData(robot.model)
+    data.qpos[:] = robot.data.qpos
+    data.qpos[7], data.qpos[8] = right, max(-right, -0.03)
+    mujoco.mj_kinematics(robot.model, data)
+    claws = [data.xpos[robot.model.body(name).id] for name in ("rightclaw", "leftclaw")]
+    return (float(np.linalg.norm(claws[0] - claws[1])) - 0.0297) / (0.1003 - 0.0297)
+
+
+def test_hold_grip_is_checked_and_the_linear_map_is_the_default():
+    assert hold_grip_command(RobotSpec(metres_per_unit=0.01), 0.3) == pytest.approx(0.4)
+    for bad in [((0.0, 1.0),), ((0.0, 1.0), (0.5, 0.0)), ((0.0, 2.0), (1.0, -1.0))]:
+        with pytest.raises(ValueError, match="hold_grip"):
+            RobotSpec(metres_per_unit=0.01, hold_grip=bad)
+
+
+@pytest.mark.parametrize("opening", [0.05, 0.3, 0.6, 0.9])
+def test_metaworld_hold_command_is_the_fingers_position_at_that_opening(opening):
+    # Metaworld's grip command is the fingers' servo target in metres: holding an opening means
+    # commanding the fingers where they are, not 1 - 2 * opening (a threshold at 0.5)
+    env = make_env("metaworld", "reach", action_space="raw", seed=0)
+    try:
+        robot = env.base_env if hasattr(env, "base_env") else env
+        command = hold_grip_command(robot.robot_spec, opening)
+        assert _metaworld_opening(robot, command) == pytest.approx(opening, abs=0.01)
+    finally:
+        env.close()
+
+
+def test_a_metaworld_go_to_pose_keeps_a_grasp_at_opening_0_6():
+    import mujoco
+
+    env = make_env("metaworld", "reach", seed=0)  # nothing under or around the hand
+    try:
+        robot, library = env.base_env, primitive_transform_of(env).library
+        td = env.reset()
+        right = 0.0353 * (1.0 - 0.6)  # symmetric fingers at opening 0.6
+        robot.data.qpos[7], robot.data.qpos[8] = right, -right
+        robot.data.qvel[7:9] = 0.0
+        robot.data.ctrl[:] = (right, -right)
+        mujoco.mj_forward(robot.model, robot.data)
+        robot._step_state.robot = None  # the state was written behind the env's back
+        assert robot.robot_state().gripper == pytest.approx(0.6, abs=0.01)
+        start = robot.robot_state().ee_pos
+        td["action"] = library.encode("go_to_pose", 0.1, 0.1, 0.1)
+        out = env.step(td)["next"]
+        assert out["low_level_steps"].item() == 300
+        assert np.linalg.norm(robot.robot_state().ee_pos - start) > 0.05  # the arm moved
+        # the linear map's hold (command -0.2) opened the fingers fully: opening > 0.95
+        assert float(out["robot", "gripper"]) == pytest.approx(0.6, abs=0.05)
+    finally:
+        env.close()

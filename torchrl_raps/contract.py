@@ -8,7 +8,9 @@ contract (``torchrl_raps.envs.check_robot_env`` tests one):
   :attr:`RobotSpec.metres_per_unit` along world +x per low-level step (likewise ``dy``, ``dz``; the
   rotation components turn it :attr:`RobotSpec.radians_per_unit` about the world axes). A grip
   command ``c`` in [-1, 1] targets the opening ``(1 - c) / 2`` on a position-servo gripper:
-  ``+1`` closes, ``-1`` opens (:func:`grip_to_opening`, :func:`opening_to_grip`).
+  ``+1`` closes, ``-1`` opens (:func:`grip_to_opening`, :func:`opening_to_grip`). A gripper
+  whose command is not that linear map says which command holds each opening
+  (:attr:`RobotSpec.hold_grip`, :func:`hold_grip_command`).
 - **Observation**: on every reset and step, the :data:`ROBOT_KEYS` entries
   ``("robot", "ee_pos")`` float32 (3,) in world metres, ``("robot", "ee_quat")`` float32 (4,), a
   unit quaternion in ``wxyz`` order, and ``("robot", "gripper")`` float32 (1,), the opening in
@@ -26,6 +28,7 @@ imports none of them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -42,6 +45,7 @@ __all__ = [
     "RobotSpec",
     "RobotState",
     "grip_to_opening",
+    "hold_grip_command",
     "opening_to_grip",
     "check_robot_contract",
     "positive_finite",
@@ -71,6 +75,10 @@ def grip_to_opening(command: float) -> float:
 def opening_to_grip(opening: float) -> float:
     """The grip command that targets an opening (``1 - 2 * opening``), clipped to [-1, 1]."""
     return float(np.clip(1.0 - 2.0 * float(opening), -1.0, 1.0))
+
+
+#: :attr:`RobotSpec.hold_grip` of the linear grip map: the command ``1 - 2 * opening``.
+LINEAR_HOLD_GRIP: tuple[tuple[float, float], ...] = ((0.0, 1.0), (1.0, -1.0))
 
 
 @dataclass(frozen=True)
@@ -104,6 +112,11 @@ class RobotSpec:
         rotation_gain: the same for orientation error.
         control_period: simulated seconds one low-level step (one raw action) lasts; primitive
             horizons, given in seconds, become ``round(H / control_period)`` steps.
+        hold_grip: ``(opening, command)`` points, openings rising from 0 to 1: the grip command
+            whose servo target is that opening, linear between the points. A phase that holds
+            the fingers (``GRIP_HOLD``) sends it for the opening they have. The default is the
+            linear map, ``1 - 2 * opening``; a gripper whose command is a finger position in
+            metres (Metaworld's) gives its own.
     """
 
     metres_per_unit: float
@@ -112,6 +125,23 @@ class RobotSpec:
     position_gain: float = 0.5
     rotation_gain: float = 0.5
     control_period: float | None = None
+    hold_grip: tuple[tuple[float, float], ...] = LINEAR_HOLD_GRIP
+
+    def __post_init__(self) -> None:
+        points = self.hold_grip
+        openings = [float(o) for o, _ in points]
+        commands = [float(c) for _, c in points]
+        if (
+            len(points) < 2
+            or openings[0] != 0.0
+            or openings[-1] != 1.0
+            or any(b <= a for a, b in zip(openings, openings[1:]))
+            or not all(math.isfinite(c) and -1.0 <= c <= 1.0 for c in commands)
+        ):
+            raise ValueError(
+                "hold_grip must be (opening, command) points with openings rising strictly from "
+                f"0 to 1 and commands in [-1, 1], got {points}"
+            )
 
     @property
     def action_dim(self) -> int:
@@ -121,6 +151,20 @@ class RobotSpec:
     def action_layout(self) -> str:
         """The raw action's entries, for messages."""
         return "[dx, dy, dz, drx, dry, drz, grip]" if self.has_rotation else "[dx, dy, dz, grip]"
+
+
+def hold_grip_command(spec: RobotSpec, opening: float) -> float:
+    """The grip command that holds the fingers at ``opening`` (:attr:`RobotSpec.hold_grip`).
+
+    Examples:
+        >>> hold_grip_command(RobotSpec(metres_per_unit=0.01), 0.25)
+        0.5
+    """
+    points = spec.hold_grip
+    if points is LINEAR_HOLD_GRIP:  # the common case, without numpy's per-call cost
+        return opening_to_grip(opening)
+    openings, commands = zip(*points)
+    return float(np.interp(min(max(float(opening), 0.0), 1.0), openings, commands))
 
 
 @dataclass(frozen=True)

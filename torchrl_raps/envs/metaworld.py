@@ -50,6 +50,11 @@ CONTROL_MODES = ("native", "sim_step")
 # Distance between the two claw bodies (rightclaw, leftclaw): fully open, and closed on nothing.
 _CLAW_OPEN = 0.1003
 _CLAW_CLOSED = 0.0297
+# The grip command c is the fingers' servo targets, (c, -c) in metres (kp 400, joint ranges
+# [0, 0.04] and [-0.03, 0]): not the contract's linear map. Holding an opening means commanding
+# the fingers where they are. The claw distance is 0.1 - 2c until the left finger stops at
+# -0.03 (opening 0.146), then 0.07 - c (measured on the model by kinematics).
+_HOLD_GRIP = ((0.0, 0.0403), (0.146, 0.03), (1.0, 0.0))
 # Larger than any episode: Metaworld raises past max_path_length (500); our own
 # max_episode_steps truncates instead.
 _UNLIMITED_PATH = 2**62
@@ -215,6 +220,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
                 has_rotation=False,
                 position_gain=_SIM_STEP_GAIN,
                 control_period=timestep,
+                hold_grip=_HOLD_GRIP,
             )
         else:
             spec = RobotSpec(
@@ -222,6 +228,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
                 has_rotation=False,
                 position_gain=_POSITION_GAIN,
                 control_period=timestep * self.sim.frame_skip,
+                hold_grip=_HOLD_GRIP,
             )
         super().__init__(
             robot_spec=spec,

@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from torchrl_raps.contract import RobotState, opening_to_grip, positive_finite
+from torchrl_raps.contract import RobotSpec, RobotState, hold_grip_command, positive_finite
 
 __all__ = ["Phase", "Primitive", "DRIVEN_COMPONENTS", "GRIP_HOLD", "phase_steps"]
 
@@ -24,7 +24,8 @@ class _GripHold:
 
 #: ``Phase.grip`` value that holds the fingers where they are when the phase starts (the authors'
 #: Kitchen moves and Metaworld ``move_delta_ee_pose`` command the finger servos to their current
-#: position). Resolved to the raw command ``1 - 2 * opening`` (the contract's linear grip map).
+#: position). Resolved to the command the robot's :attr:`~torchrl_raps.contract.RobotSpec.hold_grip`
+#: gives for that opening (``1 - 2 * opening`` on the contract's linear grip map).
 GRIP_HOLD = _GripHold()
 
 
@@ -59,13 +60,14 @@ class Phase:
     drives: tuple[str, ...]
     relative: bool = False
 
-    def resolve(self, state: RobotState) -> Phase:
-        """The phase with its targets made absolute from the robot state at the phase's start."""
+    def resolve(self, state: RobotState, spec: RobotSpec) -> Phase:
+        """The phase with its targets made absolute from the robot state at the phase's start
+        (and a held grip made the command that holds ``state.gripper`` on ``spec``'s gripper)."""
         phase = self
         if self.relative:
             phase = replace(phase, position=state.ee_pos + self.position, relative=False)
         if self.grip is GRIP_HOLD:
-            phase = replace(phase, grip=opening_to_grip(state.gripper))
+            phase = replace(phase, grip=hold_grip_command(spec, state.gripper))
         return phase
 
 

@@ -116,7 +116,7 @@ class PrimitiveRollout:
         period = require_control_period(spec)
         self.decision = decision
         self.phases = list(decision.primitive.phases(state, decision.physical_args))
-        self.phases[0] = self.phases[0].resolve(state)
+        self.phases[0] = self.phases[0].resolve(state, spec)
         self._budgets = [phase_steps(p.duration, period) for p in self.phases]
         self.position_gain = position_gain
         self.rotation_gain = rotation_gain
@@ -160,7 +160,9 @@ class PrimitiveRollout:
             self._window = [state]
             self.finished = self.phase_index >= len(self.phases)
             if not self.finished:  # relative targets and held grips read the state here
-                self.phases[self.phase_index] = self.phases[self.phase_index].resolve(state)
+                self.phases[self.phase_index] = self.phases[self.phase_index].resolve(
+                    state, self.spec
+                )
 
     def _phase_over(self, phase, state: RobotState) -> bool:
         if self.phase_steps >= self._budgets[self.phase_index]:
