@@ -52,8 +52,12 @@ def test_the_grip_map_is_linear_and_grip_hold_uses_it():
     assert grip_to_opening(1.0) == 0.0 and grip_to_opening(-1.0) == 1.0  # +1 closes
     assert grip_to_opening(opening_to_grip(0.3)) == pytest.approx(0.3)
     state = RobotState(np.zeros(3), np.array([1.0, 0, 0, 0]), 0.3)
-    phase = Phase(1.0, np.zeros(3), None, GRIP_HOLD, ("position",)).resolve(state)
-    assert phase.grip == pytest.approx(opening_to_grip(0.3))
+    held = Phase(1.0, np.zeros(3), None, GRIP_HOLD, ("position",))
+    linear = RobotSpec(metres_per_unit=0.01)
+    assert held.resolve(state, linear).grip == pytest.approx(opening_to_grip(0.3))
+    # a robot whose command is not the linear map says which command holds each opening
+    servo = RobotSpec(metres_per_unit=0.01, hold_grip=((0.0, 0.04), (1.0, 0.0)))
+    assert held.resolve(state, servo).grip == pytest.approx(0.028)
 
 
 # ---------------------------------------------------------------- checked when appended

@@ -139,3 +139,116 @@ def test_a_metaworld_go_to_pose_keeps_a_grasp_at_opening_0_6():
         assert float(out["robot", "gripper"]) == pytest.approx(0.6, abs=0.05)
     finally:
         env.close()
+
+
+# ---------------------------------------------------------------- N1: the authors' random warm-up
+# KitchenV0.primitive_idx_to_name (KMT:158-171) and primitive_name_to_action_idx, in our names
+AUTHORS_KITCHEN_ONE_HOT = (
+    "angled_forward_grasp", "go_to_pose", "y_twist", "lift", "drop", "shift_left", "shift_right",
+    "push", "pull", "release", "grasp", "x_twist",
+)  # fmt: skip
+AUTHORS_KITCHEN_ARGS = {
+    "angled_forward_grasp": (0, 4), "go_to_pose": (4, 7), "y_twist": (7, 8), "lift": (8, 9),
+    "drop": (9, 10), "shift_left": (10, 11), "shift_right": (11, 12), "push": (12, 13),
+    "pull": (13, 14), "x_twist": (14, 15), "release": (15, 16), "grasp": (16, 17),
+}  # fmt: skip
+
+
+def test_the_kitchen_one_hot_and_args_follow_the_authors_two_orders():
+    from torchrl_raps.primitives import kitchen_library
+
+    for semantics in ("paper",):
+        lib = kitchen_library(semantics=semantics)
+        assert lib.names == AUTHORS_KITCHEN_ONE_HOT
+        slices = {name: (lib.arg_slice(name).start, lib.arg_slice(name).stop) for name in lib.names}
+        assert slices == AUTHORS_KITCHEN_ARGS and lib.num_args == 17
+        # encode / decode keep each primitive's own args through the reordered layout
+        action = lib.encode("x_twist", 0.7)
+        assert action[12 + 14].item() == pytest.approx(0.5) and lib.decode(action).name == "x_twist"
+
+
+def test_arg_order_must_name_every_primitive_once():
+    from torchrl_raps.primitives import PrimitiveLibrary, metaworld_library
+
+    primitives = metaworld_library().primitives
+    with pytest.raises(ValueError, match="arg_order must name each primitive once"):
+        PrimitiveLibrary(primitives, arg_order=[p.name for p in primitives[:-1]])
+
+
+def _authors_kitchen_choice() -> dict[str, float]:
+    # scores U[0, 1], times 1.4, clipped to [0, 1]: each saturates with p = 1 - 1/1.4 and the
+    # lowest saturated index wins; when none does (prob (1 - p)^12) the argmax is uniform
+    p, k = 1.0 - 1.0 / 1.4, 12
+    return {
+        name: p * (1 - p) ** i + (1 - p) ** k / k for i, name in enumerate(AUTHORS_KITCHEN_ONE_HOT)
+    }
+
+
+@pytest.mark.parametrize("layout", ["flat", "composite"])
+def test_the_authors_warmup_on_the_kitchen_skews_the_choice_as_theirs_did(layout):
+    from torchrl_raps.modules import AuthorsRandomPolicy
+    from torchrl_raps.primitives import kitchen_library
+
+    lib = kitchen_library()
+    torch.manual_seed(0)
+    td = AuthorsRandomPolicy(lib, layout=layout)(TensorDict(batch_size=[10_000]))
+    if layout == "flat":
+        flat = td["action"]
+        assert flat.shape == (10_000, 29) and flat.min() >= -1.0 and flat.max() <= 1.0
+        chosen = torch.tensor([lib.choose(row[:12].numpy()) for row in flat])
+        args = flat[:, 12:]
+    else:
+        chosen, args = td["action", "primitive"].argmax(-1), td["action", "args"]
+    share = torch.bincount(chosen, minlength=12).double() / 10_000
+    expected = _authors_kitchen_choice()
+    assert expected["angled_forward_grasp"] == pytest.approx(0.287, abs=0.001)
+    assert expected["x_twist"] == pytest.approx(0.0085, abs=0.001)
+    for name, value in zip(lib.names, share.tolist()):
+        assert value == pytest.approx(expected[name], abs=0.02), name
+    # the args: U[-1.4, 1.4] clipped to the normalised [-1, 1], so 28.6% sit at the bounds
+    assert (args.abs() == 1.0).double().mean().item() == pytest.approx(0.286, abs=0.02)
+
+
+def test_the_authors_warmup_elsewhere_is_uniform():
+    from torchrl_raps.modules import authors_random_action
+    from torchrl_raps.primitives import metaworld_library
+
+    lib = metaworld_library()
+    flat = authors_random_action(lib, (10_000,), generator=torch.Generator().manual_seed(0))
+    chosen = torch.tensor([lib.choose(row[:10].numpy()) for row in flat])
+    share = torch.bincount(chosen, minlength=10).double() / 10_000
+    assert torch.allclose(share, torch.full_like(share, 0.1), atol=0.02)
+    assert (flat[:, 10:].abs() == 1.0).sum() == 0  # args uniform in [-1, 1]
+
+
+def test_a_collector_takes_the_warmup_policy_for_its_first_frames_then_the_actor():
+    from tensordict.nn import TensorDictModule
+    from torchrl.collectors import Collector
+
+    from torchrl_raps.modules import AuthorsRandomPolicy, WarmupPolicy
+
+    env = make_env("toy", "reach", layout="composite", seed=0)
+    library = primitive_transform_of(env).library
+    fixed = library.encode_composite("lift", 0.05)
+    actor = TensorDictModule(
+        lambda: (fixed["primitive"], fixed["args"]),
+        in_keys=[],
+        out_keys=[("action", "primitive"), ("action", "args")],
+    )
+    policy = WarmupPolicy(actor, AuthorsRandomPolicy(library, layout="composite"), frames=0)
+    collector = Collector(
+        env, policy, frames_per_batch=4, total_frames=12, auto_register_policy_transforms=False
+    )
+    policy.remaining = 6  # after the collector's dry run, as the SAC recipe does
+    batches = [batch.reshape(-1) for batch in collector]
+    collector.shutdown()
+    args = torch.cat([b["action", "args"] for b in batches])
+    is_actor = (args == fixed["args"]).all(-1)
+    assert is_actor.tolist() == [False] * 6 + [True] * 6
+
+
+def test_the_paper_presets_use_the_authors_warmup_and_the_defaults_stay_uniform():
+    sac = load_recipe("examples/sac/sac.py")
+    assert sac.PRESETS["paper"]["warmup"] == "authors" and sac.SACConfig().warmup == "uniform"
+    assert dreamer.PRESETS["paper"]["prefill"] == "authors"
+    assert dreamer.DreamerConfig().prefill == "uniform"

@@ -33,6 +33,7 @@ from torchrl.envs.utils import exploration_type
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import (
     DreamerRAPSWorldModel,
+    authors_random_action,
     explore_hybrid,
     make_latent_actor,
     make_latent_value,
@@ -80,6 +81,11 @@ class DreamerConfig(RecipeConfig):
     """Replay capacity in transitions (two 64x64 frames each, ~25 kB); paper: 1M."""
     prefill_frames: Annotated[int, Domain.non_negative] = 2_500
     """Random-action outer steps before learning."""
+    prefill: Literal["uniform", "authors"] = "uniform"
+    """RAPS only: how the prefill draws its actions. "uniform": a uniformly random primitive
+    (signed one-hot) and uniform args. "authors" (paper preset): the authors' action space
+    sampled (modules.authors_random_action); the same choice on Metaworld and Robosuite, skewed on
+    the Kitchen (28.6% angled_forward_grasp ... 0.9% x_twist, 28.6% of the args at their bounds)."""
     pretrain_updates: Annotated[int, Domain.non_negative] = 100
     """World-model and behaviour updates on the prefilled buffer, before the first iteration."""
     # Replay ratio: 5 updates per 5-call episode is 1 update per primitive call; the authors' code
@@ -197,6 +203,7 @@ PRESETS = {
         collect_episodes=12,
         updates_per_iteration=20,
         arg_std=0.1,
+        prefill="authors",
     ),
 }
 
@@ -402,6 +409,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
 
     def random_action(td: TensorDictBase) -> TensorDictBase:
+        if raps and cfg.prefill == "authors":
+            return td.set("action", authors_random_action(library, td.batch_size))
         action = train_env.action_spec.rand()
         if raps:  # a uniformly random primitive (signed one-hot) with uniform args
             action = explore_hybrid(action, num_primitives, random_prob=1.0, noise=0.0)

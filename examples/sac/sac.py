@@ -23,12 +23,14 @@ from typing import Annotated, Literal
 import torch
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedReplayBuffer
 from torchrl.envs import CatFrames
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import (
+    AuthorsRandomPolicy,
+    WarmupPolicy,
     arg_mask,
     make_actor,
     make_hybrid_qvalue,
@@ -73,6 +75,11 @@ class SACConfig(RecipeConfig):
     """Outer steps collected between two rounds of updates."""
     init_random_frames: Annotated[int, Domain.non_negative] = 500
     """Random-action warm-up steps; paper: 2500; 500 here: a 15-minute CPU budget."""
+    warmup: Literal["uniform", "authors"] = "uniform"
+    """RAPS only: how the warm-up draws its actions. "uniform": a uniformly random primitive and
+    uniform args (the action spec's). "authors" (paper preset): the authors' action space sampled
+    (modules.authors_random_action); the same on Metaworld and Robosuite, skewed on the Kitchen
+    (28.6% angled_forward_grasp ... 0.9% x_twist, 28.6% of the args at their bounds)."""
     updates_per_batch: int = 10
     """Gradient steps after each batch."""
     batch_size: int = 256
@@ -83,6 +90,13 @@ class SACConfig(RecipeConfig):
     (README, "Quick start")."""
     buffer_size: int = 100_000
     """Replay buffer capacity, in transitions."""
+    prioritized: bool = False
+    """Prioritized replay (TorchRL's TensorDictPrioritizedReplayBuffer, priorities the critics'
+    TD error, importance weights in the losses); not in the paper."""
+    priority_alpha: Annotated[float, Domain.fraction] = 0.6
+    """Prioritized replay: how much the TD error skews sampling (0: uniform)."""
+    priority_beta: Annotated[float, Domain.fraction] = 0.4
+    """Prioritized replay: how much the importance weights correct for it (1: fully)."""
     lr: float = 2e-4
     """Adam learning rate of the actor and the critics."""
     alpha_lr: float | None = None
@@ -175,6 +189,7 @@ PRESETS = {  # --preset NAME
         alpha_init=0.1,
         hidden=1024,
         grad_clip=1e6,
+        warmup="authors",
     ),
     "debug": dict(
         suite="toy",
@@ -262,22 +277,38 @@ def main(argv: list[str] | None = None) -> dict:
         [{"params": others}, {"params": temperatures, "lr": cfg.alpha_lr or cfg.lr}], lr=cfg.lr
     )
 
-    replay = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
+    if cfg.prioritized:  # the losses write the TD error to "td_error" and read "priority_weight"
+        replay = TensorDictPrioritizedReplayBuffer(
+            alpha=cfg.priority_alpha,
+            beta=cfg.priority_beta,
+            priority_key=loss.tensor_keys.priority,
+            storage=LazyTensorStorage(cfg.buffer_size),
+            batch_size=cfg.batch_size,
+        )
+    else:
+        replay = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
     if cfg.resume:
         run.resume({"loss": loss, "optim": optim}, replay)  # RNG states restored last
     remaining = cfg.total_frames - run.counters.frames
+    warmup_left = max(cfg.init_random_frames - run.counters.frames, 0)  # what is left of it
+    policy, random_frames = actor, warmup_left
+    if raps and cfg.warmup == "authors":  # the collector's warm-up draws from the action spec
+        layout = "composite" if hybrid else "flat"
+        policy = WarmupPolicy(actor, AuthorsRandomPolicy(library, layout=layout), frames=0)
+        random_frames = 0
     # fork_rng: the collector's policy dry-run draws no number of the run (fresh or resumed)
     with torch.random.fork_rng():
         collector = Collector(
             train_env,
-            actor,
+            policy,
             frames_per_batch=cfg.frames_per_batch,
             total_frames=max(remaining, cfg.frames_per_batch),
-            # what is left of the random warm-up
-            init_random_frames=max(cfg.init_random_frames - run.counters.frames, 0),
+            init_random_frames=random_frames,
             auto_register_policy_transforms=False,  # a feed-forward policy: no InitTracker needed
         )
+    if policy is not actor:
+        policy.remaining = warmup_left
 
     # ---- loop: collect, store, update, evaluate, checkpoint
     schedule = Schedule(
@@ -309,7 +340,10 @@ def main(argv: list[str] | None = None) -> dict:
         if run.counters.frames >= cfg.init_random_frames:
             with run.timer("updates"):
                 for _ in range(cfg.updates_per_batch):
-                    losses = loss(replay.sample().clone())
+                    sample = replay.sample().clone()
+                    losses = loss(sample)
+                    if cfg.prioritized:
+                        replay.update_tensordict_priority(sample)
                     total = (
                         losses["loss_actor"]
                         + losses["loss_qvalue"]

@@ -17,7 +17,12 @@ from torchrl_raps.modules.actors import (
 from torchrl_raps.modules.composite import HybridCompositeDistribution
 from torchrl_raps.modules.distributions import HybridActionDistribution
 from torchrl_raps.modules.encoders import CatInputs, ConvEncoder, StateEncoder
-from torchrl_raps.modules.exploration import explore_hybrid
+from torchrl_raps.modules.exploration import (
+    AuthorsRandomPolicy,
+    WarmupPolicy,
+    authors_random_action,
+    explore_hybrid,
+)
 from torchrl_raps.modules.factories import QValueNetwork, make_actor, make_critic, make_qvalue
 from torchrl_raps.modules.heads import HybridHead, TanhNormalHead
 from torchrl_raps.modules.hybrid_sac import (
@@ -50,6 +55,9 @@ __all__ = [
     "TanhNormalHead",
     "TanhNormalWithEntropy",
     "arg_mask",
+    "AuthorsRandomPolicy",
+    "WarmupPolicy",
+    "authors_random_action",
     "explore_hybrid",
     "imagine",
     "make_actor",

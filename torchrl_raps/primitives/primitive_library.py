@@ -35,9 +35,9 @@ class PrimitiveLibrary:
 
     The **flat** layout is a vector of ``K + A`` values in [-1, 1]: K primitive scores (the argmax
     picks one), then every primitive's normalised args concatenated (A in total, primitive by
-    primitive in library order). The **composite** layout splits it into a one-hot ``primitive``
-    (K,) and ``args`` (A,). Only the chosen primitive's args are read; args outside [-1, 1] are
-    clipped.
+    primitive in library order, or in ``arg_order``). The **composite** layout splits it into a
+    one-hot ``primitive`` (K,) and ``args`` (A,). Only the chosen primitive's args are read; args
+    outside [-1, 1] are clipped.
 
     Args:
         primitives: the primitives, in the order of their scores / one-hot positions.
@@ -50,6 +50,10 @@ class PrimitiveLibrary:
             them (their ``"paper"`` libraries: 1, Kitchen 1.4). ``None`` (the default): a plain
             argmax of the scores. A signed one-hot (``encode``, a hybrid actor's sample) decodes
             to the same primitive either way; a continuous relaxation's scores do not.
+        arg_order: the primitives' names in the order their args are laid out in the A args;
+            ``None`` (the default): the primitives' order. The authors' Kitchen lays its args
+            out in another order than its one-hot (:data:`~torchrl_raps.primitives.catalog.
+            common.KITCHEN_ARG_ORDER`).
 
     Examples:
         >>> from torchrl_raps.primitives import metaworld_library
@@ -70,6 +74,7 @@ class PrimitiveLibrary:
         position_gain: float | None = None,
         rotation_gain: float | None = None,
         score_scale: float | None = None,
+        arg_order: Sequence[str] | None = None,
     ) -> None:
         primitives = tuple(primitives)
         for p in primitives:
@@ -95,8 +100,18 @@ class PrimitiveLibrary:
         self.primitives = primitives
         self.names: tuple[str, ...] = tuple(names)
         self._index = {name: i for i, name in enumerate(names)}
-        starts = np.cumsum([0] + [p.num_args for p in primitives])
-        self._arg_slices = tuple(slice(int(a), int(b)) for a, b in zip(starts[:-1], starts[1:]))
+        laid_out = tuple(names if arg_order is None else arg_order)
+        if sorted(laid_out) != sorted(names):
+            raise ValueError(
+                f"arg_order must name each primitive once, {sorted(names)}; got {list(laid_out)}"
+            )
+        self.arg_order: tuple[str, ...] = laid_out
+        slices, start = {}, 0
+        for name in laid_out:
+            width = primitives[self._index[name]].num_args
+            slices[name] = slice(start, start + width)
+            start += width
+        self._arg_slices = tuple(slices[name] for name in names)
 
     # ------------------------------------------------------------------ layout
     @property
@@ -107,7 +122,7 @@ class PrimitiveLibrary:
     @property
     def num_args(self) -> int:
         """A, all primitives' arguments together."""
-        return self._arg_slices[-1].stop
+        return max(sl.stop for sl in self._arg_slices)
 
     @property
     def flat_dim(self) -> int:

@@ -56,8 +56,11 @@ METAWORLD_ORDER = (
 ROBOSUITE_ORDER = METAWORLD_ORDER[:1] + ("top_z_grasp",) + METAWORLD_ORDER[2:]
 KITCHEN_ORDER = (
     "angled_forward_grasp", "go_to_pose", "y_twist", "lift", "drop", "shift_left", "shift_right",
-    "push", "pull", "x_twist", "release", "grasp",
+    "push", "pull", "release", "grasp", "x_twist",
 )  # fmt: skip
+#: The authors' Kitchen args (``primitive_name_to_action_idx``) follow another order than its
+#: one-hot (``primitive_idx_to_name``): the x twist's arg comes before the gripper's.
+KITCHEN_ARG_ORDER = KITCHEN_ORDER[:9] + ("x_twist", "release", "grasp")
 
 
 def check_semantics(semantics: str) -> str:

@@ -24,6 +24,7 @@ from torchrl_raps.primitives.catalog.common import (
     GRIP_CLOSED,
     GRIP_OPEN,
     GRIPPER,
+    KITCHEN_ARG_ORDER,
     KITCHEN_ORDER,
     METAWORLD_ORDER,
     ORIENTATION,
@@ -324,6 +325,7 @@ def kitchen_paper_library(horizons: dict[str, float] | None = None) -> Primitive
         position_gain=_K_GAIN,
         rotation_gain=_K_ROTATION_GAIN,
         score_scale=_KITCHEN_SCALE,  # KitchenV0 multiplies the whole action by 1.4 first
+        arg_order=KITCHEN_ARG_ORDER,
     )
 
 
