@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.utils import step_mdp
 
 from torchrl_raps.contract import RobotSpec, hold_grip_command
 from torchrl_raps.envs import make_env, primitive_transform_of
@@ -252,3 +253,47 @@ def test_the_paper_presets_use_the_authors_warmup_and_the_defaults_stay_uniform(
     assert sac.PRESETS["paper"]["warmup"] == "authors" and sac.SACConfig().warmup == "uniform"
     assert dreamer.PRESETS["paper"]["prefill"] == "authors"
     assert dreamer.DreamerConfig().prefill == "uniform"
+
+
+# ---------------------------------------------------------------- N6: the workspace clip, once
+def test_a_phase_target_is_clipped_to_the_robots_workspace_once_when_it_starts():
+    from torchrl_raps.contract import RobotState
+    from torchrl_raps.primitives import Phase
+
+    box = RobotSpec(metres_per_unit=0.05, workspace=((-0.5, -0.5, 0.8), (0.5, 0.5, 1.2)))
+    state = RobotState(np.array([0.4, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]), 1.0)
+    far = Phase(1.0, np.array([0.6, 0.0, 0.0]), None, None, ("position",), relative=True)
+    np.testing.assert_allclose(far.resolve(state, box).position, [0.5, 0.0, 1.0])
+    free = RobotSpec(metres_per_unit=0.05)  # no workspace (Metaworld's): the target as planned
+    np.testing.assert_allclose(far.resolve(state, free).position, [1.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="workspace must be"):
+        RobotSpec(metres_per_unit=0.05, workspace=((0.0, 0.0, 1.0), (0.0, 1.0, 2.0)))
+
+
+def test_a_robosuite_move_past_the_box_tracks_the_clipped_target():
+    # the authors' goto_pose: target = clip(ee + delta, box) once; every step then commands
+    # max_action * (target - ee). Ours used to clip each step's command, moving 0.05 * the
+    # unclipped error: faster, and along another path
+    env = make_env("robosuite", "Lift", seed=0)
+    try:
+        robot, library = env.base_env, primitive_transform_of(env).library
+        low, high = robot.workspace
+        assert robot.robot_spec.workspace == (tuple(low), tuple(high))
+        td = env.reset()
+        td["action"] = library.encode("go_to_pose", 0.25, 0.0, -0.15)  # into the box first
+        td = step_mdp(env.step(td))
+        start = robot.robot_state().ee_pos
+        commands = []
+        apply = robot._sim_apply
+        robot._sim_apply = lambda action: (commands.append(action.copy()), apply(action))[1]
+        td["action"] = library.encode("shift_right", 1.0)  # +y by 1 m: far past the box
+        env.step(td)
+        target = np.clip(start + [0.0, 1.0, 0.0], low, high)
+        first = commands[0][:3] * robot.robot_spec.metres_per_unit
+        gain = library.position_gain or robot.robot_spec.position_gain
+        np.testing.assert_allclose(first, gain * (target - start), atol=1e-9)
+        end = robot.robot_state().ee_pos
+        assert end[1] <= high[1] + 0.01  # tracked to the clipped target, not past it
+        assert np.linalg.norm(end - target) < np.linalg.norm(start - target)
+    finally:
+        env.close()

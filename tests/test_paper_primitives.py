@@ -138,7 +138,8 @@ def test_gripper_during_moves_follows_each_suite():
     assert mw_lift.grip == 1.0 and rs_goto.grip == 1.0
     assert mw_goto.grip is GRIP_HOLD and k_lift.grip is GRIP_HOLD
     # held means the command that keeps the current opening: 1 - 2 * opening
-    assert k_lift.resolve(_state(gripper=0.25)).grip == pytest.approx(0.5)
+    linear = RobotSpec(metres_per_unit=0.1)
+    assert k_lift.resolve(_state(gripper=0.25), linear).grip == pytest.approx(0.5)
     # the authors' moves do not command orientation (mocap quat = the hand's own)
     assert mw_lift.orientation is None and k_lift.orientation is None
 
@@ -202,7 +203,7 @@ def test_paper_controller_commands_five_percent_of_the_error():
     spec = RobotSpec(metres_per_unit=0.1, control_period=0.0025)
     state = _state()
     (phase,) = metaworld_library().primitive("go_to_pose").phases(state, np.array([0.3, -0.2, 0.1]))
-    phase = phase.resolve(state)
+    phase = phase.resolve(state, spec)
     action = controller_action(spec, state, phase, 1.0, position_gain=0.05)
     np.testing.assert_allclose(action[:3] * spec.metres_per_unit, 0.05 * np.array([0.3, -0.2, 0.1]))
 
@@ -361,8 +362,11 @@ def robosuite_env():
 
 
 def _into_workspace(run: Run) -> None:
-    # robosuite's Lift starts outside the authors' workspace (x < 0, z > 1): move in first
+    # robosuite's Lift starts outside the authors' workspace (x < 0, z > 1): move in first, and
+    # on (x ~ 0.1), so that a move of 0.1 either way keeps its target inside the box (x in
+    # [0, 0.3]: a target past it is clipped to it)
     run("go_to_pose", 0.25, 0.0, -0.15)
+    run("go_to_pose", 0.25, 0.0, 0.0)
 
 
 @pytest.mark.slow

@@ -117,6 +117,10 @@ class RobotSpec:
             the fingers (``GRIP_HOLD``) sends it for the opening they have. The default is the
             linear map, ``1 - 2 * opening``; a gripper whose command is a finger position in
             metres (Metaworld's) gives its own.
+        workspace: ``((3,) low, (3,) high)`` world corners of the box a primitive's position
+            target is clipped to, once, when its phase starts (the authors' Robosuite and Kitchen
+            ``goto_pose``); the target is then tracked. ``None``: targets are not clipped (on
+            Metaworld both codes clip the mocap at every step instead).
     """
 
     metres_per_unit: float
@@ -126,8 +130,21 @@ class RobotSpec:
     rotation_gain: float = 0.5
     control_period: float | None = None
     hold_grip: tuple[tuple[float, float], ...] = LINEAR_HOLD_GRIP
+    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     def __post_init__(self) -> None:
+        if self.workspace is not None:
+            try:
+                low, high = (tuple(float(v) for v in corner) for corner in self.workspace)
+            except (TypeError, ValueError):
+                low = high = ()
+            if not (
+                len(low) == len(high) == 3 and all(a < b for a, b in zip(low, high))
+            ) or not all(math.isfinite(v) for v in low + high):
+                raise ValueError(
+                    f"workspace must be ((3,) low, (3,) high) with low < high, got {self.workspace}"
+                )
+            object.__setattr__(self, "workspace", (low, high))
         points = self.hold_grip
         openings = [float(o) for o, _ in points]
         commands = [float(c) for _, c in points]

@@ -201,6 +201,8 @@ class KitchenRobotEnv(MujocoRobotEnv):
                 position_gain=0.05,
                 rotation_gain=1.0,
                 control_period=timestep,
+                # goto_pose clips its target (the end effector's) to the box once (KMT:488)
+                workspace=(_WORKSPACE_LOW, _WORKSPACE_HIGH),
             )
         else:
             spec = RobotSpec(

@@ -169,6 +169,8 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             has_rotation=False,
             position_gain=_POSITION_GAIN,
             control_period=self._substeps * float(env.model_timestep),
+            # the authors' goto_pose clips its target to the box once (PW:1132), then tracks it
+            workspace=self.workspace,
         )
         super().__init__(
             robot_spec=spec,

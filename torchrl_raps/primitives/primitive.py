@@ -61,11 +61,14 @@ class Phase:
     relative: bool = False
 
     def resolve(self, state: RobotState, spec: RobotSpec) -> Phase:
-        """The phase with its targets made absolute from the robot state at the phase's start
-        (and a held grip made the command that holds ``state.gripper`` on ``spec``'s gripper)."""
+        """The phase with its targets made absolute from the robot state at the phase's start,
+        its position clipped to ``spec``'s workspace once, and a held grip made the command that
+        holds ``state.gripper`` on ``spec``'s gripper."""
         phase = self
         if self.relative:
             phase = replace(phase, position=state.ee_pos + self.position, relative=False)
+        if spec.workspace is not None and phase.position is not None:
+            phase = replace(phase, position=np.clip(phase.position, *spec.workspace))
         if self.grip is GRIP_HOLD:
             phase = replace(phase, grip=hold_grip_command(spec, state.gripper))
         return phase
