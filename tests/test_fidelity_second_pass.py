@@ -297,3 +297,117 @@ def test_a_robosuite_move_past_the_box_tracks_the_clipped_target():
         assert np.linalg.norm(end - target) < np.linalg.norm(start - target)
     finally:
         env.close()
+
+
+# ---------------------------------------------------------------- N3, N4: PPO as the authors ran it
+ppo = load_recipe("examples/ppo/ppo.py")
+
+
+def test_the_paper_ppo_preset_is_the_authors_gaussian_reward_scaling_and_clipped_value():
+    assert {
+        k: ppo.PRESETS["paper"][k] for k in ("distribution", "reward_scaling", "clip_value")
+    } == {
+        "distribution": "gaussian",
+        "reward_scaling": True,
+        "clip_value": True,
+    }
+    default = ppo.PPOConfig()
+    assert (default.distribution, default.reward_scaling, default.clip_value) == (
+        "hybrid",
+        False,
+        False,
+    )
+    with pytest.raises(ValueError, match="needs --layout flat"):
+        ppo.PPOConfig(distribution="gaussian", layout="composite").check()
+
+
+def test_the_gaussian_actor_is_unbounded_and_the_env_decodes_its_samples_as_clipped():
+    from torchrl_raps.modules import make_actor
+
+    env = make_env("toy", "lift", seed=0)
+    library = primitive_transform_of(env).library
+    actor = make_actor(env, hidden=16, gaussian=True)
+    torch.manual_seed(0)
+    td = actor(env.reset().expand(256).clone())
+    action = td["action"]
+    assert action.abs().max() > 1.5  # std 1 at init: samples leave [-1, 1]
+    assert torch.allclose(td["scale"], torch.ones_like(td["scale"]))  # state-independent, e^0
+    expected = torch.distributions.Normal(td["loc"], td["scale"]).log_prob(action).sum(-1)
+    assert torch.allclose(td["action_log_prob"], expected, atol=1e-5)
+    assert library.decode(action[0]).name in library.names  # the env takes any real vector
+    # a paper library reads an out-of-range action as the clipped one, as the authors' env did
+    # (np.clip to the action space, then the argmax of the clipped scores)
+    from torchrl_raps.primitives import metaworld_library
+
+    paper = metaworld_library()
+    for row in 2.0 * torch.randn(200, paper.flat_dim):
+        raw, clipped = paper.decode(row), paper.decode(row.clamp(-1.0, 1.0))
+        assert raw.index == clipped.index
+        np.testing.assert_array_equal(raw.physical_args, clipped.physical_args)
+    with pytest.raises(ValueError, match="gaussian=True\\) needs a flat action vector"):
+        make_actor(make_env("toy", "lift", layout="composite"), gaussian=True)
+
+
+def _vec_normalize_rewards(rewards, dones, gamma, clip=10.0, eps=1e-8):
+    # stable-baselines3's VecNormalize(norm_obs=False), step by step over (envs, T) numpy arrays
+    mean, var, count = 0.0, 1.0, 1e-4
+    returns = np.zeros(rewards.shape[0])
+    out = np.empty_like(rewards)
+    for t in range(rewards.shape[1]):
+        returns = returns * gamma + rewards[:, t]
+        batch_mean, batch_var, n = returns.mean(), returns.var(), returns.size
+        delta, total = batch_mean - mean, count + n
+        m2 = var * count + batch_var * n + delta**2 * count * n / total
+        mean, var, count = mean + delta * n / total, m2 / total, total
+        out[:, t] = np.clip(rewards[:, t] / np.sqrt(var + eps), -clip, clip)
+        returns[dones[:, t]] = 0.0
+    return out
+
+
+def test_return_scaling_matches_vec_normalize_across_batches_and_episode_ends():
+    from torchrl_raps.training import ReturnScaler
+
+    rng = np.random.default_rng(0)
+    rewards = rng.random((2, 12)) * (rng.random((2, 12)) < 0.4)
+    dones = np.zeros((2, 12), dtype=bool)
+    dones[:, 4::5] = True
+    expected = _vec_normalize_rewards(rewards, dones, gamma=0.8)
+    scaler = ReturnScaler(gamma=0.8, num_envs=2)
+    got = []
+    for part in (slice(0, 7), slice(7, 12)):  # the running return carries over to the next batch
+        batch = TensorDict(
+            {
+                "next": {
+                    "reward": torch.tensor(rewards[:, part], dtype=torch.float32).unsqueeze(-1),
+                    "done": torch.tensor(dones[:, part]).unsqueeze(-1),
+                }
+            },
+            batch_size=[2, part.stop - part.start],
+        )
+        scaler(batch)
+        assert torch.equal(
+            batch["next", "reward_unscaled"],
+            torch.tensor(rewards[:, part], dtype=torch.float32).unsqueeze(-1),
+        )
+        got.append(batch["next", "reward"].squeeze(-1).double().numpy())
+    np.testing.assert_allclose(np.concatenate(got, 1), expected, rtol=1e-5)
+    state = scaler.state_dict()  # what a snapshot keeps
+    assert set(state) == {"returns", "mean", "var", "count"}
+
+
+def test_the_paper_ppo_runs_with_the_gaussian_scaling_and_clipped_value(tmp_path):
+    summary = ppo.main(
+        [
+            "--preset",
+            "debug",
+            "--distribution",
+            "gaussian",
+            "--reward_scaling",
+            "true",
+            "--clip_value",
+            "true",
+            "--run_dir",
+            str(tmp_path / "run"),
+        ]
+    )
+    assert summary["frames"] == 40 and summary["updates"] > 0

@@ -35,6 +35,7 @@ from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import arg_mask, make_actor, make_critic, rescore_actions
 from torchrl_raps.training import (
     Progress,
+    ReturnScaler,
     RunLog,
     Schedule,
     count_primitives,
@@ -58,6 +59,17 @@ class PPOConfig(RecipeConfig):
     """RAPS primitives, or the suite's raw end-effector actions."""
     layout: Literal["flat", "composite"] = "flat"
     """The RAPS hybrid action: "flat" (HybridActionDistribution) or "composite"."""
+    distribution: Literal["hybrid", "gaussian"] = "hybrid"
+    """RAPS only. "hybrid": a categorical over the primitives and a tanh-normal over the args, the
+    policy the paper's text describes. "gaussian" (paper preset; flat layout): what the authors'
+    code ran, an unbounded diagonal Gaussian over the K scores and A args (a state-independent
+    std starting at 1), the env taking the argmax of the clipped scores and clipping the args."""
+    reward_scaling: bool = False
+    """Divide the rewards by the running std of the discounted return and clip them at +-10
+    (training.ReturnScaler), as the authors' code's VecNormalize did; paper preset: True."""
+    clip_value: bool = False
+    """Clip the value loss (ClipPPOLoss(clip_value=clip_epsilon)), as the authors' code did;
+    paper preset: True."""
     from_pixels: bool = False
     """Paper: True; state here, so a 2-core run learns in minutes."""
     image_size: Annotated[int, Domain.image_size] = 64
@@ -92,7 +104,7 @@ class PPOConfig(RecipeConfig):
     """RAPS only: weight of the primitive choice's entropy H(k)."""
     entropy_args: Annotated[float, Domain.non_negative] = 0.01
     """Weight of the args' entropy, sum_k pi(k|s) H(a_k|s,k) with --score_args chosen (raw
-    actions: of the action's entropy)."""
+    actions and --distribution gaussian: of the whole action's entropy)."""
     critic_coeff: float = 0.5
     """Weight of the critic loss."""
     max_grad_norm: float = 0.5
@@ -137,6 +149,11 @@ class PPOConfig(RecipeConfig):
     """Show a progress bar."""
 
     def check(self) -> None:
+        if self.distribution == "gaussian" and self.layout != "flat":
+            raise ValueError(
+                "--distribution gaussian is one Gaussian over the flat action vector: it needs "
+                "--layout flat"
+            )
         if self.frames_per_batch % self.workers or self.frames_per_batch < self.minibatches:
             raise ValueError(
                 f"frames_per_batch ({self.frames_per_batch}) must be a multiple of workers "
@@ -154,6 +171,9 @@ PRESETS = {
         frames_per_batch=2040,
         hidden=512,
         total_frames=500_000,
+        distribution="gaussian",
+        reward_scaling=True,
+        clip_value=True,
     ),
     "debug": dict(
         suite="toy",
@@ -212,34 +232,43 @@ def main(argv: list[str] | None = None) -> dict:
     torchrl_logger.info(f"ppo {cfg.action_space}: episodes of H={horizon} steps, gamma={gamma:.3f}")
 
     # ---- agent: hybrid (RAPS) or tanh-Gaussian (raw) actor, state-value critic
-    # RAPS: pi(k|s) pi(a|s,k); with --score_args chosen only the chosen primitive's args are scored
+    # RAPS: pi(k|s) pi(a|s,k); with --score_args chosen only the chosen primitive's args are scored.
+    # --distribution gaussian: the authors' code, one unbounded Gaussian over the flat K + A vector
+    hybrid = raps and cfg.distribution == "hybrid"
     actor = make_actor(
         train_env,
         library=library,
         from_pixels=cfg.from_pixels,
         hidden=cfg.hidden,
         num_layers=cfg.num_layers,
-        arg_mask=arg_mask(library) if raps and cfg.score_args == "chosen" else None,
+        gaussian=raps and not hybrid,
+        arg_mask=arg_mask(library) if hybrid and cfg.score_args == "chosen" else None,
     )
     critic = make_critic(
         train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, num_layers=cfg.num_layers
     )
     advantage = GAE(gamma=gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
-    # raw: stock ClipPPOLoss's entropy bonus; RAPS: the two entropies with their own weights, below
+    # raw, gaussian: stock ClipPPOLoss's entropy bonus; hybrid RAPS: the two entropies with their
+    # own weights, below
     loss = ClipPPOLoss(
         actor,
         critic,
         clip_epsilon=cfg.clip_epsilon,
-        entropy_bonus=not raps,
+        entropy_bonus=not hybrid,
         entropy_coeff=cfg.entropy_args,
         critic_coeff=cfg.critic_coeff,
         loss_critic_type="l2",
         normalize_advantage=True,
+        clip_value=cfg.clip_epsilon if cfg.clip_value else None,
     )
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=1e-5)
+    modules = {"loss": loss, "optim": optim}
+    reward_scaler = None
+    if cfg.reward_scaling:  # its statistics and each worker's running return go into snapshots
+        reward_scaler = modules["reward_scaler"] = ReturnScaler(gamma, num_envs=cfg.workers)
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
     if cfg.resume:
-        run.resume({"loss": loss, "optim": optim})  # RNG states restored last
+        run.resume(modules)  # RNG states restored last
 
     # one worker: the collector steps train_env itself; several: one env per process, each built
     # by env_maker with its worker index (create_env_kwargs), and their batches stacked (workers, T)
@@ -284,8 +313,10 @@ def main(argv: list[str] | None = None) -> dict:
         steps = batch["next", "low_level_steps"].sum() if raps else batch.numel()
         run.counters.low_level_steps += int(steps)
         with run.timer("updates"):
-            if raps and cfg.layout == "composite":  # the stored log-probs, as the loss scores them
+            if hybrid and cfg.layout == "composite":  # the stored log-probs, as the loss scores
                 rescore_actions(actor, batch)
+            if reward_scaler is not None:  # the unscaled one is kept: ("next", "reward_unscaled")
+                reward_scaler(batch)
             with torch.no_grad():
                 advantage(batch)  # time is the last batch dim: (T,) or (workers, T)
             data = batch.reshape(-1)
@@ -294,7 +325,7 @@ def main(argv: list[str] | None = None) -> dict:
                     minibatch = data[index]
                     losses = loss(minibatch)
                     total = losses["loss_objective"] + losses["loss_critic"]
-                    if raps:  # H(k) and sum_k pi(k|s) H(a_k|s,k), each with its weight
+                    if hybrid:  # H(k) and sum_k pi(k|s) H(a_k|s,k), each with its weight
                         dist = actor.get_dist(minibatch)
                         losses["entropy_primitive"] = dist.primitive_entropy().mean()
                         losses["entropy_args"] = dist.args_entropy().mean()
@@ -317,9 +348,10 @@ def main(argv: list[str] | None = None) -> dict:
         }
         metrics["losses/grad_norm"] = float(grad_norm)
         done, success = batch["next", "done"], batch["next", "success"].float()
+        reward = batch["next", "reward"]
         metrics.update(
             {
-                "train/reward": batch["next", "reward"].mean().item(),
+                "train/reward": batch.get(("next", "reward_unscaled"), reward).mean().item(),
                 "train/success_steps": success.mean().item(),
                 "train/episodes": int(done.sum()),
                 "train/success_at_end": success[done].mean().item() if done.any() else 0.0,
@@ -340,7 +372,7 @@ def main(argv: list[str] | None = None) -> dict:
                 episodes=cfg.eval_episodes,
                 max_steps=horizon,
                 record_frames=cfg.video,
-                modules={"loss": loss, "optim": optim},
+                modules=modules,
             )
         progress.update(run.counters, result.success_rate if evaluate_now else None)
         if finished:

@@ -24,7 +24,7 @@ from torchrl_raps.modules.exploration import (
     explore_hybrid,
 )
 from torchrl_raps.modules.factories import QValueNetwork, make_actor, make_critic, make_qvalue
-from torchrl_raps.modules.heads import HybridHead, TanhNormalHead
+from torchrl_raps.modules.heads import GaussianHead, HybridHead, TanhNormalHead
 from torchrl_raps.modules.hybrid_sac import (
     HybridQValueNetwork,
     arg_mask,
@@ -46,6 +46,7 @@ __all__ = [
     "DreamerRAPSWorldModel",
     "HybridActionDistribution",
     "HybridCompositeDistribution",
+    "GaussianHead",
     "HybridHead",
     "HybridQValueNetwork",
     "LayerNormGRUCell",

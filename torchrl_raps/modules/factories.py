@@ -12,18 +12,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from tensordict.nn import InteractionType, TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite, TensorSpec
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
 from torchrl_raps.modules.actors import (
     make_composite_actor,
     make_hybrid_actor,
     make_tanh_normal_actor,
 )
-from torchrl_raps.modules.heads import HybridHead, TanhNormalHead
+from torchrl_raps.modules.heads import GaussianHead, HybridHead, TanhNormalHead
 from torchrl_raps.modules.specs import (
     action_layout,
     hybrid_action_spec,
@@ -54,6 +55,7 @@ def make_actor(
     conv_channels: int = 32,
     library: PrimitiveLibrary | None = None,
     relaxed: bool = False,
+    gaussian: bool = False,
     mean_scale: float = 5.0,
     min_std: float | None = None,
     std_bias: float = 0.0,
@@ -86,6 +88,10 @@ def make_actor(
         relaxed: a tanh-normal over the whole flat action (SAC's continuous relaxation). The
             composite layout has an int64 one-hot that cannot be reparameterised: a ``ValueError``
             says so.
+        gaussian: an unbounded diagonal Gaussian over the whole flat action
+            (:class:`GaussianHead`: the authors' PPO relaxation, a state-independent std starting
+            at 1); the env clips what leaves the action's bounds (a RAPS env clips the args and
+            decodes the scores). Flat actions only, like ``relaxed``.
         mean_scale, min_std, std_bias: the tanh-normal parametrisation (:class:`TanhNormalHead`).
             ``min_std`` defaults to ``1e-4`` when ``relaxed`` (SAC's entropy target, not the head,
             sets the noise) and to ``0.1`` otherwise.
@@ -115,11 +121,16 @@ def make_actor(
         return_log_prob = not relaxed
     spec = env.action_spec
     keys = observation_keys(env, in_keys, from_pixels)
-    if relaxed:
+    if relaxed and gaussian:
+        raise ValueError(
+            "make_actor: relaxed (tanh-normal) and gaussian (unbounded) exclude each other"
+        )
+    if relaxed or gaussian:
         if isinstance(spec, Composite):
+            option = "relaxed" if relaxed else "gaussian"
             raise ValueError(
-                "make_actor(relaxed=True) needs a flat action vector (make_env(..., layout='flat') "
-                "or a raw env), got a composite action spec with keys "
+                f"make_actor({option}=True) needs a flat action vector (make_env(..., "
+                "layout='flat') or a raw env), got a composite action spec with keys "
                 f"{sorted(map(str, spec.keys(True, True)))}"
             )
         layout, num_primitives, num_args = "raw", None, None
@@ -130,6 +141,19 @@ def make_actor(
         raise ValueError(
             "arg_mask says which args each primitive reads: it needs a RAPS env with the flat or "
             "composite layout, not raw actions or relaxed=True"
+        )
+    if gaussian:
+        network = observation_features(
+            env, keys, hidden, num_layers, conv_channels, GaussianHead(hidden, spec.shape[-1])
+        )
+        module = TensorDictModule(network, in_keys=list(keys), out_keys=["loc", "scale"])
+        return ProbabilisticActor(
+            module,
+            in_keys=["loc", "scale"],
+            spec=spec,
+            distribution_class=IndependentNormal,
+            return_log_prob=return_log_prob,
+            default_interaction_type=InteractionType.RANDOM,
         )
     if layout == "raw":
         low, high = _bounds(spec)

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["HybridHead", "TanhNormalHead"]
+__all__ = ["GaussianHead", "HybridHead", "TanhNormalHead"]
 
 
 def _gaussian_params(
@@ -114,3 +114,32 @@ class HybridHead(nn.Module):
             raw_loc, raw_scale, self.mean_scale, self.min_std, self.std_bias, self.fixed_std
         )
         return logits, loc, scale
+
+
+class GaussianHead(nn.Module):
+    """``features -> (loc, scale)`` of an unbounded diagonal Gaussian, its std state-independent.
+
+    The authors' PPO head (pytorch-a2c-ppo-acktr's ``DiagGaussian``): the mean is a linear layer
+    (orthogonal weights, zero bias), the log-std one learned parameter per dim starting at 0
+    (std 1). Its samples are not bounded: the env clips them.
+
+    Args:
+        in_features: size of the features.
+        dim: number of values.
+
+    Examples:
+        >>> loc, scale = GaussianHead(8, 3)(torch.zeros(2, 8))
+        >>> loc.shape, scale[0].tolist()
+        (torch.Size([2, 3]), [1.0, 1.0, 1.0])
+    """
+
+    def __init__(self, in_features: int, dim: int) -> None:
+        super().__init__()
+        self.mean = nn.Linear(in_features, dim)
+        nn.init.orthogonal_(self.mean.weight)
+        nn.init.zeros_(self.mean.bias)
+        self.log_std = nn.Parameter(torch.zeros(dim))
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.mean(features)
+        return loc, self.log_std.exp().expand_as(loc)

@@ -29,6 +29,7 @@ from torchrl_raps.training.evaluation import (
 from torchrl_raps.training.hooks import LossHistory
 from torchrl_raps.training.launch import as_flags, launch
 from torchrl_raps.training.plots import load_run, mean_ci, plot_groups
+from torchrl_raps.training.reward_scaling import ReturnScaler
 from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
 from torchrl_raps.training.workers import (
     CheckedParallelEnv,
@@ -51,6 +52,7 @@ __all__ = [
     "LossHistory",
     "ReportingMultiAsyncCollector",
     "ReportingMultiSyncCollector",
+    "ReturnScaler",
     "RunLog",
     "Schedule",
     "WorkerFailedError",
