@@ -79,7 +79,7 @@ def project(env: RobosuiteRobotEnv, camera: str, point: np.ndarray, size: int) -
 
 @pytest.fixture(scope="module")
 def lift():
-    env = RobosuiteRobotEnv("Lift", seed=0)
+    env = RobosuiteRobotEnv("Lift", seed=0, camera="agentview")  # the pixel test projects on it
     yield env
     env.close()
 

@@ -411,3 +411,50 @@ def test_the_paper_ppo_runs_with_the_gaussian_scaling_and_clipped_value(tmp_path
         ]
     )
     assert summary["frames"] == 40 and summary["updates"] > 0
+
+
+# ---------------------------------------------------------------- #14: the authors' cameras
+AUTHORS_CAMERAS = {  # rlkit/experiments/.../dreamer_v2_single_task_primitives*.py
+    ("metaworld", "drawer-open"):
+        (0.38227, (0.21052547, 0.32329237, 0.587819), 141.328125, -53.2031),
+    ("robosuite", "Lift"): (0.26131, (-0.13467, -0.08086, 0.89875), 30.234, -34.219),
+    ("robosuite", "Door"): (0.95325, (-0.30495, -0.43945, 0.94920), -125.859, -29.0625),
+}  # fmt: skip
+
+
+@pytest.mark.slow  # two envs of each suite, rendered
+@pytest.mark.parametrize("suite, task", list(AUTHORS_CAMERAS))
+def test_pixels_come_from_the_authors_free_camera_and_the_stock_ones_stay(suite, task):
+    import mujoco
+
+    from torchrl_raps.envs.rendering import FreeCamera, MujocoFrameRenderer
+
+    distance, lookat, azimuth, elevation = AUTHORS_CAMERAS[suite, task]
+    env = make_env(suite, task, action_space="raw", seed=0)
+    robot = env.base_env if hasattr(env, "base_env") else env
+    try:
+        env.reset()
+        assert robot._render_camera() == FreeCamera(distance, lookat, azimuth, elevation)
+        frame = robot.render(64)
+        by_hand = mujoco.MjvCamera()
+        by_hand.type = mujoco.mjtCamera.mjCAMERA_FREE
+        by_hand.distance, by_hand.azimuth, by_hand.elevation = distance, azimuth, elevation
+        by_hand.lookat[:] = lookat
+        renderer = MujocoFrameRenderer(robot.model, 64, 64, by_hand)
+        try:
+            expected = renderer.render(robot.data)
+        finally:
+            renderer.close()
+        assert np.array_equal(frame, expected) and frame.std() > 10  # that pose, and not blank
+    finally:
+        env.close()
+    stock = "corner" if suite == "metaworld" else "agentview"
+    env = make_env(suite, task, action_space="raw", seed=0, camera=stock)
+    robot = env.base_env if hasattr(env, "base_env") else env
+    try:
+        env.reset()
+        assert robot._render_camera() == stock and not np.array_equal(robot.render(64), frame)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="'paper' \\(the authors'\\)"):
+        make_env(suite, task, action_space="raw", seed=0, camera="nowhere")

@@ -19,6 +19,7 @@ from torchrl.data import Binary
 
 from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
+from torchrl_raps.envs.rendering import FreeCamera
 
 __all__ = ["KitchenRobotEnv", "KITCHEN_TASKS", "CONTROL_MODES"]
 
@@ -58,7 +59,7 @@ _WELD_SOLREF = (0.01, 1.0)
 _WELD_TORQUESCALE = 5.0
 _SETTLE_SUBSTEPS = 50  # at reset, let the fingers and the kettle settle (0.1 s, arm held)
 # The paper's camera (RAPS kitchen, also gymnasium-robotics' default camera config).
-_CAMERA = {"distance": 2.2, "lookat": (-0.2, 0.5, 2.0), "azimuth": 70.0, "elevation": -35.0}
+PAPER_CAMERA = FreeCamera(distance=2.2, lookat=(-0.2, 0.5, 2.0), azimuth=70.0, elevation=-35.0)
 
 
 def _kitchen_xml_path() -> str:
@@ -365,13 +366,7 @@ class KitchenRobotEnv(MujocoRobotEnv):
 
     def _render_camera(self):
         """The paper's free camera (the kitchen model's own cameras are not the paper's view)."""
-        camera = self._mj.MjvCamera()
-        camera.type = self._mj.mjtCamera.mjCAMERA_FREE
-        camera.distance = _CAMERA["distance"]
-        camera.lookat[:] = _CAMERA["lookat"]
-        camera.azimuth = _CAMERA["azimuth"]
-        camera.elevation = _CAMERA["elevation"]
-        return camera
+        return PAPER_CAMERA
 
     # ------------------------------------------------------------------ extras for tests and demos
 

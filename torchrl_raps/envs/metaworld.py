@@ -17,6 +17,7 @@ import torch
 from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.envs.metaworld_fast import FastMetaworldStep, supports_fast_step
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
+from torchrl_raps.envs.rendering import FreeCamera
 
 __all__ = ["MetaworldRobotEnv", "METAWORLD_TASKS", "CONTROL_MODES"]
 
@@ -58,6 +59,15 @@ _HOLD_GRIP = ((0.0, 0.0403), (0.146, 0.03), (1.0, 0.0))
 # Larger than any episode: Metaworld raises past max_path_length (500); our own
 # max_episode_steps truncates instead.
 _UNLIMITED_PATH = 2**62
+#: The authors' Metaworld camera (rlkit/experiments/.../dreamer_v2_single_task_primitives.py):
+#: ``camera="paper"``, the default. Their lookat fits Metaworld v3's scene (checked on a saved
+#: frame: the hand and the drawer in view, README "Cameras").
+PAPER_CAMERA = FreeCamera(
+    distance=0.38227,
+    lookat=(0.21052547, 0.32329237, 0.587819),
+    azimuth=141.328125,
+    elevation=-53.2031,
+)
 # Cameras whose raw image is not upright, and how to flip them (checked by eye on saved frames).
 _CAMERA_FLIP = {"corner": "both", "corner2": "both", "corner3": "both", "corner4": "both"}
 
@@ -137,7 +147,9 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         task: an MT50 task name, with or without ``-v3`` (see :data:`METAWORLD_TASKS`).
         seed: seed of the task configuration (``None``: drawn from torch's global generator).
         image_size: side of the square frame :meth:`render` returns.
-        camera: a camera of the Metaworld scene (``"corner"``, ``"corner2"``, ``"topview"``, ...).
+        camera: ``"paper"`` (the default: the authors' free camera, :data:`PAPER_CAMERA`), a
+            camera of the Metaworld scene (``"corner"``, ``"corner2"``, ``"topview"``, ...), or a
+            :class:`~torchrl_raps.envs.rendering.FreeCamera`.
         max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
         terminate_on_success: end the episode (terminated) at the first successful step.
         control: ``"native"`` or ``"sim_step"`` (see above).
@@ -161,7 +173,7 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         *,
         seed: int | None = None,
         image_size: int = 64,
-        camera: str = "corner",
+        camera: str | FreeCamera = "paper",
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
         control: str = "native",
@@ -182,11 +194,17 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         self.sim.max_path_length = _UNLIMITED_PATH
         self.model = self.sim.model
         self.data = self.sim.data
-        cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
-        if camera not in cameras:
-            raise ValueError(f"unknown Metaworld camera {camera!r}; cameras: {cameras}")
+        if camera == "paper":
+            camera = PAPER_CAMERA
+        if not isinstance(camera, FreeCamera):
+            cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
+            if camera not in cameras:
+                raise ValueError(
+                    f"unknown Metaworld camera {camera!r}; cameras: 'paper' (the authors'), "
+                    f"{cameras}, or a FreeCamera"
+                )
         self._camera = camera
-        self._camera_flip = _CAMERA_FLIP.get(camera, "none")
+        self._camera_flip = _CAMERA_FLIP.get(camera, "none") if isinstance(camera, str) else "none"
         self._image_size = image_size
         self._hand = self.model.body("hand").id
         self._claws = (self.model.body("rightclaw").id, self.model.body("leftclaw").id)

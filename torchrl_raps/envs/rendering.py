@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MujocoFrameRenderer", "ensure_mujoco_gl"]
+__all__ = ["FreeCamera", "MujocoFrameRenderer", "ensure_mujoco_gl"]
 
 _GL_BACKENDS = ("egl", "osmesa", "glfw")
 
@@ -50,6 +51,36 @@ def _switch_loaded_mujoco_to(backend: str) -> None:
     gl_context.GLContext = GLContext
 
 
+@dataclass(frozen=True)
+class FreeCamera:
+    """A MuJoCo free camera: it looks at ``lookat`` from ``distance`` metres, turned ``azimuth``
+    degrees about the world z axis and ``elevation`` degrees above the horizon (negative: from
+    above). The authors' configs set their cameras this way.
+
+    Examples:
+        >>> camera = FreeCamera(2.2, lookat=(-0.2, 0.5, 2.0), azimuth=70.0, elevation=-35.0)
+        >>> camera.mjv_camera().distance
+        2.2
+    """
+
+    distance: float
+    lookat: tuple[float, float, float]
+    azimuth: float
+    elevation: float
+
+    def mjv_camera(self):
+        """The ``mujoco.MjvCamera`` of this pose."""
+        import mujoco
+
+        camera = mujoco.MjvCamera()
+        camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        camera.distance = self.distance
+        camera.lookat[:] = self.lookat
+        camera.azimuth = self.azimuth
+        camera.elevation = self.elevation
+        return camera
+
+
 class MujocoFrameRenderer:
     """Renders uint8 ``(H, W, 3)`` upright frames of a MuJoCo model from one camera.
 
@@ -60,7 +91,7 @@ class MujocoFrameRenderer:
     Args:
         model: the ``mujoco.MjModel``.
         width, height: image size in pixels.
-        camera: a camera name or id, or a ``mujoco.MjvCamera`` (free camera).
+        camera: a camera name or id, a :class:`FreeCamera`, or a ``mujoco.MjvCamera``.
         flip: ``"none"``, ``"vertical"`` or ``"both"``; how to turn the camera's image upright.
     """
 
@@ -80,7 +111,7 @@ class MujocoFrameRenderer:
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-        self._camera = camera
+        self._camera = camera.mjv_camera() if isinstance(camera, FreeCamera) else camera
         self._flip = flip
         self.frames_rendered = 0
         MujocoFrameRenderer.open_count += 1

@@ -22,7 +22,7 @@ import numpy as np
 
 from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
-from torchrl_raps.envs.rendering import MujocoFrameRenderer, ensure_mujoco_gl
+from torchrl_raps.envs.rendering import FreeCamera, MujocoFrameRenderer, ensure_mujoco_gl
 
 __all__ = ["RobosuiteRobotEnv", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
 
@@ -41,12 +41,25 @@ class _TaskConfig:
     max_action: float  # metres of end-effector delta per unit of raw action
     workspace_low: tuple[float, float, float]
     workspace_high: tuple[float, float, float]
+    camera: FreeCamera  # the authors' (rlkit/experiments/.../dreamer_v2_single_task_primitives*)
 
 
 # mihdalal/raps: rlkit/envs/primitives_make_env.py and the robosuite fork's primitives wrapper
 _TASKS = {
-    "Lift": _TaskConfig(40, 0.05, (0.0, -0.2, 0.6), (0.3, 0.2, 1.0)),
-    "Door": _TaskConfig(20, 0.1, (-0.3, -0.4, 0.8), (0.0, 0.2, 1.3)),
+    "Lift": _TaskConfig(
+        40,
+        0.05,
+        (0.0, -0.2, 0.6),
+        (0.3, 0.2, 1.0),
+        FreeCamera(0.26131, (-0.13467, -0.08086, 0.89875), azimuth=30.234, elevation=-34.219),
+    ),
+    "Door": _TaskConfig(
+        20,
+        0.1,
+        (-0.3, -0.4, 0.8),
+        (0.0, 0.2, 1.3),
+        FreeCamera(0.95325, (-0.30495, -0.43945, 0.94920), azimuth=-125.859, elevation=-29.0625),
+    ),
 }
 
 # robosuite's model step (macros.SIMULATION_TIMESTEP), s
@@ -93,7 +106,9 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         robot: a robosuite arm, one of :data:`ROBOSUITE_ROBOTS` (any case).
         seed: seeds the task (object sizes at load, placements at every reset); ``None``: random.
         image_size: side of the square frame :meth:`render` returns.
-        camera: the robosuite camera to render (``"agentview"``, ``"frontview"``, ...).
+        camera: ``"paper"`` (the default: the authors' free camera of the task), a robosuite
+            camera (``"agentview"``, ``"frontview"``, ...), or a
+            :class:`~torchrl_raps.envs.rendering.FreeCamera`.
         workspace: ``(low, high)`` world corners of the box the end-effector target is clipped to;
             default the paper's box of the task.
         max_episode_steps, terminate_on_success, device: as in
@@ -113,7 +128,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         robot: str = "Panda",
         seed: int | None = None,
         image_size: int = 64,
-        camera: str = "agentview",
+        camera: str | FreeCamera = "paper",
         workspace: tuple[Sequence[float], Sequence[float]] | None = None,
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
@@ -148,9 +163,14 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         self.workspace = (low, high)
 
         self.robosuite_env = _make_robosuite(task, robot, seed=seed, use_object_obs=True)
+        if camera == "paper":
+            camera = config.camera
         cameras = list(self.robosuite_env.sim.model.camera_names)
-        if camera not in cameras:
-            raise ValueError(f"unknown camera {camera!r} in robosuite {task}; cameras: {cameras}")
+        if not isinstance(camera, FreeCamera) and camera not in cameras:
+            raise ValueError(
+                f"unknown camera {camera!r} in robosuite {task}; cameras: 'paper' (the authors'), "
+                f"{cameras}, or a FreeCamera"
+            )
         # the seed robosuite drew the model's random parts from (Lift's cube size) at load
         self._model_seed = seed
         self._bind_sim()
