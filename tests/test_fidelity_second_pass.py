@@ -458,3 +458,22 @@ def test_pixels_come_from_the_authors_free_camera_and_the_stock_ones_stay(suite,
         env.close()
     with pytest.raises(ValueError, match="'paper' \\(the authors'\\)"):
         make_env(suite, task, action_space="raw", seed=0, camera="nowhere")
+
+
+# ---------------------------------------------------------------- #16a: the Kitchen's physics
+def test_the_kitchen_can_run_the_authors_arm_servos_and_weld_for_comparison():
+    from torchrl_raps.envs.kitchen import _N_ARM, _base_model
+
+    ours, theirs = _base_model("project"), _base_model("authors")
+    weld = ours.equality("raps_ee_weld").id
+    assert (ours.actuator_gainprm[:_N_ARM, 0] == 0).all()  # servos off, gravity compensated
+    assert (ours.body_gravcomp > 0).any() and ours.eq_solref[weld, 0] == 0.01
+    assert ours.site(ours.eq_obj2id[weld]).name == "end_effector"
+    # the authors': kp 870 / 120 servos (ctrl 0), no gravcomp, solref 0.02, welded at link7
+    assert theirs.actuator_gainprm[:_N_ARM, 0].tolist() == [870.0] * 4 + [120.0] * 3
+    assert (theirs.body_gravcomp == 0).all() and theirs.eq_solref[weld, 0] == 0.02
+    assert theirs.site(theirs.eq_obj2id[weld]).name == "raps_link7_site"
+    with pytest.raises(ValueError, match='needs control="sim_step"'):
+        make_env("kitchen", "microwave", action_space="raw", physics="authors")
+    with pytest.raises(ValueError, match="unknown physics"):
+        make_env("kitchen", "microwave", physics="mujoco-py")

@@ -57,6 +57,11 @@ _WORKSPACE_LOW = np.array([-0.9, 0.0, 1.5])  # RAPS' mocap clip, world frame (ro
 _WORKSPACE_HIGH = np.array([0.7, 1.5, 3.25])
 _WELD_SOLREF = (0.01, 1.0)
 _WELD_TORQUESCALE = 5.0
+#: ``KitchenRobotEnv(physics=)``: "project" (arm servos off, gravity compensation, the stiffer weld
+#: above) or "authors" (their franka_kitchen_ee_ctrl.xml: the arm's position servos kept, ctrl 0,
+#: so saturated torques pull each joint toward 0 against the weld; no gravity compensation; the
+#: default weld, solref 0.02, torquescale 1). benchmarks/kitchen_physics.py compares the two.
+PHYSICS = ("project", "authors")
 _SETTLE_SUBSTEPS = 50  # at reset, let the fingers and the kettle settle (0.1 s, arm held)
 # The paper's camera (RAPS kitchen, also gymnasium-robotics' default camera config).
 PAPER_CAMERA = FreeCamera(distance=2.2, lookat=(-0.2, 0.5, 2.0), azimuth=70.0, elevation=-35.0)
@@ -73,34 +78,40 @@ def _kitchen_xml_path() -> str:
     )
 
 
-@functools.lru_cache(maxsize=1)
-def _base_model():
-    """The kitchen with a mocap body welded (site to site) to the end effector, arm servos off.
+@functools.lru_cache(maxsize=len(PHYSICS))
+def _base_model(physics: str = "project"):
+    """The kitchen with a mocap body welded (site to site) to the end effector, arm servos off
+    (``physics="project"``) or as the authors' model had them (``"authors"``, see :data:`PHYSICS`).
 
     Compiling the kitchen's meshes takes about a second; each env gets a copy of this one.
     """
+    authors = physics == "authors"
     import mujoco
 
     spec = mujoco.MjSpec.from_file(_kitchen_xml_path())
     mocap = spec.worldbody.add_body(name="raps_mocap", mocap=True)
     mocap.add_site(name="raps_mocap_site", size=[0.01, 0.0, 0.0], rgba=[1, 0, 0, 0], group=5)
+    # the authors weld the mocap to panda0_link7's own frame: a site there, in that frame
+    spec.body("panda0_link7").add_site(name="raps_link7_site", size=[0.01, 0.0, 0.0], group=5)
     weld = spec.add_equality(
         name="raps_ee_weld",
         type=mujoco.mjtEq.mjEQ_WELD,
         objtype=mujoco.mjtObj.mjOBJ_SITE,
         name1="raps_mocap_site",
-        name2="end_effector",
+        name2="raps_link7_site" if authors else "end_effector",
     )
-    weld.solref = list(_WELD_SOLREF)
+    weld.solref = [0.02, 1.0] if authors else list(_WELD_SOLREF)
     # site welds align the two frames (anchor/relpose unused); torquescale stiffens the rotation,
     # which is otherwise far weaker than the arm's joint damping (30 deg took > 1 s to follow)
-    weld.data = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, _WELD_TORQUESCALE]
+    torquescale = 1.0 if authors else _WELD_TORQUESCALE
+    weld.data = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, torquescale]
     for body in spec.bodies:
-        if body.name.startswith("panda0_"):
+        if body.name.startswith("panda0_") and not authors:
             body.gravcomp = 1.0  # no sag under the soft weld; a still action holds the pose
     model = spec.compile()
-    model.actuator_gainprm[:_N_ARM] = 0.0
-    model.actuator_biasprm[:_N_ARM] = 0.0
+    if not authors:
+        model.actuator_gainprm[:_N_ARM] = 0.0
+        model.actuator_biasprm[:_N_ARM] = 0.0
     # GL buffers: the renderer raises these to its image size; the model asks for a 2560x1920
     # offscreen buffer and a 4096^2 shadow map (~100 MB per env) that 64x64 frames never use
     model.vis.global_.offwidth = 64
@@ -138,6 +149,8 @@ class KitchenRobotEnv(MujocoRobotEnv):
         max_episode_steps: low-level steps after which an episode is truncated (``None``: never).
         terminate_on_success: end the episode at the first successful step.
         control: ``"native"`` (the raw baseline) or ``"sim_step"`` (see above).
+        physics: ``"project"`` (the default) or ``"authors"`` (their arm servos, weld and no
+            gravity compensation: :data:`PHYSICS`).
         device: torch device of the output.
 
     Examples:
@@ -160,8 +173,16 @@ class KitchenRobotEnv(MujocoRobotEnv):
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
         control: str = "native",
+        physics: str = "project",
         device="cpu",
     ) -> None:
+        if physics not in PHYSICS:
+            raise ValueError(f"unknown physics {physics!r}; valid: {list(PHYSICS)}")
+        if physics == "authors" and control != "sim_step":
+            raise ValueError(
+                'physics="authors" is the authors\' primitive control: it needs control="sim_step"'
+            )
+        self.physics = physics
         if control not in CONTROL_MODES:
             raise ValueError(f"unknown control {control!r}; valid: {list(CONTROL_MODES)}")
         self.control = control
@@ -181,7 +202,7 @@ class KitchenRobotEnv(MujocoRobotEnv):
         self._element_goal = {e: np.asarray(g, float) for e, g in OBS_ELEMENT_GOALS.items()}
         self._threshold = float(BONUS_THRESH)
         self._completed: set[str] = set()
-        self.model = copy.deepcopy(_base_model())
+        self.model = copy.deepcopy(_base_model(physics))
         self.data = mujoco.MjData(self.model)
         if self.model.nq != _INIT_QPOS.size:
             raise RuntimeError(
@@ -190,6 +211,9 @@ class KitchenRobotEnv(MujocoRobotEnv):
             )
         self._ee_site = self.model.site("end_effector").id
         self._link7 = self.model.body("panda0_link7").id
+        # the frame the mocap is welded to, and placed at
+        weld = "raps_link7_site" if physics == "authors" else "end_effector"
+        self._weld_site = self.model.site(weld).id
         self._image_size = image_size
         self._quat = np.empty(4)
         self._rng = np.random.default_rng(seed)
@@ -254,8 +278,8 @@ class KitchenRobotEnv(MujocoRobotEnv):
         self._completed = set()
 
     def _snap_mocap(self) -> None:
-        self.data.mocap_pos[0] = self.data.site_xpos[self._ee_site]
-        self._mj.mju_mat2Quat(self._quat, self.data.site_xmat[self._ee_site])
+        self.data.mocap_pos[0] = self.data.site_xpos[self._weld_site]
+        self._mj.mju_mat2Quat(self._quat, self.data.site_xmat[self._weld_site])
         self.data.mocap_quat[0] = self._quat
 
     def _sim_apply(self, action: np.ndarray) -> None:
@@ -282,9 +306,9 @@ class KitchenRobotEnv(MujocoRobotEnv):
     def _sim_apply_one_physics_step(self, action: np.ndarray) -> None:
         """The authors' primitive control: mocap = hand pose + command, one 2 ms physics step."""
         mj, data, spec = self._mj, self.data, self.robot_spec
-        ee = data.site_xpos[self._ee_site]
+        ee = data.site_xpos[self._weld_site]  # the welded frame: the end effector, or link7
         wrist = data.xpos[self._link7]
-        mj.mju_mat2Quat(self._quat, data.site_xmat[self._ee_site])
+        mj.mju_mat2Quat(self._quat, data.site_xmat[self._weld_site])
         rotvec = action[3:6] * spec.radians_per_unit
         angle = float(np.linalg.norm(rotvec))
         offset = ee - wrist
