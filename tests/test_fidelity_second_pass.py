@@ -477,3 +477,27 @@ def test_the_kitchen_can_run_the_authors_arm_servos_and_weld_for_comparison():
         make_env("kitchen", "microwave", action_space="raw", physics="authors")
     with pytest.raises(ValueError, match="unknown physics"):
         make_env("kitchen", "microwave", physics="mujoco-py")
+
+
+# ---------------------------------------------------------------- N7: Robosuite gripper phases
+def test_a_robosuite_grasp_outside_the_box_does_not_move_the_arm():
+    # the authors' close/open_gripper step robosuite with policy_step=False: the OSC keeps its goal.
+    # A zero arm delta used to re-anchor it at the hand, clipped into the box: Lift starts outside
+    # the box (x < 0, z > 1), so every gripper step pulled the arm in
+    env = make_env("robosuite", "Lift", seed=0)
+    try:
+        robot, library = env.base_env, primitive_transform_of(env).library
+        td = env.reset()
+        low, high = robot.workspace
+        start = robot.robot_state().ee_pos
+        assert not ((start >= low) & (start <= high)).all()  # outside the box
+        td["action"] = library.encode("grasp")
+        td = step_mdp(env.step(td))
+        assert np.linalg.norm(robot.robot_state().ee_pos - start) < 0.005
+        assert robot.robot_state().gripper < 0.5  # the fingers did close
+        # an arm command still goes to the clipped target (and so pulls the hand inward)
+        td["action"] = library.encode("go_to_pose", 0.0, 0.0, 0.05)
+        env.step(td)
+        assert np.linalg.norm(robot.robot_state().ee_pos - start) > 0.01
+    finally:
+        env.close()

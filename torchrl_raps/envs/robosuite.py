@@ -282,13 +282,20 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         self._robosuite_reset()
 
     def _sim_apply(self, action: np.ndarray) -> None:
+        if not action[:3].any():
+            # no arm command (a primitive's gripper-only phase): the authors step robosuite with
+            # policy_step=False there, so the OSC keeps its last goal instead of re-anchoring at
+            # the hand (and the box clip pulling a hand outside it inward)
+            _step_robosuite(self.robosuite_env, self._substeps, action, keep_arm_goal=True)
+            return
         self._robosuite_step(self._workspace_action(action))
 
     def _workspace_action(self, action: np.ndarray) -> np.ndarray:
         """The robosuite action of a raw one: its target ``ee + delta`` clipped to the workspace.
 
         As the authors' code does for raw actions and primitives alike; an end effector outside the
-        box (robosuite's Lift start is, at x < 0 and z > 1) is pulled in by any action.
+        box (robosuite's Lift start is, at x < 0 and z > 1) is pulled in by any action that moves
+        the arm. An action with no arm command keeps the OSC's last goal (:meth:`_sim_apply`).
         """
         low, high = self.workspace
         scale = self.robot_spec.metres_per_unit
@@ -337,12 +344,20 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
 
 
-def _step_robosuite(env, substeps: int, action: np.ndarray) -> None:
+def _step_robosuite(env, substeps: int, action: np.ndarray, *, keep_arm_goal: bool = False) -> None:
     """``env.step(action)`` of robosuite (the same ``step1 / controller / step2`` substeps, bit for
-    bit) without refreshing observables, building the observation dict or the reward."""
+    bit) without refreshing observables, building the observation dict or the reward.
+
+    ``keep_arm_goal``: set only the grippers' goals from ``action`` and keep the arm's last one
+    (every substep with ``policy_step=False``, as the authors' gripper primitives step it)."""
     sim = env.sim
     env.timestep += 1
-    policy_step = True
+    policy_step = not keep_arm_goal
+    if keep_arm_goal:
+        composite = env.robots[0].composite_controller
+        for part, gripper in composite.grippers.items():
+            start, end = composite._action_split_indexes[part]
+            composite.part_controllers[part].set_goal(gripper.format_action(action[start:end]))
     for _ in range(substeps):
         if env.lite_physics:
             sim.step1()
