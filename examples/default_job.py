@@ -23,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
 import csv
+import math
 import shlex
 from pathlib import Path
 
@@ -166,8 +167,17 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
         print(f"raw actions: not solved on seeds {raw_seeds} (last-3 mean < {SOLVED:g})")
     if unsolved["raps"]:
         seeds = [seed for seed, _ in unsolved["raps"]]
+        # --budget_minutes is a total: what the longest of those runs spent, plus the budget again
+        # (rounded up to a tenth of a minute); a run overshoots its budget by up to a batch
+        spent = max(
+            summary["wall_clock"] / 60
+            for job, summary in zip(jobs, summaries)
+            if int(job[job.index("--seed") + 1]) in seeds
+        )
+        total = math.ceil(10 * (spent + args.budget_minutes)) / 10
         print(
-            "to continue those runs for as long again (--budget_minutes is a total):\n  "
+            f"to continue those runs for {args.budget_minutes:g} more minutes (--budget_minutes "
+            "is a total):\n  "
             + shlex.join(
                 [
                     "python",
@@ -179,7 +189,7 @@ def main(argv: list[str] | None = None) -> dict[str, list[dict]]:
                     "--resume",
                     "true",
                     "--budget_minutes",
-                    f"{2 * args.budget_minutes:g}",
+                    f"{total:g}",
                     "--loss",
                     args.loss,
                     "--semantics",

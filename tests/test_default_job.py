@@ -47,14 +47,18 @@ def test_a_short_default_job_prints_both_runs_and_keeps_best_and_last(tmp_path, 
         return
     # unsolved: said plainly, with the command that continues it; that command works
     assert "NOT SOLVED: raps seed 0 ended its 0.05-minute budget with a last-3 mean of" in out
+    assert "to continue those runs for 0.05 more minutes" in out
     command = out.split("(--budget_minutes is a total):\n")[1].splitlines()[0].split()
     assert command[:2] == ["python", "examples/default_job.py"]
-    assert command[command.index("--budget_minutes") + 1] == "0.1"
+    # a total: what the longest of the runs spent (they overshoot by up to a batch), plus 0.05
+    total = float(command[command.index("--budget_minutes") + 1])
+    spent = max(r["wall_clock"] for r in results["raps"] + results["raw"]) / 60
+    assert spent + 0.05 <= total < spent + 0.05 + 0.1
     first = {r["frames"] for r in results["raps"]}
     again = default_job.main(command[2:])
     assert again["raps"][0]["frames"] > max(first)  # resumed, not restarted
-    # the budget is a total: the two segments together trained about 0.1 minutes, not 0.15
-    assert again["raps"][0]["wall_clock"] < 0.1 * 60 + 5
+    # the two segments together trained about the total, not the total plus the first segment
+    assert again["raps"][0]["wall_clock"] < total * 60 + 5
 
 
 def test_earlier_runs_are_refused_before_any_run_starts(tmp_path):
