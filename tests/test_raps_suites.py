@@ -146,7 +146,10 @@ def test_primitives_by_name_lift_the_robosuite_cube(seed):
     assert not out["success"].item() and 0.1 < out["robot", "gripper"].item() < 0.9  # on the cube
     out = run("lift", 0.5)
     assert out["success"].item() and out["reward"].item() == 1.0
-    assert robot.object_pos[2] > cube[2] + 0.1
+    # the lift's target is clipped to the authors' workspace once (its top, z = 1.0, is about
+    # 0.17 above the table): the hand heads for the box's top, not 0.5 m up
+    assert robot.object_pos[2] > cube[2] + 0.05
+    assert robot.robot_state().ee_pos[2] <= robot.workspace[1][2] + 0.01
     env.close()
 
 
