@@ -182,8 +182,10 @@ def test_all_fifty_tasks_construct_and_reset():
         env.close()
 
 
-def test_images_are_upright_and_follow_the_arm(drawer_close):
-    env = drawer_close
+def test_images_are_upright_and_follow_the_arm():
+    # the stock corner camera, whose raw image is upside down and mirrored (the authors' free
+    # camera, the default, renders upright: tests/test_fidelity_second_pass.py)
+    env = MetaworldRobotEnv("drawer-close", seed=0, camera="corner")
     env.reset()
     first = env.render()
     assert first.shape == (64, 64, 3) and first.dtype == np.uint8
@@ -196,6 +198,7 @@ def test_images_are_upright_and_follow_the_arm(drawer_close):
     moved = env.render()
     assert np.abs(moved.astype(int) - first.astype(int)).mean() > 1.0
     assert env.frames_rendered == 2
+    env.close()
 
 
 def test_instability_truncates_with_a_warning_and_reset_recovers(
