@@ -250,9 +250,9 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
     def _robosuite_reset(self) -> None:
         self.robosuite_env.reset()
 
-    def _robosuite_step(self, action: np.ndarray) -> None:
+    def _robosuite_step(self, action: np.ndarray, *, keep_arm_goal: bool = False) -> None:
         """``robosuite``'s ``env.step(action)`` without observables, observation dict and reward."""
-        _step_robosuite(self.robosuite_env, self._substeps, action)
+        _step_robosuite(self.robosuite_env, self._substeps, action, keep_arm_goal=keep_arm_goal)
 
     def _gripper_range(self) -> tuple[np.ndarray, np.ndarray]:
         """The gripper joints' positions when fully open and fully closed on nothing.
@@ -286,7 +286,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             # no arm command (a primitive's gripper-only phase): the authors step robosuite with
             # policy_step=False there, so the OSC keeps its last goal instead of re-anchoring at
             # the hand (and the box clip pulling a hand outside it inward)
-            _step_robosuite(self.robosuite_env, self._substeps, action, keep_arm_goal=True)
+            self._robosuite_step(action, keep_arm_goal=True)
             return
         self._robosuite_step(self._workspace_action(action))
 

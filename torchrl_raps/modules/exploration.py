@@ -115,11 +115,8 @@ class AuthorsRandomPolicy(TensorDictModuleBase):
         if self.layout == "flat":
             return tensordict.set(self.action_key, flat)
         k = library.num_primitives
-        scores = flat[..., :k]
-        if library.score_scale is not None:
-            scores = (library.score_scale * scores).clamp(0.0, 1.0)
-        # torch.argmax returns the first of tied maxima, as numpy's (the authors') does
-        onehot = nn.functional.one_hot(scores.argmax(-1), k).to(torch.int64)
+        chosen = torch.as_tensor(library.choose_each(flat[..., :k].cpu().numpy()))
+        onehot = nn.functional.one_hot(chosen, k).to(device=flat.device, dtype=torch.int64)
         tensordict.set((self.action_key, "primitive"), onehot)
         return tensordict.set((self.action_key, "args"), flat[..., k:])
 

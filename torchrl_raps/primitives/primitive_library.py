@@ -239,9 +239,13 @@ class PrimitiveLibrary:
             >>> lib.choose(np.array([0.2, 1.5, 3.0, *[-1.0] * 7]))  # 1.5 and 3.0 tie at 1
             1
         """
+        return int(self.choose_each(scores))
+
+    def choose_each(self, scores: np.ndarray) -> np.ndarray:
+        """:meth:`choose` along the last dim of ``(..., K)`` scores: an int array ``(...)``."""
         if self.score_scale is not None:
             scores = np.clip(self.score_scale * scores, 0.0, 1.0)
-        return int(np.argmax(scores))
+        return np.argmax(scores, axis=-1)
 
     def decode_composite(
         self, primitive: np.ndarray | torch.Tensor, args: np.ndarray | torch.Tensor
