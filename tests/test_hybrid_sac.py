@@ -159,6 +159,45 @@ def test_default_target_entropies_and_bad_arguments():
     torch.testing.assert_close(from_spec.target_entropy_continuous, torch.full((3,), -5.0))
 
 
+@pytest.mark.parametrize("args_entropy", ["chosen", "all"])
+def test_with_equal_critic_values_only_chosen_args_entropy_moves_the_logits(args_entropy):
+    """Q = 0 for every choice and uniform logits: what is left to prefer a choice is the args'
+    entropy term. Over each choice's own args (1, 1 and 3 here) it differs between choices and
+    pushes the logits; over all args ("all") it is the same for every choice and does not."""
+    torch.manual_seed(0)
+    head, _, loss = _loss(args_entropy=args_entropy)
+    k, a = BANDIT.num_primitives, BANDIT.num_args
+    with torch.no_grad():
+        for param in loss.qvalue_network_params.values(True, True):
+            param.zero_()
+        head.linear.weight[:k] = 0.0
+        head.linear.bias[:k] = 0.0
+    out = loss(_random_batch(64))
+    out["loss_actor"].backward()
+    logit_grad = head.linear.bias.grad[:k].abs().max()
+    if args_entropy == "all":
+        assert logit_grad < 1e-6  # float32 rounding
+        expected = torch.full((k,), -float(a))
+    else:
+        assert logit_grad > 1e-3
+        expected = torch.tensor([-1.0, -1.0, -3.0])
+    torch.testing.assert_close(loss.target_entropy_continuous, expected)
+    # the args' heads are still trained, every arg's (loc and scale rows)
+    assert head.linear.weight.grad[k:].abs().sum(-1).gt(0).all()
+
+
+def test_args_entropy_all_is_one_log_prob_for_every_choice_and_bad_values_are_refused():
+    torch.manual_seed(0)
+    _, _, loss = _loss(args_entropy="all")
+    batch = _random_batch(16)
+    _, _, args_log_prob = loss._policy(batch)
+    assert args_log_prob.shape == (16, BANDIT.num_primitives)
+    torch.testing.assert_close(args_log_prob, args_log_prob[:, :1].expand_as(args_log_prob))
+    _, actor, qvalue = _networks(BANDIT)
+    with pytest.raises(ValueError, match=r"args_entropy must be one of \('chosen', 'all'\)"):
+        HybridSACLoss(actor, qvalue, arg_mask=arg_mask(BANDIT), args_entropy="own")
+
+
 # ---------------------------------------------------------------------- learning
 def test_hybrid_bandit_learns_the_right_primitive_and_an_argument_in_the_band():
     torch.manual_seed(0)

@@ -108,6 +108,10 @@ class SACConfig(RecipeConfig):
     """Updates between two target-network updates; paper: 2."""
     gamma: Annotated[float | None, Domain.fraction] = None
     """Discount; None: 1 - 1/H for RAPS (H primitive calls per episode: 0.8), 0.99 raw."""
+    args_entropy: Literal["chosen", "all"] = "chosen"
+    """Hybrid loss only: whose args a primitive's continuous log-prob sums over. "chosen": its
+    own; "all": every arg, the same for every primitive (as the paper's relaxed Gaussian over
+    all dims), so the entropy bonus does not favour primitives by their arg counts."""
     alpha_init: float = 0.01
     """Initial temperature; authors' code: 0.1, which kept the sparse-reward policy near uniform
     here (entropy ~17 after 2.5k updates)."""
@@ -255,6 +259,7 @@ def main(argv: list[str] | None = None) -> dict:
             arg_mask=arg_mask(library),
             alpha_init_discrete=cfg.alpha_init,
             alpha_init_continuous=cfg.alpha_init,
+            args_entropy=cfg.args_entropy,
         )
         alpha_losses = ["loss_alpha_discrete", "loss_alpha_continuous"]
     else:

@@ -40,11 +40,11 @@ def _drawer_check(offset: tuple[float, float, float], radius: Callable[[Any], fl
     handle)."""
 
     def build(sim) -> Callable[[], bool]:
-        xpos, body, shift = sim.data.xpos, sim.model.body("drawer_link").id, np.array(offset)
+        drawer, shift = sim.data.xpos[sim.model.body("drawer_link").id], np.array(offset)
         limit = radius(sim)
 
         def success() -> bool:
-            error = xpos[body] + shift - sim._target_pos
+            error = drawer + shift - sim._target_pos
             return math.sqrt(error.dot(error)) <= limit
 
         return success
@@ -187,7 +187,7 @@ class FastMetaworldStep:
         mj.mj_forward(self.model, data)
         sim.curr_path_length += 1
         self._prev_qpos, self._last_qpos = self._last_qpos, self._prev_qpos
-        np.copyto(self._last_qpos, self._qpos)
+        self._last_qpos[:] = self._qpos
         self._prev_target = self._target
         self._target = target
         return self.success()

@@ -41,6 +41,7 @@ from torchrl_raps.objectives.hybrid_functional import (
 )
 
 __all__ = [
+    "ARGS_ENTROPIES",
     "HybridSACLoss",
     "hybrid_arg_mask",
     "hybrid_policy_sample",
@@ -48,6 +49,9 @@ __all__ = [
     "hybrid_target_entropies",
     "temperature_loss",
 ]
+
+#: The ``args_entropy=`` choices of :class:`HybridSACLoss`.
+ARGS_ENTROPIES = ("chosen", "all")
 
 
 class HybridSACLoss(LossModule):
@@ -106,6 +110,15 @@ class HybridSACLoss(LossModule):
         loss_function: ``"smooth_l1"`` (SACLoss's default), ``"l2"`` or ``"l1"``.
         alpha_init_discrete, alpha_init_continuous: initial temperatures (> 0).
         target_entropy_discrete, target_entropy_continuous: see above.
+        args_entropy: whose args the continuous log-prob of choice ``k`` sums over.
+            ``"chosen"`` (default): ``k``'s own, as above. ``"all"``: all ``A`` args for every
+            choice (the authors' RAPS SAC, one tanh-Gaussian over every dim, and MAPLE's padded
+            width do the same), with the target ``-A``. With ``"chosen"`` the term
+            ``-alpha_c log pi(a_k|s, k)`` differs between choices by their arg counts: it
+            favours the choices with the most args while their entropy is high (early in
+            training) and the ones with the fewest once it is below zero, whatever the
+            critic says. With ``"all"`` it is the same for every ``k`` and drops out of the
+            choice; the entropy of the args a choice ignores is only held at its target.
         fixed_alpha: keep both temperatures at their initial values.
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` (per-sample losses, batch-shaped
             output without the scalar entries unless ``scalar_output_mode="non_tensor"``).
@@ -184,6 +197,7 @@ class HybridSACLoss(LossModule):
         alpha_init_continuous: float = 1.0,
         target_entropy_discrete: float | str = "auto",
         target_entropy_continuous: float | str = "auto",
+        args_entropy: str = "chosen",
         fixed_alpha: bool = False,
         reduction: str | None = None,
         use_prioritized_weights: str | bool = "auto",
@@ -191,6 +205,8 @@ class HybridSACLoss(LossModule):
     ) -> None:
         super().__init__()
         mask = hybrid_arg_mask(arg_mask, action_spec)
+        if args_entropy not in ARGS_ENTROPIES:
+            raise ValueError(f"args_entropy must be one of {ARGS_ENTROPIES}, got {args_entropy!r}")
         if num_qvalue_nets < 1:
             raise ValueError(f"num_qvalue_nets must be >= 1, got {num_qvalue_nets}")
         reduction = "mean" if reduction is None else reduction
@@ -215,8 +231,13 @@ class HybridSACLoss(LossModule):
         self.num_primitives = mask.shape[0]
         device = next(self.parameters()).device
         self.register_buffer("arg_mask", mask.to(device))
+        # "all": every choice's log-prob is that of all A args, so no choice is favoured for
+        # the number of args it has (see the class docstring)
+        self.args_entropy = args_entropy
+        entropy_mask = mask if args_entropy == "chosen" else torch.ones_like(mask)
+        self.register_buffer("entropy_mask", entropy_mask.to(device))
         target_discrete, target_continuous = hybrid_target_entropies(
-            mask, target_entropy_discrete, target_entropy_continuous
+            entropy_mask, target_entropy_discrete, target_entropy_continuous
         )
         self.register_buffer("target_entropy_discrete", target_discrete.to(device))
         self.register_buffer("target_entropy_continuous", target_continuous.to(device))
@@ -301,7 +322,7 @@ class HybridSACLoss(LossModule):
             )
         keys = self.tensor_keys
         return hybrid_policy_sample(
-            params.get(keys.logits), params.get(keys.loc), params.get(keys.scale), self.arg_mask
+            params.get(keys.logits), params.get(keys.loc), params.get(keys.scale), self.entropy_mask
         )
 
     def _soft_value(self, tensordict: TensorDictBase, params: TensorDictBase) -> tuple:

@@ -17,7 +17,7 @@ from torchrl_raps.primitives.catalog import (
     robosuite_library,
     tuned_library,
 )
-from torchrl_raps.primitives.controller import controller_action, phase_error
+from torchrl_raps.primitives.controller import PhaseController, controller_action, phase_error
 from torchrl_raps.primitives.primitive import GRIP_HOLD, Phase, Primitive
 from torchrl_raps.primitives.primitive_library import Decision, PrimitiveLibrary
 
@@ -27,6 +27,7 @@ __all__ = [
     "PRIMITIVE_NAMES",
     "SEMANTICS",
     "Phase",
+    "PhaseController",
     "Primitive",
     "PrimitiveLibrary",
     "RobotSpec",

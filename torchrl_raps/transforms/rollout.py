@@ -10,7 +10,7 @@ import numpy as np
 from torchrl._utils import logger as torchrl_logger
 
 from torchrl_raps.contract import RobotSpec, RobotState, require_control_period
-from torchrl_raps.primitives import Decision, controller_action, phase_error
+from torchrl_raps.primitives import Decision, PhaseController, phase_error
 from torchrl_raps.primitives.primitive import phase_steps
 from torchrl_raps.primitives.quaternion import quat_angle_between
 
@@ -133,15 +133,20 @@ class PrimitiveRollout:
         #: why the robot state went non-finite during the call (``None``: it did not)
         self.unstable: str | None = None
         self._window: list[RobotState] = [state]
+        self._start_phase()
+
+    def _start_phase(self) -> None:
+        """The current phase's controller and step budget, read once for all its steps."""
+        phase = self.phases[self.phase_index]
+        self._control = PhaseController(self.spec, phase, self.position_gain, self.rotation_gain)
+        self._budget = self._budgets[self.phase_index]
+        self._phase_grip = phase.grip
 
     def next_action(self, state: RobotState) -> np.ndarray:
         """The raw action for the next low-level step, from the current robot state."""
-        phase = self.phases[self.phase_index]
-        if phase.grip is not None:
-            self.grip_command = phase.grip
-        return controller_action(
-            self.spec, state, phase, self.grip_command, self.position_gain, self.rotation_gain
-        )
+        if self._phase_grip is not None:
+            self.grip_command = self._phase_grip
+        return self._control(state, self.grip_command)
 
     def record(self, state: RobotState, reward: float, success: bool, done: bool) -> None:
         """Account for the step just taken; decide whether the phase / call is over."""
@@ -163,9 +168,10 @@ class PrimitiveRollout:
                 self.phases[self.phase_index] = self.phases[self.phase_index].resolve(
                     state, self.spec
                 )
+                self._start_phase()
 
     def _phase_over(self, phase, state: RobotState) -> bool:
-        if self.phase_steps >= self._budgets[self.phase_index]:
+        if self.phase_steps >= self._budget:
             return True
         if self.tolerance is not None:
             error = phase_error(state, phase)
