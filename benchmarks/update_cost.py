@@ -19,6 +19,10 @@ expectation over ``k`` with this critic can avoid.
 
     python benchmarks/update_cost.py                       # 5 rounds x 10 updates, batch 512
     python benchmarks/update_cost.py --rounds 3 --updates 5
+    python benchmarks/update_cost.py --activations relu   # the authors' RAD activation only
+
+Each agent is timed with each ``--activations`` (ELU and ReLU by default); its ratio is to the
+stock agent with the same activation.
 """
 
 from __future__ import annotations
@@ -47,6 +51,9 @@ from torchrl_raps.modules import (
 )
 from torchrl_raps.objectives import HybridSACLoss
 
+#: ``--activations``: the hidden activation of every agent's networks (the authors' RAD: relu).
+ACTIVATIONS = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU}
+
 
 def _transitions(batch: int, obs_dim: int, action: TensorDict | torch.Tensor) -> TensorDict:
     done = torch.rand(batch, 1) < 0.2
@@ -64,7 +71,9 @@ def _transitions(batch: int, obs_dim: int, action: TensorDict | torch.Tensor) ->
     )
 
 
-def build_agents(suite: str, task: str, batch: int, hidden: int) -> dict[str, tuple]:
+def build_agents(
+    suite: str, task: str, batch: int, hidden: int, activation: type[torch.nn.Module]
+) -> dict[str, tuple]:
     """``{name: (loss, optimizer, batch)}`` for the stock, relaxed and hybrid agents."""
     agents = {}
     raw = make_env(suite, task, action_space="raw")
@@ -75,8 +84,13 @@ def build_agents(suite: str, task: str, batch: int, hidden: int) -> dict[str, tu
     for name, env in (("stock", raw), ("relaxed", flat)):
         action_dim = env.action_spec.shape[-1]
         loss = SACLoss(
-            make_actor(env, hidden=hidden, relaxed=True),
-            make_qvalue(env, hidden=hidden, library=library if name == "relaxed" else None),
+            make_actor(env, hidden=hidden, relaxed=True, activation=activation),
+            make_qvalue(
+                env,
+                hidden=hidden,
+                library=library if name == "relaxed" else None,
+                activation=activation,
+            ),
             num_qvalue_nets=2,
             target_entropy=-float(action_dim),
         )
@@ -89,8 +103,8 @@ def build_agents(suite: str, task: str, batch: int, hidden: int) -> dict[str, tu
         batch_size=[batch],
     )
     loss = HybridSACLoss(
-        make_hybrid_sac_actor(composite, hidden=hidden, library=library),
-        make_hybrid_qvalue(composite, hidden=hidden, library=library),
+        make_hybrid_sac_actor(composite, hidden=hidden, library=library, activation=activation),
+        make_hybrid_qvalue(composite, hidden=hidden, library=library, activation=activation),
         arg_mask=arg_mask(library),
     )
     agents["hybrid"] = (loss, _transitions(batch, obs_dim, action))
@@ -112,15 +126,23 @@ class KFoldFloor:
     state, whatever the implementation.
     """
 
-    def __init__(self, batch: int, num_primitives: int, hidden: int, num_critics: int = 2) -> None:
+    def __init__(
+        self,
+        batch: int,
+        num_primitives: int,
+        hidden: int,
+        activation: type[torch.nn.Module],
+        num_critics: int = 2,
+    ) -> None:
         rows = batch * num_primitives
+        self.activation = activation()
         self.first = torch.randn(num_critics, rows, hidden)
         self.weight = torch.randn(num_critics, hidden, hidden) / hidden**0.5
         self.bias = torch.zeros(num_critics, 1, hidden)
         self.out = torch.randn(num_critics, hidden, 1) / hidden**0.5
 
     def _q(self, first: torch.Tensor) -> torch.Tensor:
-        hidden = F.elu(torch.baddbmm(self.bias, F.elu(first), self.weight))
+        hidden = self.activation(torch.baddbmm(self.bias, self.activation(first), self.weight))
         return torch.bmm(hidden, self.out)
 
     def __call__(self) -> None:
@@ -148,13 +170,25 @@ def main(argv: list[str] | None = None) -> dict[str, list[float]]:
     parser.add_argument("--hidden", type=int, default=256)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--updates", type=int, default=10, help="updates per agent per round")
+    parser.add_argument(
+        "--activations",
+        nargs="+",
+        choices=list(ACTIVATIONS),
+        default=list(ACTIVATIONS),
+        help="the networks' hidden activation; each agent is timed with each (ratios within one)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    agents = build_agents(args.suite, args.task, args.batch, args.hidden)
-    steps = {name: partial(update, *agent) for name, agent in agents.items()}
-    num_primitives = agents["hybrid"][0].num_primitives
-    steps["floor"] = KFoldFloor(args.batch, num_primitives, args.hidden)
+    steps, stock_of = {}, {}
+    for act in args.activations:
+        agents = build_agents(args.suite, args.task, args.batch, args.hidden, ACTIVATIONS[act])
+        for name, agent in agents.items():
+            steps[f"{name} {act}"] = partial(update, *agent)
+            stock_of[f"{name} {act}"] = f"stock {act}"
+        num_primitives = agents["hybrid"][0].num_primitives
+        floor = KFoldFloor(args.batch, num_primitives, args.hidden, ACTIVATIONS[act])
+        steps[f"floor {act}"], stock_of[f"floor {act}"] = floor, f"stock {act}"
     for step in steps.values():  # warm-up: first-call allocations and caches
         for _ in range(2):
             step()
@@ -177,12 +211,13 @@ def main(argv: list[str] | None = None) -> dict[str, list[float]]:
         f"{args.rounds} interleaved rounds of {args.updates} updates"
     )
     print(
-        f"{'agent':8s} {'wall ms/update':>22s} {'cpu ms/update':>22s} {'ratio to stock (cpu)':>24s}"
+        f"{'agent':13s} {'wall ms/update':>22s} {'cpu ms/update':>22s} "
+        f"{'ratio to stock (cpu)':>24s}"
     )
     for name in steps:
-        ratios = [c / s for c, s in zip(cpu[name], cpu["stock"])]
+        ratios = [c / s for c, s in zip(cpu[name], cpu[stock_of[name]])]
         print(
-            f"{name:8s} {spread(wall[name], '.1f'):>22s} {spread(cpu[name], '.1f'):>22s} "
+            f"{name:13s} {spread(wall[name], '.1f'):>22s} {spread(cpu[name], '.1f'):>22s} "
             f"{spread(ratios, '.2f'):>24s}"
         )
     return cpu

@@ -108,10 +108,12 @@ class SACConfig(RecipeConfig):
     """Updates between two target-network updates; paper: 2."""
     gamma: Annotated[float | None, Domain.fraction] = None
     """Discount; None: 1 - 1/H for RAPS (H primitive calls per episode: 0.8), 0.99 raw."""
-    args_entropy: Literal["chosen", "all"] = "chosen"
-    """Hybrid loss only: whose args a primitive's continuous log-prob sums over. "chosen": its
-    own; "all": every arg, the same for every primitive (as the paper's relaxed Gaussian over
-    all dims), so the entropy bonus does not favour primitives by their arg counts."""
+    args_entropy: Literal["chosen", "all"] = "all"
+    """Hybrid loss only: whose args a primitive's continuous log-prob sums over. "all": every
+    arg, the same for every primitive, as in the authors' relaxed Gaussian over all dims, so the
+    entropy bonus does not favour primitives by their arg counts. "chosen": the primitive's own
+    (the earlier default: while the args' entropy is positive, early on, its bonus grows with a
+    primitive's arg count, and once negative it shrinks with it)."""
     alpha_init: float = 0.01
     """Initial temperature; authors' code: 0.1, which kept the sparse-reward policy near uniform
     here (entropy ~17 after 2.5k updates)."""
@@ -119,6 +121,9 @@ class SACConfig(RecipeConfig):
     """Gradient-norm clip; not in the paper (no clipping there)."""
     hidden: int = 256
     """Hidden units per layer; authors' code: 1024; 256 is ~10x faster per update on 2 CPU cores."""
+    activation: Literal["relu", "elu"] = "relu"
+    """The actor's and critics' hidden activation: relu as in the authors' code (RAD), and
+    cheaper: an ELU's exp over every primitive's critic rows was ~25% of a hybrid update."""
     semantics: str | None = None
     """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
     paper's suites)."""
@@ -246,13 +251,13 @@ def main(argv: list[str] | None = None) -> dict:
     gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
 
     library = primitive_transform_of(train_env).library if raps else None
+    activation = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU}[cfg.activation]
+    network = dict(from_pixels=cfg.from_pixels, hidden=cfg.hidden, activation=activation)
     # ---- agent: an actor, twin Q networks and their SAC loss
     if hybrid:
         # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); 2 temperatures
-        actor = make_hybrid_sac_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
-        qvalue = make_hybrid_qvalue(
-            train_env, library=library, from_pixels=cfg.from_pixels, hidden=cfg.hidden
-        )
+        actor = make_hybrid_sac_actor(train_env, **network)
+        qvalue = make_hybrid_qvalue(train_env, library=library, **network)
         loss = HybridSACLoss(
             actor,
             qvalue,
@@ -264,8 +269,8 @@ def main(argv: list[str] | None = None) -> dict:
         alpha_losses = ["loss_alpha_discrete", "loss_alpha_continuous"]
     else:
         # a tanh-Gaussian actor over the (flat) action: the paper's continuous relaxation for RAPS
-        actor = make_actor(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden, relaxed=True)
-        qvalue = make_qvalue(train_env, from_pixels=cfg.from_pixels, hidden=cfg.hidden)
+        actor = make_actor(train_env, relaxed=True, **network)
+        qvalue = make_qvalue(train_env, **network)
         loss = SACLoss(
             actor,
             qvalue,

@@ -61,6 +61,7 @@ def make_actor(
     std_bias: float = 0.0,
     return_log_prob: bool | None = None,
     arg_mask: torch.Tensor | None = None,
+    activation: type[nn.Module] = nn.ELU,
 ) -> ProbabilisticActor:
     """The actor for an env: hybrid (flat RAPS), composite (composite RAPS) or tanh-normal (raw).
 
@@ -100,6 +101,7 @@ def make_actor(
         arg_mask: RAPS only: which args each primitive reads, bool ``(K, A)``
             (:func:`~torchrl_raps.modules.arg_mask`); log-probs and entropy then count only the
             chosen primitive's args. ``None``: every arg (the authors' Dreamer actor).
+        activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
 
     Returns:
         A :class:`~torchrl.modules.ProbabilisticActor` reading ``in_keys`` and writing ``"action"``
@@ -144,7 +146,13 @@ def make_actor(
         )
     if gaussian:
         network = observation_features(
-            env, keys, hidden, num_layers, conv_channels, GaussianHead(hidden, spec.shape[-1])
+            env,
+            keys,
+            hidden,
+            num_layers,
+            conv_channels,
+            GaussianHead(hidden, spec.shape[-1]),
+            activation,
         )
         module = TensorDictModule(network, in_keys=list(keys), out_keys=["loc", "scale"])
         return ProbabilisticActor(
@@ -158,12 +166,14 @@ def make_actor(
     if layout == "raw":
         low, high = _bounds(spec)
         head = TanhNormalHead(hidden, spec.shape[-1], **params)
-        network = observation_features(env, keys, hidden, num_layers, conv_channels, head)
+        network = observation_features(
+            env, keys, hidden, num_layers, conv_channels, head, activation
+        )
         return make_tanh_normal_actor(
             network, keys, spec=spec, low=low, high=high, return_log_prob=return_log_prob
         )
     head = HybridHead(hidden, num_primitives, num_args, **params)
-    network = observation_features(env, keys, hidden, num_layers, conv_channels, head)
+    network = observation_features(env, keys, hidden, num_layers, conv_channels, head, activation)
     if layout == "composite":
         return make_composite_actor(
             network, keys, spec=spec, return_log_prob=return_log_prob, arg_mask=arg_mask
@@ -241,6 +251,7 @@ class QValueNetwork(nn.Module):
         hidden: int,
         num_layers: int,
         num_observations: int = 1,
+        activation: type[nn.Module] = nn.ELU,
     ) -> None:
         super().__init__()
         self.encoder = encoder
@@ -250,7 +261,7 @@ class QValueNetwork(nn.Module):
             in_features=embed + action_dim,
             out_features=1,
             num_cells=[hidden] * num_layers,
-            activation_class=nn.ELU,
+            activation_class=activation,
         )
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
@@ -273,6 +284,7 @@ def make_qvalue(
     num_layers: int = 2,
     conv_channels: int = 32,
     library: PrimitiveLibrary | None = None,
+    activation: type[nn.Module] = nn.ELU,
 ) -> ValueOperator:
     """A Q-network ``Q(s, a)`` for SAC: (observation entries, action) -> ``"state_action_value"``.
 
@@ -283,6 +295,7 @@ def make_qvalue(
         env: a RAPS or raw env.
         in_keys, from_pixels, hidden, num_layers, conv_channels: as :func:`make_actor`.
         library: checked against the action spec when given (``Q`` needs only the action's size).
+        activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
 
     Examples:
         >>> from torchrl_raps.envs import make_env
@@ -309,5 +322,6 @@ def make_qvalue(
         hidden=hidden,
         num_layers=num_layers,
         num_observations=len(keys),
+        activation=activation,
     )
     return ValueOperator(network, in_keys=[*keys, *action_keys], out_keys=["state_action_value"])

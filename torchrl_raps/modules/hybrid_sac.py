@@ -69,6 +69,7 @@ class HybridQValueNetwork(nn.Module):
         mask: which args each primitive reads, ``(K, A)`` (:func:`arg_mask`).
         hidden: units of the hidden layers.
         num_layers: number of hidden layers.
+        activation: their activation class.
 
     Examples:
         >>> from torchrl_raps.primitives import full_library
@@ -82,7 +83,14 @@ class HybridQValueNetwork(nn.Module):
     """
 
     def __init__(
-        self, encoder: nn.Module, embed: int, mask: torch.Tensor, *, hidden: int, num_layers: int
+        self,
+        encoder: nn.Module,
+        embed: int,
+        mask: torch.Tensor,
+        *,
+        hidden: int,
+        num_layers: int,
+        activation: type[nn.Module] = nn.ELU,
     ) -> None:
         super().__init__()
         if mask.ndim != 2:
@@ -96,7 +104,7 @@ class HybridQValueNetwork(nn.Module):
             in_features=embed + num_primitives + num_args,
             out_features=1,
             num_cells=[hidden] * num_layers,
-            activation_class=nn.ELU,
+            activation_class=activation,
         )
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
@@ -140,10 +148,17 @@ class HybridQValueNetwork(nn.Module):
         weight_onehot = first.weight[:, self.embed : self.embed + num_primitives]
         weight_args = first.weight[:, self.embed + num_primitives :]
         per_state = F.linear(self.encoder(*observations), weight_obs, first.bias).unsqueeze(-2)
-        hidden = F.linear(args * self.mask, weight_args) + weight_onehot.T + per_state
+        batch = per_state.shape[:-2]
+        # (rows, K, hidden): each row's own part and each k's one-hot column, then the args' part
+        # added by the matmul itself (baddbmm), and the next layers on 2-D rows (their bias
+        # fused into addmm): a separate add over every (row, k) costs as much as a small matmul
+        hidden = (per_state + weight_onehot.T).reshape(-1, num_primitives, first.out_features)
+        masked = (args * self.mask).reshape(-1, num_primitives, self.mask.shape[1])
+        hidden = torch.baddbmm(hidden, masked, weight_args.T.expand(masked.shape[0], -1, -1))
+        hidden = hidden.reshape(-1, first.out_features)
         for layer in rest:
             hidden = layer(hidden)
-        return hidden
+        return hidden.reshape(*batch, num_primitives, hidden.shape[-1])
 
 
 def _arg_mask_of(
@@ -183,6 +198,7 @@ def make_hybrid_sac_actor(
     mean_scale: float = 5.0,
     min_std: float = 1e-4,
     std_bias: float = 0.0,
+    activation: type[nn.Module] = nn.ELU,
 ) -> ProbabilisticActor:
     """The actor of :class:`~torchrl_raps.objectives.HybridSACLoss`: ``pi(k|s) pi(args|s, k)``.
 
@@ -204,6 +220,7 @@ def make_hybrid_sac_actor(
         mean_scale, min_std, std_bias: the tanh-normal parametrisation. ``min_std`` is small so that
             the continuous temperature, not the head, sets the noise (as
             :func:`~torchrl_raps.modules.make_actor` with ``relaxed=True``).
+        activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
 
     Examples:
         >>> from torchrl_raps.envs import make_env
@@ -215,7 +232,7 @@ def make_hybrid_sac_actor(
     k, a = _composite_sizes(env, library, "make_hybrid_sac_actor")
     keys = observation_keys(env, in_keys, from_pixels)
     head = HybridHead(hidden, k, a, mean_scale=mean_scale, min_std=min_std, std_bias=std_bias)
-    network = observation_features(env, keys, hidden, num_layers, conv_channels, head)
+    network = observation_features(env, keys, hidden, num_layers, conv_channels, head, activation)
     return make_composite_actor(network, keys, spec=env.action_spec, return_log_prob=False)
 
 
@@ -230,6 +247,7 @@ def make_hybrid_qvalue(
     num_layers: int = 2,
     conv_channels: int = 32,
     action_key: NestedKey = "action",
+    activation: type[nn.Module] = nn.ELU,
 ) -> ValueOperator:
     """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a HybridQValueNetwork.
 
@@ -243,6 +261,7 @@ def make_hybrid_qvalue(
         arg_mask: that mask given directly, ``(K, A)`` bool. With neither, every primitive reads
             every arg.
         action_key: the composite action entry.
+        activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
 
     Examples:
         >>> from torchrl_raps.envs import make_env, primitive_transform_of
@@ -256,7 +275,9 @@ def make_hybrid_qvalue(
     mask = _arg_mask_of(library, arg_mask, k, a, "make_hybrid_qvalue")
     keys = observation_keys(env, in_keys, from_pixels)
     encoder, embed = observation_encoder(env, keys, channels=conv_channels)
-    network = HybridQValueNetwork(encoder, embed, mask, hidden=hidden, num_layers=num_layers)
+    network = HybridQValueNetwork(
+        encoder, embed, mask, hidden=hidden, num_layers=num_layers, activation=activation
+    )
     action = (action_key,) if isinstance(action_key, str) else tuple(action_key)
     return ValueOperator(
         network,

@@ -166,9 +166,11 @@ def observation_features(
     num_layers: int,
     conv_channels: int,
     head: nn.Module | None = None,
+    activation: type[nn.Module] = nn.ELU,
 ) -> nn.Module:
-    """Observation entries -> ``hidden`` features: an encoder then ``num_layers`` ELU layers, then
-    ``head`` when given. The module takes one tensor per key.
+    """Observation entries -> ``hidden`` features: an encoder then ``num_layers`` layers activated
+    by ``activation`` (ELU by default), then ``head`` when given. The module takes one tensor per
+    key.
 
     Examples:
         >>> import torch
@@ -180,7 +182,9 @@ def observation_features(
     if num_layers < 1:
         raise ValueError(f"num_layers must be >= 1, got {num_layers}")
     encoder, embed = observation_encoder(env, keys, channels=conv_channels)
-    trunk = StateEncoder(embed, hidden, hidden=hidden, num_layers=num_layers - 1)
+    trunk = StateEncoder(
+        embed, hidden, hidden=hidden, num_layers=num_layers - 1, activation=activation
+    )
     if isinstance(encoder, CatInputs):  # the concatenation first, so that one module takes *keys
         return CatInputs(trunk if head is None else nn.Sequential(trunk, head))
     features = nn.Sequential(encoder, trunk)
