@@ -21,15 +21,24 @@ from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
 import torch
+from tensordict.nn import TensorDictSequential
 from torchrl._utils import logger as torchrl_logger
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedReplayBuffer
+from torchrl.data import (
+    LazyMemmapStorage,
+    LazyTensorStorage,
+    ReplayBuffer,
+    TensorDictPrioritizedReplayBuffer,
+)
 from torchrl.envs import CatFrames
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import (
+    RAD_CONV,
+    RAD_EMBEDDING,
     AuthorsRandomPolicy,
+    RADFeatures,
     WarmupPolicy,
     arg_mask,
     make_actor,
@@ -63,6 +72,14 @@ class SACConfig(RecipeConfig):
     """Paper: True (64x64 pixels); state here, so a CPU run learns in minutes."""
     frame_stack: int = 1
     """Paper: 4 stacked frames (TorchRL's CatFrames on "pixels"); pixels only."""
+    encoder: Literal["conv", "rad"] = "conv"
+    """Pixels only. "conv": a DreamerV2 conv net in each network. "rad" (paper preset): the
+    authors' RAD encoder (4 3x3 convs of 32, a 50-d LayerNorm + tanh head), one for the twin
+    critics and trained by their loss alone; the actor reads its convs detached, under a head of
+    its own; its target copy follows at --encoder_tau (modules.RADFeatures)."""
+    encoder_tau: Annotated[float, Domain.fraction] = 0.05
+    """--encoder rad: Polyak weight of the encoder's target, at each target update (authors':
+    0.05; the critics' heads use --tau)."""
     seed: Annotated[int, Domain.any] = 0
     """Seed of torch and of the envs (for Metaworld it also picks the task configuration)."""
     total_frames: int = 20_000
@@ -89,7 +106,12 @@ class SACConfig(RecipeConfig):
     1,760 updates and lost seed 1 (solved at 760, 0.00 from 1,510). Over 5 seeds 3 held
     (README, "Quick start")."""
     buffer_size: int = 100_000
-    """Replay buffer capacity, in transitions."""
+    """Replay buffer capacity, in transitions; paper: 1e6. A transition holds its observation
+    twice (s and s'): ~0.7 KB from state on Metaworld (1e5: ~70 MB), ~98 KB from 4 stacked
+    3x64x64 uint8 frames, so the paper's 1e6 pixel transitions take ~98 GB (--buffer_on_disk)."""
+    buffer_on_disk: bool = False
+    """Keep the replay buffer in memory-mapped files under run_dir/buffer (TorchRL's
+    LazyMemmapStorage) instead of RAM; paper preset: True (its ~98 GB of pixels)."""
     prioritized: bool = False
     """Prioritized replay (TorchRL's TensorDictPrioritizedReplayBuffer, priorities the critics'
     TD error, importance weights in the losses); not in the paper."""
@@ -102,10 +124,15 @@ class SACConfig(RecipeConfig):
     alpha_lr: float | None = None
     """Learning rate of the temperature; paper: 1e-4; None: lr (one Adam over actor, critics and
     temperature)."""
+    alpha_beta: Annotated[float, Domain.fraction] = 0.9
+    """Adam's beta1 for the temperatures (the actor's and critics' stay 0.9); RAD: 0.5."""
     tau: Annotated[float, Domain.fraction] = 0.01
     """Polyak weight of the target-network update."""
     target_update_period: int = 1
     """Updates between two target-network updates; paper: 2."""
+    actor_update_period: int = 1
+    """Updates between two actor and temperature updates (the critics learn at every one); RAD,
+    paper preset: 2."""
     gamma: Annotated[float | None, Domain.fraction] = None
     """Discount; None: 1 - 1/H for RAPS (H primitive calls per episode: 0.8), 0.99 raw."""
     args_entropy: Literal["chosen", "all"] = "all"
@@ -153,11 +180,19 @@ class SACConfig(RecipeConfig):
     overwrite: bool = False
     """Delete the earlier run in run_dir and start over (a fresh run refuses to mix with one)."""
     save_buffer: bool = True
-    """Put the replay buffer into the snapshots (a resumed run then continues exactly)."""
+    """Put the replay buffer into the snapshots (a resumed run then continues exactly); paper
+    preset: False (each snapshot would copy its ~98 GB)."""
     progress: bool = True
     """Show a progress bar."""
     progress_position: Annotated[int, Domain.non_negative] = 0
     """The progress bar's line, for runs side by side."""
+
+    def check(self) -> None:
+        if self.encoder == "rad" and not self.from_pixels:
+            raise ValueError("--encoder rad encodes pixels: it needs --from_pixels true")
+        for name in ("target_update_period", "actor_update_period"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
 
 
 def run_label(cfg: SACConfig) -> str:
@@ -194,7 +229,13 @@ PRESETS = {  # --preset NAME
         init_random_frames=2500,
         batch_size=512,
         alpha_lr=1e-4,
+        alpha_beta=0.5,
         target_update_period=2,
+        actor_update_period=2,
+        encoder="rad",
+        buffer_size=1_000_000,
+        buffer_on_disk=True,
+        save_buffer=False,
         alpha_init=0.1,
         hidden=1024,
         grad_clip=1e6,
@@ -252,12 +293,21 @@ def main(argv: list[str] | None = None) -> dict:
 
     library = primitive_transform_of(train_env).library if raps else None
     activation = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU}[cfg.activation]
-    network = dict(from_pixels=cfg.from_pixels, hidden=cfg.hidden, activation=activation)
+    actor_net = critic_net = dict(
+        from_pixels=cfg.from_pixels, hidden=cfg.hidden, activation=activation
+    )
+    rad = None
+    if cfg.from_pixels and cfg.encoder == "rad":  # one encoder, run on the batch before the loss
+        channels, _, size = train_env.observation_spec["pixels"].shape[-3:]
+        rad = RADFeatures(channels, size)
+        layers = dict(hidden=cfg.hidden, activation=activation)
+        actor_net = dict(in_keys=[RAD_CONV], encoder=rad.actor_encoder(), **layers)
+        critic_net = dict(in_keys=[RAD_EMBEDDING], encoder=rad.critic_encoder(), **layers)
     # ---- agent: an actor, twin Q networks and their SAC loss
     if hybrid:
         # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); 2 temperatures
-        actor = make_hybrid_sac_actor(train_env, **network)
-        qvalue = make_hybrid_qvalue(train_env, library=library, **network)
+        actor = make_hybrid_sac_actor(train_env, **actor_net)
+        qvalue = make_hybrid_qvalue(train_env, library=library, **critic_net)
         loss = HybridSACLoss(
             actor,
             qvalue,
@@ -269,8 +319,8 @@ def main(argv: list[str] | None = None) -> dict:
         alpha_losses = ["loss_alpha_discrete", "loss_alpha_continuous"]
     else:
         # a tanh-Gaussian actor over the (flat) action: the paper's continuous relaxation for RAPS
-        actor = make_actor(train_env, relaxed=True, **network)
-        qvalue = make_qvalue(train_env, **network)
+        actor = make_actor(train_env, relaxed=True, **actor_net)
+        qvalue = make_qvalue(train_env, **critic_net)
         loss = SACLoss(
             actor,
             qvalue,
@@ -283,29 +333,39 @@ def main(argv: list[str] | None = None) -> dict:
     target_update = SoftUpdate(loss, tau=cfg.tau)
     temperatures = [p for name, p in loss.named_parameters() if "log_alpha" in name]
     others = [p for name, p in loss.named_parameters() if "log_alpha" not in name]
+    if rad is not None:  # the encoder learns with the critics (its target is not a parameter)
+        others += list(rad.encoder.parameters())
+    temperature_group = {"lr": cfg.alpha_lr or cfg.lr, "betas": (cfg.alpha_beta, 0.999)}
     optim = torch.optim.Adam(
-        [{"params": others}, {"params": temperatures, "lr": cfg.alpha_lr or cfg.lr}], lr=cfg.lr
+        [{"params": others}, {"params": temperatures, **temperature_group}], lr=cfg.lr
     )
+    learned = {"loss": loss, "optim": optim} | ({} if rad is None else {"rad": rad})
 
+    if cfg.buffer_on_disk:
+        storage = LazyMemmapStorage(cfg.buffer_size, scratch_dir=f"{cfg.run_dir}/buffer")
+    else:
+        storage = LazyTensorStorage(cfg.buffer_size)
     if cfg.prioritized:  # the losses write the TD error to "td_error" and read "priority_weight"
         replay = TensorDictPrioritizedReplayBuffer(
             alpha=cfg.priority_alpha,
             beta=cfg.priority_beta,
             priority_key=loss.tensor_keys.priority,
-            storage=LazyTensorStorage(cfg.buffer_size),
+            storage=storage,
             batch_size=cfg.batch_size,
         )
     else:
-        replay = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
+        replay = ReplayBuffer(storage=storage, batch_size=cfg.batch_size)
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
     if cfg.resume:
-        run.resume({"loss": loss, "optim": optim}, replay)  # RNG states restored last
+        run.resume(learned, replay)  # RNG states restored last
     remaining = cfg.total_frames - run.counters.frames
     warmup_left = max(cfg.init_random_frames - run.counters.frames, 0)  # what is left of it
-    policy, random_frames = actor, warmup_left
+    # RAD: the actor acts on the encoder's conv features of the pixels
+    acting = actor if rad is None else TensorDictSequential(rad.policy_features(), actor)
+    policy, random_frames = acting, warmup_left
     if raps and cfg.warmup == "authors":  # the collector's warm-up draws from the action spec
         layout = "composite" if hybrid else "flat"
-        policy = WarmupPolicy(actor, AuthorsRandomPolicy(library, layout=layout), frames=0)
+        policy = WarmupPolicy(acting, AuthorsRandomPolicy(library, layout=layout), frames=0)
         random_frames = 0
     # fork_rng: the collector's policy dry-run draws no number of the run (fresh or resumed)
     with torch.random.fork_rng():
@@ -340,8 +400,11 @@ def main(argv: list[str] | None = None) -> dict:
     horizon = episode_horizon(eval_env)
     result = None
     # each phase is timed where it runs (run.timer): simulation, updates, evaluation, snapshots
+    trained = list(loss.parameters()) + ([] if rad is None else list(rad.encoder.parameters()))
     for batch in run.timer.iterate("simulation", collector):
         batch = batch.reshape(-1)
+        if rad is not None:  # the acting conv features are recomputed from the pixels
+            batch = batch.exclude(RAD_CONV)
         replay.extend(batch)
         run.counters.frames += batch.numel()
         run.counters.low_level_steps += (
@@ -351,21 +414,26 @@ def main(argv: list[str] | None = None) -> dict:
             with run.timer("updates"):
                 for _ in range(cfg.updates_per_batch):
                     sample = replay.sample().clone()
+                    if rad is not None:  # the critics' and the actor's inputs, at s and s'
+                        sample = rad(sample)
                     losses = loss(sample)
                     if cfg.prioritized:
                         replay.update_tensordict_priority(sample)
-                    total = (
-                        losses["loss_actor"]
-                        + losses["loss_qvalue"]
-                        + sum(losses[k] for k in alpha_losses)
-                    )
+                    total = losses["loss_qvalue"]  # the critics learn at every update
+                    if run.counters.updates % cfg.actor_update_period == 0:
+                        # RAD: the actor's and temperatures' losses on the embedding detached, so
+                        # that only the critics' loss trains the encoder
+                        acted = losses if rad is None else loss(rad.detached(sample))
+                        total = acted["loss_actor"] + total + sum(acted[k] for k in alpha_losses)
                     optim.zero_grad()
                     total.backward()
-                    torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.grad_clip)
+                    torch.nn.utils.clip_grad_norm_(trained, cfg.grad_clip)
                     optim.step()
                     run.counters.updates += 1
                     if run.counters.updates % cfg.target_update_period == 0:
                         target_update.step()
+                        if rad is not None:
+                            rad.update_target(cfg.encoder_tau)
             run.log({f"losses/{k}": v.item() for k, v in losses.items() if v.numel() == 1})
         metrics = {
             "train/reward": batch["next", "reward"].mean().item(),
@@ -382,11 +450,11 @@ def main(argv: list[str] | None = None) -> dict:
         if evaluate_now:
             result = run.evaluate_and_save(
                 eval_env,
-                actor,
+                acting,
                 episodes=cfg.eval_episodes,
                 max_steps=horizon,
                 record_frames=cfg.video,
-                modules={"loss": loss, "optim": optim},
+                modules=learned,
                 replay_buffer=replay if cfg.save_buffer else None,
             )
         progress.update(run.counters, result.success_rate if evaluate_now else None)

@@ -16,7 +16,7 @@ from torchrl_raps.modules.actors import (
 )
 from torchrl_raps.modules.composite import HybridCompositeDistribution
 from torchrl_raps.modules.distributions import HybridActionDistribution
-from torchrl_raps.modules.encoders import CatInputs, ConvEncoder, StateEncoder
+from torchrl_raps.modules.encoders import CatInputs, ConvEncoder, RADEncoder, RADHead, StateEncoder
 from torchrl_raps.modules.exploration import (
     AuthorsRandomPolicy,
     WarmupPolicy,
@@ -32,6 +32,7 @@ from torchrl_raps.modules.hybrid_sac import (
     make_hybrid_sac_actor,
 )
 from torchrl_raps.modules.latent import imagine, make_latent_actor, make_latent_value
+from torchrl_raps.modules.rad import RAD_CONV, RAD_EMBEDDING, RADFeatures
 from torchrl_raps.modules.tanh_normal import TanhNormalWithEntropy, tanh_normal_entropy
 from torchrl_raps.modules.world_model import (
     RSSM,
@@ -51,6 +52,11 @@ __all__ = [
     "HybridQValueNetwork",
     "LayerNormGRUCell",
     "PixelDecoder",
+    "RAD_CONV",
+    "RAD_EMBEDDING",
+    "RADEncoder",
+    "RADFeatures",
+    "RADHead",
     "RSSM",
     "StateEncoder",
     "TanhNormalHead",

@@ -1,5 +1,6 @@
-"""Observation encoders: a DreamerV2-style conv net for pixels, an MLP for state vectors, and a
-wrapper that feeds a network several observation entries concatenated."""
+"""Observation encoders: a DreamerV2-style conv net for pixels, RAD's pixel encoder (the authors'
+SAC), an MLP for state vectors, and a wrapper that feeds a network several observation entries
+concatenated."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-__all__ = ["CatInputs", "ConvEncoder", "StateEncoder"]
+__all__ = ["CatInputs", "ConvEncoder", "RADEncoder", "RADHead", "StateEncoder"]
 
 
 def _conv_out(size: int, kernel: int, stride: int) -> int:
@@ -66,27 +67,126 @@ class ConvEncoder(nn.Module):
         self.out_features = width * size * size
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        if (
-            not isinstance(pixels, torch.Tensor)
-            or pixels.ndim < 3
-            or tuple(pixels.shape[-3:]) != self.in_shape
-        ):
-            got = tuple(pixels.shape) if isinstance(pixels, torch.Tensor) else type(pixels).__name__
-            raise ValueError(
-                "ConvEncoder expects pixels of shape (*batch, "
-                f"{', '.join(map(str, self.in_shape))}), got {got}"
-            )
         batch = pixels.shape[:-3]
-        if pixels.dtype == torch.uint8:
-            x = pixels.float() / 255.0
-        elif pixels.is_floating_point():
-            x = pixels
-        else:
-            raise ValueError(
-                f"ConvEncoder expects uint8 or floating pixels, got dtype {pixels.dtype}"
-            )
-        x = x.reshape(-1, *self.in_shape) - 0.5
+        x = _scaled_pixels(pixels, self.in_shape, "ConvEncoder") - 0.5
         return self.net(x).reshape(*batch, self.out_features)
+
+
+def _scaled_pixels(pixels: torch.Tensor, in_shape: tuple[int, ...], name: str) -> torch.Tensor:
+    """``(*batch, C, H, W)`` pixels as floats in ``[0, 1]``, shaped ``(-1, C, H, W)``."""
+    if (
+        not isinstance(pixels, torch.Tensor)
+        or pixels.ndim < 3
+        or tuple(pixels.shape[-3:]) != in_shape
+    ):
+        got = tuple(pixels.shape) if isinstance(pixels, torch.Tensor) else type(pixels).__name__
+        raise ValueError(
+            f"{name} expects pixels of shape (*batch, {', '.join(map(str, in_shape))}), got {got}"
+        )
+    if pixels.dtype == torch.uint8:
+        x = pixels.float() / 255.0
+    elif pixels.is_floating_point():
+        x = pixels
+    else:
+        raise ValueError(f"{name} expects uint8 or floating pixels, got dtype {pixels.dtype}")
+    return x.reshape(-1, *in_shape)
+
+
+class RADHead(nn.Module):
+    """RAD's encoder head: ``Linear(in_features, feature_dim)``, ``LayerNorm``, then ``tanh``
+    (the critic's) or nothing (the actor's, ``tanh=False``).
+
+    Examples:
+        >>> head = RADHead(20, 50)
+        >>> out = head(torch.randn(4, 20))
+        >>> out.shape, bool(out.abs().le(1).all())
+        (torch.Size([4, 50]), True)
+    """
+
+    def __init__(self, in_features: int, feature_dim: int = 50, *, tanh: bool = True) -> None:
+        super().__init__()
+        self.fc = nn.Linear(in_features, feature_dim)
+        self.ln = nn.LayerNorm(feature_dim)
+        self.tanh = tanh
+        self.out_features = feature_dim
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        out = self.ln(self.fc(features))
+        return torch.tanh(out) if self.tanh else out
+
+
+class RADEncoder(nn.Module):
+    """RAD's pixel encoder, as the authors' RAPS SAC ran it (``rad/rad/encoder.py``).
+
+    ``num_layers`` 3x3 conv layers of ``num_filters`` channels (the first with stride 2, the
+    others 1, no padding), each followed by a ReLU; the flattened features go through a
+    :class:`RADHead` (``feature_dim`` units, LayerNorm, tanh). :meth:`features` is the conv part
+    alone, which the authors' actor shares (detached) under a head of its own. ``uint8`` pixels are
+    scaled to ``[0, 1]``; floating pixels are taken as already there. The convs get the authors'
+    delta-orthogonal init and the head's linear layer an orthogonal one.
+    ``(*batch, C, H, W) -> (*batch, feature_dim)``.
+
+    Args:
+        in_channels: image channels (12 for 4 stacked RGB frames).
+        image_size: side of the square input image (64 in the paper's SAC).
+        feature_dim: size of the embedding.
+        num_layers: conv layers.
+        num_filters: channels of every conv layer.
+
+    Examples:
+        >>> encoder = RADEncoder(12)
+        >>> pixels = torch.zeros(2, 12, 64, 64, dtype=torch.uint8)
+        >>> encoder.features(pixels).shape, encoder(pixels).shape
+        (torch.Size([2, 20000]), torch.Size([2, 50]))
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        image_size: int = 64,
+        *,
+        feature_dim: int = 50,
+        num_layers: int = 4,
+        num_filters: int = 32,
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        size, width = image_size, in_channels
+        for layer in range(num_layers):
+            stride = 2 if layer == 0 else 1
+            size = _conv_out(size, 3, stride)
+            if size < 1:
+                raise ValueError(f"image_size={image_size} is too small for {num_layers} convs")
+            layers += [nn.Conv2d(width, num_filters, 3, stride), nn.ReLU()]
+            width = num_filters
+        self.convs = nn.Sequential(*layers, nn.Flatten(-3))
+        self.in_shape = (in_channels, image_size, image_size)
+        self.conv_features = width * size * size
+        self.head = RADHead(self.conv_features, feature_dim)
+        self.out_features = feature_dim
+        self.apply(rad_weight_init)
+
+    def features(self, pixels: torch.Tensor) -> torch.Tensor:
+        """The flattened conv features, ``(*batch, conv_features)``."""
+        batch = pixels.shape[:-3]
+        x = _scaled_pixels(pixels, self.in_shape, "RADEncoder")
+        return self.convs(x).reshape(*batch, self.conv_features)
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(pixels))
+
+
+def rad_weight_init(module: nn.Module) -> None:
+    """The authors' RAD init: orthogonal linear weights, delta-orthogonal convs, zero biases."""
+    if isinstance(module, nn.Linear):
+        nn.init.orthogonal_(module.weight)
+        nn.init.zeros_(module.bias)
+    elif isinstance(module, nn.Conv2d):
+        with torch.no_grad():
+            module.weight.zero_()
+            module.bias.zero_()
+            mid = module.weight.shape[2] // 2
+            nn.init.orthogonal_(module.weight[:, :, mid, mid], nn.init.calculate_gain("relu"))
 
 
 class StateEncoder(nn.Module):

@@ -28,9 +28,9 @@ from torchrl_raps.modules.heads import GaussianHead, HybridHead, TanhNormalHead
 from torchrl_raps.modules.specs import (
     action_layout,
     hybrid_action_spec,
+    network_inputs,
     observation_encoder,
     observation_features,
-    observation_keys,
 )
 from torchrl_raps.primitives import PrimitiveLibrary
 
@@ -62,6 +62,7 @@ def make_actor(
     return_log_prob: bool | None = None,
     arg_mask: torch.Tensor | None = None,
     activation: type[nn.Module] = nn.ELU,
+    encoder: tuple[nn.Module, int] | None = None,
 ) -> ProbabilisticActor:
     """The actor for an env: hybrid (flat RAPS), composite (composite RAPS) or tanh-normal (raw).
 
@@ -102,6 +103,9 @@ def make_actor(
             (:func:`~torchrl_raps.modules.arg_mask`); log-probs and entropy then count only the
             chosen primitive's args. ``None``: every arg (the authors' Dreamer actor).
         activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
+        encoder: ``(module, embedding size)`` in place of the encoder the env's specs give:
+            a learned encoder run outside the network (RAD's, say), the ``in_keys`` (required)
+            holding what it feeds this network.
 
     Returns:
         A :class:`~torchrl.modules.ProbabilisticActor` reading ``in_keys`` and writing ``"action"``
@@ -122,7 +126,7 @@ def make_actor(
     if return_log_prob is None:
         return_log_prob = not relaxed
     spec = env.action_spec
-    keys = observation_keys(env, in_keys, from_pixels)
+    keys = network_inputs(env, in_keys, from_pixels, encoder)
     if relaxed and gaussian:
         raise ValueError(
             "make_actor: relaxed (tanh-normal) and gaussian (unbounded) exclude each other"
@@ -153,6 +157,7 @@ def make_actor(
             conv_channels,
             GaussianHead(hidden, spec.shape[-1]),
             activation,
+            encoder,
         )
         module = TensorDictModule(network, in_keys=list(keys), out_keys=["loc", "scale"])
         return ProbabilisticActor(
@@ -167,13 +172,15 @@ def make_actor(
         low, high = _bounds(spec)
         head = TanhNormalHead(hidden, spec.shape[-1], **params)
         network = observation_features(
-            env, keys, hidden, num_layers, conv_channels, head, activation
+            env, keys, hidden, num_layers, conv_channels, head, activation, encoder
         )
         return make_tanh_normal_actor(
             network, keys, spec=spec, low=low, high=high, return_log_prob=return_log_prob
         )
     head = HybridHead(hidden, num_primitives, num_args, **params)
-    network = observation_features(env, keys, hidden, num_layers, conv_channels, head, activation)
+    network = observation_features(
+        env, keys, hidden, num_layers, conv_channels, head, activation, encoder
+    )
     if layout == "composite":
         return make_composite_actor(
             network, keys, spec=spec, return_log_prob=return_log_prob, arg_mask=arg_mask
@@ -216,7 +223,7 @@ def make_critic(
         >>> make_critic(env, hidden=32)(env.reset())["state_value"].shape
         torch.Size([1])
     """
-    keys = observation_keys(env, in_keys, from_pixels)
+    keys = network_inputs(env, in_keys, from_pixels, None)
     head = nn.Linear(hidden, 1)
     network = observation_features(env, keys, hidden, num_layers, conv_channels, head)
     return ValueOperator(network, in_keys=keys, out_keys=["state_value"])
@@ -285,6 +292,7 @@ def make_qvalue(
     conv_channels: int = 32,
     library: PrimitiveLibrary | None = None,
     activation: type[nn.Module] = nn.ELU,
+    encoder: tuple[nn.Module, int] | None = None,
 ) -> ValueOperator:
     """A Q-network ``Q(s, a)`` for SAC: (observation entries, action) -> ``"state_action_value"``.
 
@@ -296,6 +304,9 @@ def make_qvalue(
         in_keys, from_pixels, hidden, num_layers, conv_channels: as :func:`make_actor`.
         library: checked against the action spec when given (``Q`` needs only the action's size).
         activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
+        encoder: ``(module, embedding size)`` in place of the encoder the env's specs give:
+            a learned encoder run outside the network (RAD's, say), the ``in_keys`` (required)
+            holding what it feeds this network.
 
     Examples:
         >>> from torchrl_raps.envs import make_env
@@ -304,8 +315,8 @@ def make_qvalue(
         >>> make_qvalue(env, hidden=32)(td)["state_action_value"].shape
         torch.Size([1])
     """
-    keys = observation_keys(env, in_keys, from_pixels)
-    encoder, embed = observation_encoder(env, keys, channels=conv_channels)
+    keys = network_inputs(env, in_keys, from_pixels, encoder)
+    encoder, embed = encoder or observation_encoder(env, keys, channels=conv_channels)
     if isinstance(hybrid_action_spec(env.action_spec), Composite):
         _, num_primitives, num_args = action_layout(env, library)
         action_keys: list[NestedKey] = [("action", "primitive"), ("action", "args")]

@@ -26,9 +26,9 @@ from torchrl_raps.modules.heads import HybridHead
 from torchrl_raps.modules.specs import (
     action_layout,
     hybrid_action_spec,
+    network_inputs,
     observation_encoder,
     observation_features,
-    observation_keys,
 )
 from torchrl_raps.primitives import PrimitiveLibrary
 
@@ -197,6 +197,7 @@ def make_hybrid_sac_actor(
     min_std: float = 1e-4,
     std_bias: float = 0.0,
     activation: type[nn.Module] = nn.ELU,
+    encoder: tuple[nn.Module, int] | None = None,
 ) -> ProbabilisticActor:
     """The actor of :class:`~torchrl_raps.objectives.HybridSACLoss`: ``pi(k|s) pi(args|s, k)``.
 
@@ -219,6 +220,9 @@ def make_hybrid_sac_actor(
             the continuous temperature, not the head, sets the noise (as
             :func:`~torchrl_raps.modules.make_actor` with ``relaxed=True``).
         activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
+        encoder: ``(module, embedding size)`` in place of the encoder the env's specs give:
+            a learned encoder run outside the network (RAD's, say), the ``in_keys`` (required)
+            holding what it feeds this network.
 
     Examples:
         >>> from torchrl_raps.envs import make_env
@@ -228,9 +232,11 @@ def make_hybrid_sac_actor(
         (torch.int64, True)
     """
     k, a = _composite_sizes(env, library, "make_hybrid_sac_actor")
-    keys = observation_keys(env, in_keys, from_pixels)
+    keys = network_inputs(env, in_keys, from_pixels, encoder)
     head = HybridHead(hidden, k, a, mean_scale=mean_scale, min_std=min_std, std_bias=std_bias)
-    network = observation_features(env, keys, hidden, num_layers, conv_channels, head, activation)
+    network = observation_features(
+        env, keys, hidden, num_layers, conv_channels, head, activation, encoder
+    )
     return make_composite_actor(network, keys, spec=env.action_spec, return_log_prob=False)
 
 
@@ -246,6 +252,7 @@ def make_hybrid_qvalue(
     conv_channels: int = 32,
     action_key: NestedKey = "action",
     activation: type[nn.Module] = nn.ELU,
+    encoder: tuple[nn.Module, int] | None = None,
 ) -> ValueOperator:
     """The critic of :class:`~torchrl_raps.objectives.HybridSACLoss`: a HybridQValueNetwork.
 
@@ -260,6 +267,9 @@ def make_hybrid_qvalue(
             every arg.
         action_key: the composite action entry.
         activation: the hidden layers' activation class (the authors' RAD SAC: ``nn.ReLU``).
+        encoder: ``(module, embedding size)`` in place of the encoder the env's specs give:
+            a learned encoder run outside the network (RAD's, say), the ``in_keys`` (required)
+            holding what it feeds this network.
 
     Examples:
         >>> from torchrl_raps.envs import make_env, primitive_transform_of
@@ -271,8 +281,8 @@ def make_hybrid_qvalue(
     """
     k, a = _composite_sizes(env, library, "make_hybrid_qvalue")
     mask = _arg_mask_of(library, arg_mask, k, a, "make_hybrid_qvalue")
-    keys = observation_keys(env, in_keys, from_pixels)
-    encoder, embed = observation_encoder(env, keys, channels=conv_channels)
+    keys = network_inputs(env, in_keys, from_pixels, encoder)
+    encoder, embed = encoder or observation_encoder(env, keys, channels=conv_channels)
     network = HybridQValueNetwork(
         encoder, embed, mask, hidden=hidden, num_layers=num_layers, activation=activation
     )

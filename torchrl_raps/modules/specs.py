@@ -128,6 +128,21 @@ def observation_keys(
     return keys
 
 
+def network_inputs(
+    env: EnvBase,
+    in_keys: Sequence[NestedKey] | None,
+    from_pixels: bool | None,
+    encoder: tuple[nn.Module, int] | None,
+) -> list[NestedKey]:
+    """The entries a network reads: :func:`observation_keys`, or with a given ``encoder`` the
+    ``in_keys`` as they are (entries some other module writes, not the env's observations)."""
+    if encoder is None:
+        return observation_keys(env, in_keys, from_pixels)
+    if not in_keys:
+        raise ValueError("encoder= reads entries that are not the env's: name them in in_keys=")
+    return list(in_keys)
+
+
 def observation_encoder(
     env: EnvBase, keys: Sequence[NestedKey], *, channels: int = 32
 ) -> tuple[nn.Module, int]:
@@ -167,10 +182,12 @@ def observation_features(
     conv_channels: int,
     head: nn.Module | None = None,
     activation: type[nn.Module] = nn.ELU,
+    encoder: tuple[nn.Module, int] | None = None,
 ) -> nn.Module:
     """Observation entries -> ``hidden`` features: an encoder then ``num_layers`` layers activated
     by ``activation`` (ELU by default), then ``head`` when given. The module takes one tensor per
-    key.
+    key. ``encoder=(module, embedding size)`` replaces :func:`observation_encoder`'s (a learned
+    encoder run outside, whose output the ``keys`` hold, say).
 
     Examples:
         >>> import torch
@@ -181,7 +198,7 @@ def observation_features(
     """
     if num_layers < 1:
         raise ValueError(f"num_layers must be >= 1, got {num_layers}")
-    encoder, embed = observation_encoder(env, keys, channels=conv_channels)
+    encoder, embed = encoder or observation_encoder(env, keys, channels=conv_channels)
     trunk = StateEncoder(
         embed, hidden, hidden=hidden, num_layers=num_layers - 1, activation=activation
     )
