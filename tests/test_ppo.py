@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_raps.envs import make_env, primitive_transform_of
 
@@ -205,3 +206,50 @@ def test_clip_ppo_loss_on_the_hybrid_distribution_learns_a_bandit():
     p_after, arg_after = probe()
     assert p_before < 0.35 and p_after > 0.9
     assert abs(arg_after - 0.5) < abs(arg_before - 0.5) and abs(arg_after - 0.5) < 0.2
+
+
+def test_clip_ppo_loss_with_the_chosen_args_log_prob_learns_a_narrow_band_bandit():
+    """Only primitive 2 pays, and only with its own arg in (0.35, 0.65); the other primitives'
+    args are noise the env never reads. With the chosen-args log-prob (``arg_mask``) the ratio
+    carries only primitive 2's arg, and stock ClipPPOLoss finds the primitive and the band."""
+    from tensordict import TensorDict
+    from torch import nn
+    from torchrl.modules import ValueOperator
+    from torchrl.objectives import ClipPPOLoss
+
+    from torchrl_raps.modules import HybridHead, make_hybrid_actor
+
+    torch.manual_seed(0)
+    k, a = 4, 6  # primitive j reads arg j (j < 4); args 4 and 5 belong to nobody
+    mask = torch.zeros(k, a, dtype=torch.bool)
+    mask[torch.arange(k), torch.arange(k)] = True
+    network = nn.Sequential(nn.Linear(4, 32), nn.ELU(), HybridHead(32, k, a))
+    actor = make_hybrid_actor(network, ["observation"], num_primitives=k, arg_mask=mask)
+    critic = ValueOperator(nn.Linear(4, 1), in_keys=["observation"])
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.0, normalize_advantage=True)
+    optim = torch.optim.Adam(loss.parameters(), lr=3e-3)
+    obs = TensorDict(observation=torch.ones(512, 4), batch_size=[512])
+
+    def pays(action: torch.Tensor) -> torch.Tensor:
+        chosen, arg = action[:, :k].argmax(-1), action[:, k + 2]
+        return ((chosen == 2) & ((arg - 0.5).abs() < 0.15)).float()
+
+    def deterministic_reward() -> float:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return pays(actor(obs[:1].clone())["action"]).item()
+
+    assert deterministic_reward() == 0.0
+    for _ in range(60):
+        with torch.no_grad():
+            batch = actor(obs.clone())
+        reward = pays(batch["action"])
+        batch["advantage"] = (reward - reward.mean()).unsqueeze(-1)
+        batch["value_target"] = reward.unsqueeze(-1)
+        for _ in range(4):
+            out = loss(batch)
+            optim.zero_grad()
+            (out["loss_objective"] + out["loss_critic"]).backward()
+            optim.step()
+    assert deterministic_reward() == 1.0
+    with torch.no_grad():
+        assert pays(actor(obs.clone())["action"]).mean() > 0.5  # the sampling policy too
