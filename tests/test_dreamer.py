@@ -196,3 +196,79 @@ def test_the_script_runs_from_the_command_line(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert (tmp_path / "cli" / "evaluations.csv").exists()
+
+
+def test_a_state_world_model_learns_to_reconstruct_the_state_and_predict_the_reward():
+    """The cpu preset's world model (MLP encoder and decoder on a state vector): its
+    reconstruction and reward errors fall on a fixed batch of episodes."""
+    from tensordict import TensorDict
+
+    from torchrl_raps.modules import DreamerRAPSWorldModel
+    from torchrl_raps.objectives import DreamerRAPSModelLoss
+
+    torch.manual_seed(0)
+    b, t, obs, act = 8, 5, 18, 7
+    wm = DreamerRAPSWorldModel(
+        act, stoch=8, deter=32, rssm_hidden=32, hidden=64, observation_dim=obs
+    )
+    assert wm.encode(torch.zeros(b, obs)).shape == (b, 64)
+    with pytest.raises(ValueError, match=r"observations must be \[\.\.\., 18\]"):
+        wm.encode(torch.zeros(b, 3, 64, 64))
+    loss = DreamerRAPSModelLoss(wm, gamma=0.8)
+    loss.set_keys(pixels="observation")
+    states = torch.randn(b, t + 1, obs)
+    done = torch.zeros(b, t, 1, dtype=torch.bool)
+    batch = TensorDict(
+        observation=states[:, :-1],
+        action=torch.rand(b, t, act) * 2 - 1,
+        next=TensorDict(
+            observation=states[:, 1:],
+            reward=states[:, 1:, :1].clamp(min=0),  # a reward the state says
+            terminated=done,
+            batch_size=[b, t],
+        ),
+        batch_size=[b, t],
+    )
+    optim = torch.optim.Adam(wm.parameters(), lr=3e-3)
+    first = None
+    for _ in range(150):
+        out = loss(batch.clone())
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        optim.zero_grad()
+        total.backward()
+        optim.step()
+        first = first or (out["reco_mse"].item(), out["reward_mse"].item())
+    assert out["reco_mse"].item() < 0.5 * first[0]
+    assert out["reward_mse"].item() < 0.5 * first[1]
+
+
+@pytest.mark.slow
+def test_the_cpu_preset_trains_from_state_on_the_toy_robot(tmp_path):
+    run_dir = tmp_path / "cpu"
+    summary = dreamer.main(
+        [
+            "--preset",
+            "cpu",
+            "--suite",
+            "toy",
+            "--task",
+            "reach",
+            "--total_frames",
+            "60",
+            "--prefill_frames",
+            "20",
+            "--pretrain_updates",
+            "2",
+            "--eval_every",
+            "30",
+            "--progress",
+            "false",
+            "--run_dir",
+            str(run_dir),
+        ]  # fmt: skip
+    )
+    assert summary["frames"] == 60 and summary["updates"] > 0
+    config = dreamer.parse_config(dreamer.DreamerConfig, ["--preset", "cpu"], dreamer.PRESETS)
+    assert not config.from_pixels and config.hidden < dreamer.DreamerConfig.hidden
+    snapshot = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert not any("deconv" in name for name in snapshot["world_model"])  # no pixel decoder

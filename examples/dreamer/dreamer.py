@@ -1,4 +1,4 @@
-"""Dreamer-RAPS (and the raw-action Dreamer baseline) from 64x64 pixels.
+"""Dreamer-RAPS (and the raw-action Dreamer baseline) from 64x64 pixels, or from state.
 
 World model: RSSM with a layer-normed GRU, pixel decoder, reward head and a continuation head
 trained on gamma * (1 - terminal), KL balancing 0.8, free nats 1 (``DreamerRAPSModelLoss``).
@@ -12,6 +12,7 @@ compare). Batches are whole primitive episodes (RAPS) or sequences of ``batch_le
     python examples/dreamer/dreamer.py --suite metaworld --task drawer-open --action_space raps
     python examples/dreamer/dreamer.py --preset paper        # the paper's batch (GPU-sized)
     python examples/dreamer/dreamer.py --preset debug        # seconds on the toy robot
+    python examples/dreamer/dreamer.py --preset cpu          # from state, sized for 2 CPU cores
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from torchrl_raps.training.config import Domain, Logger, RecipeConfig, parse_con
 # "Dreamer" paragraph), except the batch and buffer, which default to CPU-sized values (see below).
 @dataclass
 class DreamerConfig(RecipeConfig):
-    """Dreamer on a RAPS or raw-action robot env, from 64x64 pixels."""
+    """Dreamer on a RAPS or raw-action robot env, from 64x64 pixels (or from state)."""
 
     suite: str = "metaworld"
     """Robot suite: toy, metaworld, kitchen or robosuite."""
@@ -55,6 +56,9 @@ class DreamerConfig(RecipeConfig):
     """A task of the suite (e.g. drawer-open on Metaworld)."""
     action_space: Literal["raps", "raw"] = "raps"
     """RAPS primitives, or the suite's raw end-effector actions."""
+    from_pixels: bool = True
+    """Paper: True (64x64 pixels, conv encoder and decoder). False (cpu preset): the env's state
+    vector through an MLP encoder and decoder, what 2 CPU cores can train in minutes."""
     seed: Annotated[int, Domain.any] = 0
     """Seed of torch and of the envs (for Metaworld it also picks the task configuration)."""
     device: str | None = None
@@ -197,6 +201,20 @@ PRESETS = {
         eval_episodes=1,
         progress=False,
     ),
+    # From state on 2 CPU cores (issue 19): each value differs from the paper's Dreamer table,
+    # which trains from 64x64 pixels with a 50/200/200 RSSM, 400-unit heads and 500-episode
+    # batches on a GPU. Not yet tuned: a starting point for drawer-open in 30 minutes.
+    "cpu": dict(
+        from_pixels=False,  # paper: pixels; here the 39-D state, MLP encoder and decoder
+        stoch=16,  # paper: 50
+        deter=64,  # paper: 200
+        rssm_hidden=64,  # paper: 200
+        hidden=128,  # paper: 400 (heads, actor, value)
+        batch_episodes=16,  # paper: 2500 // H = 500 episodes (also the imagination's starts)
+        buffer_size=100_000,  # paper: 1M; a state transition is under 1 kB
+        prefill_frames=500,  # paper: 2500 (100 random episodes here)
+        eval_every=250,
+    ),
     "paper": dict(
         batch_episodes=None,
         buffer_size=1_000_000,
@@ -207,20 +225,23 @@ PRESETS = {
     ),
 }
 
-#: What the replay buffer keeps of a transition (the rest of the env's output is not learned from).
-KEYS = [
-    "pixels",
-    "action",
-    "episode",
-    ("next", "pixels"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-]
+
+def replay_keys(observation: str) -> list:
+    """What the replay buffer keeps of a transition (the rest is not learned from)."""
+    return [
+        observation,
+        "action",
+        "episode",
+        ("next", observation),
+        ("next", "reward"),
+        ("next", "done"),
+        ("next", "terminated"),
+    ]
 
 
 class LatentPolicy:
-    """Acts from pixels: filters the RSSM posterior along the episode, then samples the actor.
+    """Acts from the observation (pixels or state): filters the RSSM posterior along the
+    episode, then samples the actor.
 
     The latent restarts (zero state, zero previous action, as in the model loss) whenever the
     env's ``step_count`` is 0. Exploration noise is added only in ``RANDOM`` exploration mode
@@ -244,7 +265,8 @@ class LatentPolicy:
                 torch.zeros(1, wm.action_dim, device=self.device),
             )
         state, belief, previous = self.latent
-        embedding = wm.encode(td["pixels"].unsqueeze(0).to(self.device))
+        observation = td["pixels" if wm.from_pixels else "observation"]
+        embedding = wm.encode(observation.unsqueeze(0).to(self.device))
         state, belief = wm.rssm.obs_step(state, belief, previous, embedding)
         action = self.actor(TensorDict(state=state, belief=belief, batch_size=[1]))["action"]
         if self.explore and exploration_type() == ExplorationType.RANDOM:
@@ -268,6 +290,7 @@ def make_agent(
     gamma: float,
     imagination: int,
     device: torch.device,
+    observation_dim: int | None = None,
 ):
     """The networks, their losses and their optimisers.
 
@@ -275,6 +298,7 @@ def make_agent(
     optim_value))``. Each optimiser steps one network and no parameter is in two of them: the actor
     loss reads the world model and the target value network (its submodules) but trains only the
     actor, so its optimiser takes ``actor.parameters()``, not ``actor_loss.parameters()``.
+    ``observation_dim``: the state vector's size for a state world model (``None``: pixels).
     """
     raps = cfg.action_space == "raps"
     world_model = DreamerRAPSWorldModel(
@@ -284,6 +308,7 @@ def make_agent(
         rssm_hidden=cfg.rssm_hidden,
         hidden=cfg.hidden,
         channels=cfg.conv_channels,
+        observation_dim=observation_dim,
     ).to(device)
     actor = make_latent_actor(
         world_model,
@@ -306,7 +331,10 @@ def make_agent(
     )
     # RAPS stores the time limit as terminal (the imagined episode ends where the real one does);
     # raw Dreamer does not predict the discount (paper table) and ignores time limits.
-    model_loss.set_keys(terminated="done" if raps else "terminated")
+    model_loss.set_keys(
+        terminated="done" if raps else "terminated",
+        pixels="pixels" if observation_dim is None else "observation",
+    )
     actor_loss = DreamerRAPSActorLoss(
         actor,
         world_model,
@@ -342,7 +370,7 @@ def main(argv: list[str] | None = None) -> dict:
             cfg.suite,
             cfg.task,
             action_space=cfg.action_space,
-            from_pixels=True,
+            from_pixels=cfg.from_pixels,
             image_size=64,
             seed=cfg.seed,
             horizon=cfg.horizon,
@@ -367,8 +395,16 @@ def main(argv: list[str] | None = None) -> dict:
     )
 
     # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value
+    observation = "pixels" if cfg.from_pixels else "observation"
+    observation_dim = None if cfg.from_pixels else train_env.observation_spec[observation].shape[-1]
     world_model, actor, losses, optimizers = make_agent(
-        cfg, train_env.action_spec.shape[-1], num_primitives, gamma, imagination, device
+        cfg,
+        train_env.action_spec.shape[-1],
+        num_primitives,
+        gamma,
+        imagination,
+        device,
+        observation_dim=observation_dim,
     )
     model_loss, actor_loss, value_loss = losses
     optim_model, optim_actor, optim_value = optimizers
@@ -419,7 +455,7 @@ def main(argv: list[str] | None = None) -> dict:
     def collect(actor_fn) -> TensorDictBase:
         episode = train_env.rollout(horizon, actor_fn, break_when_any_done=True)
         episode["episode"] = torch.full(episode.shape, run.counters.frames, dtype=torch.int64)
-        replay.extend(episode.select(*KEYS))
+        replay.extend(episode.select(*replay_keys(observation)))
         run.counters.frames += episode.numel()
         run.counters.low_level_steps += (
             int(episode["next", "low_level_steps"].sum()) if raps else episode.numel()

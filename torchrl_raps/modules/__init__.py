@@ -39,6 +39,7 @@ from torchrl_raps.modules.world_model import (
     DreamerRAPSWorldModel,
     LayerNormGRUCell,
     PixelDecoder,
+    StateDecoder,
 )
 
 __all__ = [
@@ -58,6 +59,7 @@ __all__ = [
     "RADFeatures",
     "RADHead",
     "RSSM",
+    "StateDecoder",
     "StateEncoder",
     "TanhNormalHead",
     "TanhNormalWithEntropy",

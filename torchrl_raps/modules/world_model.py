@@ -27,6 +27,7 @@ __all__ = [
     "LayerNormGRUCell",
     "PixelDecoder",
     "RSSM",
+    "StateDecoder",
 ]
 
 IMAGE_SHAPE = (3, 64, 64)
@@ -206,16 +207,46 @@ class PixelDecoder(nn.Module):
         return self.deconv(grid).view(*batch, *IMAGE_SHAPE)
 
 
+class StateDecoder(nn.Module):
+    """``[state, belief] -> observation vector``: an MLP of ``num_layers`` ELU layers (the mean of a
+    unit Gaussian, as :class:`PixelDecoder`'s pixels are), for a world model of state input.
+
+    Examples:
+        >>> StateDecoder(20, 39, hidden=32)(torch.zeros(4, 7, 20)).shape
+        torch.Size([4, 7, 39])
+    """
+
+    def __init__(
+        self, feature_dim: int, observation_dim: int, *, hidden: int = 400, num_layers: int = 2
+    ) -> None:
+        super().__init__()
+        self.net = MLP(
+            in_features=feature_dim,
+            out_features=observation_dim,
+            depth=num_layers,
+            num_cells=hidden,
+            activation_class=nn.ELU,
+        )
+
+    def forward(self, features: Tensor) -> Tensor:
+        return self.net(features)
+
+
 class DreamerRAPSWorldModel(nn.Module):
     """Encoder + :class:`RSSM` + decoder + reward head + continuation head (RAPS' ``WorldModel``).
 
     Features are ``[state, belief]``. The reward head is an MLP with 2 hidden layers, the
     continuation head (Bernoulli logits) one with 3, both ``hidden`` wide with ELU.
 
+    From 64x64 pixels (the paper's) by default; with ``observation_dim`` from a state vector
+    instead, through an MLP encoder (2 ELU layers of ``hidden``, embedding ``hidden``) and a
+    :class:`StateDecoder`: what a CPU run can afford (no convolutions).
+
     Args:
         action_dim: size of the flat action (``K + A`` for RAPS).
         stoch, deter, rssm_hidden, hidden: sizes (paper: 50, 200, 200, 400).
-        channels: conv channel multiplier (32: embedding 1024).
+        channels: conv channel multiplier (32: embedding 1024); pixels only.
+        observation_dim: the state vector's size; ``None``: pixels.
 
     Examples:
         >>> wm = DreamerRAPSWorldModel(action_dim=29)
@@ -232,41 +263,70 @@ class DreamerRAPSWorldModel(nn.Module):
         rssm_hidden: int = 200,
         hidden: int = 400,
         channels: int = 32,
+        observation_dim: int | None = None,
     ) -> None:
         super().__init__()
         self.action_dim = action_dim
-        # Four stride-2 convolutions take 64x64 to 2x2 with 8 c channels: 32 c features.
-        self.embedding_dim = 32 * channels
-        # Channels-last convolutions: ~1.4x faster encoder forward + backward on CPU (oneDNN).
-        self.encoder = ObsEncoder(channels=channels, num_layers=4, in_channels=3).to(
-            memory_format=torch.channels_last
-        )
+        self.from_pixels = observation_dim is None
+        if self.from_pixels:
+            self.observation_shape = IMAGE_SHAPE
+            # Four stride-2 convolutions take 64x64 to 2x2 with 8 c channels: 32 c features.
+            self.embedding_dim = 32 * channels
+            # Channels-last convolutions: ~1.4x faster encoder forward + backward on CPU (oneDNN).
+            self.encoder = ObsEncoder(channels=channels, num_layers=4, in_channels=3).to(
+                memory_format=torch.channels_last
+            )
+        else:
+            self.observation_shape = (observation_dim,)
+            self.embedding_dim = hidden
+            self.encoder = MLP(
+                in_features=observation_dim,
+                out_features=hidden,
+                depth=1,
+                num_cells=hidden,
+                activation_class=nn.ELU,
+                activate_last_layer=True,
+            )
+        # built in this order (encoder, RSSM, decoder): the pixel model's init draws as before
         self.rssm = RSSM(
             action_dim, self.embedding_dim, stoch=stoch, deter=deter, hidden=rssm_hidden
         )
-        self.decoder = PixelDecoder(stoch + deter, channels)
+        if self.from_pixels:
+            self.decoder = PixelDecoder(stoch + deter, channels)
+        else:
+            self.decoder = StateDecoder(stoch + deter, observation_dim, hidden=hidden)
         self.reward_head = _scalar_head(stoch + deter, hidden, depth=2)
         self.continuation_head = _scalar_head(stoch + deter, hidden, depth=3)
 
-    @staticmethod
-    def preprocess(pixels: Tensor) -> Tensor:
-        """uint8 ``[0, 255]`` or float ``[0, 1]`` pixels -> float in ``[-0.5, 0.5]``."""
-        if pixels.shape[-3:] != IMAGE_SHAPE:
-            raise ValueError(f"pixels must be [..., 3, 64, 64], got shape {tuple(pixels.shape)}")
-        if pixels.dtype == torch.uint8:
-            return pixels.float().div_(255.0).sub_(0.5)
-        if not pixels.is_floating_point():
-            raise TypeError(f"pixels must be uint8 or floating point, got {pixels.dtype}")
-        return pixels - 0.5
+    def preprocess(self, observation: Tensor) -> Tensor:
+        """What the encoder reads and the decoder reconstructs: uint8 ``[0, 255]`` or float
+        ``[0, 1]`` pixels -> float in ``[-0.5, 0.5]``; a state vector -> float, as it is."""
+        shape = self.observation_shape
+        if tuple(observation.shape[-len(shape) :]) != shape:
+            raise ValueError(
+                f"observations must be [..., {', '.join(map(str, shape))}], got shape "
+                f"{tuple(observation.shape)}"
+            )
+        if not self.from_pixels:
+            return observation.float()
+        if observation.dtype == torch.uint8:
+            return observation.float().div_(255.0).sub_(0.5)
+        if not observation.is_floating_point():
+            raise TypeError(f"pixels must be uint8 or floating point, got {observation.dtype}")
+        return observation - 0.5
 
-    def embed(self, images: Tensor) -> Tensor:
-        """Embeds preprocessed images ``[..., 3, 64, 64]`` -> ``[..., embedding_dim]``."""
-        flat = images.reshape(-1, *IMAGE_SHAPE).contiguous(memory_format=torch.channels_last)
-        return self.encoder(flat).reshape(*images.shape[:-3], self.embedding_dim)
+    def embed(self, observation: Tensor) -> Tensor:
+        """Embeds preprocessed observations ``[..., *observation_shape]`` ->
+        ``[..., embedding_dim]``."""
+        if not self.from_pixels:
+            return self.encoder(observation)
+        flat = observation.reshape(-1, *IMAGE_SHAPE).contiguous(memory_format=torch.channels_last)
+        return self.encoder(flat).reshape(*observation.shape[:-3], self.embedding_dim)
 
-    def encode(self, pixels: Tensor) -> Tensor:
-        """Embeds pixels ``[..., 3, 64, 64]`` -> ``[..., embedding_dim]``."""
-        return self.embed(self.preprocess(pixels))
+    def encode(self, observation: Tensor) -> Tensor:
+        """Embeds raw observations (pixels ``[..., 3, 64, 64]`` or state vectors) ->
+        ``[..., embedding_dim]``."""
+        return self.embed(self.preprocess(observation))
 
     def reward(self, state: Tensor, belief: Tensor) -> Tensor:
         """Predicted reward ``[..., 1]`` at the latent ``(state, belief)``."""

@@ -78,7 +78,8 @@ class DreamerRAPSModelLoss(LossModule):
         """Configurable tensordict keys.
 
         Attributes:
-            pixels: observation, read at the root (first frame) and under ``"next"``.
+            pixels: the observation (pixels, or the state vector of a state world model),
+                read at the root (first frame) and under ``"next"``.
             action: the flat action.
             reward: reward, read under ``"next"``.
             terminated: termination flag, read under ``"next"``.
@@ -153,7 +154,8 @@ class DreamerRAPSModelLoss(LossModule):
         )
         features = torch.cat([state, belief], -1)
         reco_error = wm.decoder(features) - target
-        reco_loss = 0.5 * reco_error.pow(2).sum((-3, -2, -1)).mean()
+        observation_dims = tuple(range(-len(wm.observation_shape), 0))
+        reco_loss = 0.5 * reco_error.pow(2).sum(observation_dims).mean()
         reward_pred = wm.reward_head(features)
         reward_loss = 0.5 * (reward_pred - reward).pow(2).mean()
         continuation_logit = wm.continuation_head(features)
