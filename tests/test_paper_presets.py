@@ -86,9 +86,12 @@ def test_sac_paper_preset_runs_on_stacked_pixels(tmp_path):
         config["from_pixels"] and config["frame_stack"] == 4 and config["target_update_period"] == 2
     )
     assert summary["frames"] == 20 and summary["updates"] > 0
+    assert config["encoder"] == "rad" and config["actor_update_period"] == 2
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    # RAD: the one encoder (and its target) is outside the loss, in its own entry
+    assert not any(v.dim() == 4 for v in checkpoint["loss"].values())
     first_conv = next(
-        v for k, v in checkpoint["loss"].items() if k.endswith("weight") and v.dim() == 4
+        v for k, v in checkpoint["rad"].items() if k.endswith("weight") and v.dim() == 4
     )
     assert first_conv.shape[1] == 12  # 4 RGB frames stacked as channels
 
