@@ -166,6 +166,21 @@ def test_the_script_runs_from_the_command_line(tmp_path):
     assert "'frames': 20" in result.stderr + result.stdout
 
 
+def _train_on_a_bandit(actor, loss, optim, obs, reward_of, *, iterations: int) -> None:
+    """One-step PPO: sample actions, advantage = reward - its mean, 4 epochs of ClipPPOLoss."""
+    for _ in range(iterations):
+        with torch.no_grad():
+            batch = actor(obs.clone())
+        reward = reward_of(batch["action"])
+        batch["advantage"] = (reward - reward.mean()).unsqueeze(-1)
+        batch["value_target"] = reward.unsqueeze(-1)
+        for _ in range(4):
+            out = loss(batch)
+            optim.zero_grad()
+            (out["loss_objective"] + out["loss_critic"]).backward()
+            optim.step()
+
+
 def test_clip_ppo_loss_on_the_hybrid_distribution_learns_a_bandit():
     """Stock ClipPPOLoss + HybridActionDistribution: the rewarded primitive and arg get likely."""
     from tensordict import TensorDict
@@ -190,19 +205,15 @@ def test_clip_ppo_loss_on_the_hybrid_distribution_learns_a_bandit():
         return dist.probs[0, 2].item(), dist.deterministic_sample[0, k].item()
 
     p_before, arg_before = probe()
-    for _ in range(40):
-        with torch.no_grad():
-            batch = actor(obs.clone())
-        action = batch["action"]
-        # reward: primitive 2, with its first arg near 0.5
-        reward = (action[:, :k].argmax(-1) == 2).float() * (1 - (action[:, k] - 0.5).abs())
-        batch["advantage"] = (reward - reward.mean()).unsqueeze(-1)
-        batch["value_target"] = reward.unsqueeze(-1)
-        for _ in range(4):
-            out = loss(batch)
-            optim.zero_grad()
-            (out["loss_objective"] + out["loss_critic"]).backward()
-            optim.step()
+    # reward: primitive 2, with its first arg near 0.5
+    _train_on_a_bandit(
+        actor,
+        loss,
+        optim,
+        obs,
+        lambda action: (action[:, :k].argmax(-1) == 2).float() * (1 - (action[:, k] - 0.5).abs()),
+        iterations=40,
+    )
     p_after, arg_after = probe()
     assert p_before < 0.35 and p_after > 0.9
     assert abs(arg_after - 0.5) < abs(arg_before - 0.5) and abs(arg_after - 0.5) < 0.2
@@ -239,17 +250,7 @@ def test_clip_ppo_loss_with_the_chosen_args_log_prob_learns_a_narrow_band_bandit
             return pays(actor(obs[:1].clone())["action"]).item()
 
     assert deterministic_reward() == 0.0
-    for _ in range(60):
-        with torch.no_grad():
-            batch = actor(obs.clone())
-        reward = pays(batch["action"])
-        batch["advantage"] = (reward - reward.mean()).unsqueeze(-1)
-        batch["value_target"] = reward.unsqueeze(-1)
-        for _ in range(4):
-            out = loss(batch)
-            optim.zero_grad()
-            (out["loss_objective"] + out["loss_critic"]).backward()
-            optim.step()
+    _train_on_a_bandit(actor, loss, optim, obs, pays, iterations=60)
     assert deterministic_reward() == 1.0
     with torch.no_grad():
         assert pays(actor(obs.clone())["action"]).mean() > 0.5  # the sampling policy too
