@@ -163,6 +163,37 @@ def test_reinforce_moves_a_bandit_policy_to_its_optimum():
     torch.testing.assert_close(torch.tanh(loc), torch.full((2,), 0.5), atol=0.1, rtol=0)
 
 
+def test_the_latent_actor_with_an_arg_mask_scores_only_the_chosen_primitives_args():
+    """``make_latent_actor(arg_mask=)`` (the Dreamer recipe's ``--score_args chosen``): the
+    REINFORCE log-prob is log pi(k) + the chosen primitive's args' tanh-normal log-probs, by hand;
+    an unchosen arg changes nothing, while the unmasked actor (the authors') scores it."""
+    torch.manual_seed(0)
+    mask = torch.tensor(
+        [[True, False, False, False], [False, True, True, False], [False, False, False, True]]
+    )
+    wm = DreamerRAPSWorldModel(action_dim=K + A, **TINY)
+    masked = make_latent_actor(wm, num_primitives=K, hidden=16, num_layers=2, arg_mask=mask)
+    every = make_latent_actor(wm, num_primitives=K, hidden=16, num_layers=2)
+    every.load_state_dict(masked.state_dict())
+    latent = TensorDict(state=torch.randn(6, 4), belief=torch.randn(6, 8), batch_size=[6])
+    dist, dist_every = masked.get_dist(latent), every.get_dist(latent)
+    action = dist.sample()
+    k = action[:, :K].argmax(-1)
+    params = masked(latent.clone())
+    args = action[:, K:]
+    per_arg = torch.distributions.Normal(params["loc"], params["scale"]).log_prob(
+        torch.atanh(args.clamp(-1 + 1e-6, 1 - 1e-6))
+    ) - torch.log1p(-args.pow(2))
+    by_hand = torch.log_softmax(params["logits"], -1).gather(-1, k[:, None]).squeeze(-1) + (
+        per_arg * mask[k]
+    ).sum(-1)
+    torch.testing.assert_close(dist.log_prob(action), by_hand, atol=1e-4, rtol=1e-4)
+    unchosen = action.clone()
+    unchosen[:, K:] = torch.where(mask[k], args, -args.sign() * 0.9)
+    torch.testing.assert_close(dist.log_prob(unchosen), dist.log_prob(action))
+    assert (dist_every.log_prob(unchosen) - dist_every.log_prob(action)).abs().min() > 1e-3
+
+
 # ---------------------------------------------------------------------- gradient isolation
 @pytest.mark.parametrize("gradient", ["reinforce", "dynamics"])
 def test_actor_loss_gives_no_gradient_to_the_world_model_or_value(gradient):

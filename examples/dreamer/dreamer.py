@@ -34,6 +34,7 @@ from torchrl.envs.utils import exploration_type
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import (
     DreamerRAPSWorldModel,
+    arg_mask,
     authors_random_action,
     explore_hybrid,
     make_latent_actor,
@@ -147,6 +148,10 @@ class DreamerConfig(RecipeConfig):
     """Pre-tanh std of the actor's args (raw: of its action) held constant, with no gradient;
     paper: 0.1 (the authors' configs set init_std=0, which makes softplus(s - inf) + 0.1 a
     constant 0.1); None: learned, softplus(s) + 0.1, about 0.79 at init."""
+    score_args: Literal["chosen", "all"] = "all"
+    """RAPS only: which args the actor's REINFORCE log-prob and entropy count. "all" (paper):
+    every primitive's args, whether the env runs them or not, as the authors' Dreamer did;
+    "chosen": the chosen primitive's, log pi(k|s) + log pi(a_k|s,k), as PPO scores them here."""
     value_layers: int = 3
     """Hidden layers of the value."""
     explore_prob: Annotated[float, Domain.probability] = 0.3
@@ -239,6 +244,20 @@ def replay_keys(observation: str) -> list:
     ]
 
 
+def make_replay(capacity: int, seq_len: int, sequences: int) -> ReplayBuffer:
+    """A buffer of transitions that samples ``sequences`` whole slices of ``seq_len`` steps of one
+    episode each (the ``"episode"`` entry: one id per collected episode)."""
+    return ReplayBuffer(
+        storage=LazyTensorStorage(capacity),
+        # cache_values: the episode boundaries are found once per extend, not once per sample (a
+        # scan of the whole storage, ~10% of a cpu-preset update); extend clears the cache
+        sampler=SliceSampler(
+            slice_len=seq_len, traj_key="episode", strict_length=True, cache_values=True
+        ),
+        batch_size=sequences * seq_len,
+    )
+
+
 class LatentPolicy:
     """Acts from the observation (pixels or state): filters the RSSM posterior along the
     episode, then samples the actor.
@@ -291,6 +310,7 @@ def make_agent(
     imagination: int,
     device: torch.device,
     observation_dim: int | None = None,
+    arg_mask: torch.Tensor | None = None,
 ):
     """The networks, their losses and their optimisers.
 
@@ -299,6 +319,8 @@ def make_agent(
     loss reads the world model and the target value network (its submodules) but trains only the
     actor, so its optimiser takes ``actor.parameters()``, not ``actor_loss.parameters()``.
     ``observation_dim``: the state vector's size for a state world model (``None``: pixels).
+    ``arg_mask``: the library's ``(K, A)`` arg mask when the actor scores only the chosen
+    primitive's args (``--score_args chosen``).
     """
     raps = cfg.action_space == "raps"
     world_model = DreamerRAPSWorldModel(
@@ -316,6 +338,7 @@ def make_agent(
         hidden=cfg.hidden,
         num_layers=cfg.actor_layers,
         arg_std=cfg.arg_std,
+        arg_mask=arg_mask,
     ).to(device)
     value_loss = DreamerRAPSValueLoss(
         make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),
@@ -405,16 +428,13 @@ def main(argv: list[str] | None = None) -> dict:
         imagination,
         device,
         observation_dim=observation_dim,
+        arg_mask=arg_mask(library) if raps and cfg.score_args == "chosen" else None,
     )
     model_loss, actor_loss, value_loss = losses
     optim_model, optim_actor, optim_value = optimizers
     policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=True)
 
-    replay = ReplayBuffer(
-        storage=LazyTensorStorage(cfg.buffer_size),
-        sampler=SliceSampler(slice_len=seq_len, traj_key="episode", strict_length=True),
-        batch_size=batch_seqs * seq_len,
-    )
+    replay = make_replay(cfg.buffer_size, seq_len, batch_seqs)
     state = {
         "world_model": world_model,
         "actor": actor,

@@ -54,12 +54,17 @@ def make_latent_actor(
     hidden: int = 400,
     num_layers: int = 4,
     arg_std: float | None = None,
+    arg_mask: torch.Tensor | None = None,
 ) -> ProbabilisticActor:
     """The Dreamer actor on the latent ``("state", "belief")``: RAPS' 4 x 400 ELU MLP.
 
     ``arg_std``: a constant pre-tanh std of the args (raw: of the action), as the authors' Dreamer
     configs have it (``init_std=0`` makes it 0.1, with no gradient); ``None``: learned,
     ``softplus(s) + 0.1`` (about 0.79 at init).
+
+    ``arg_mask``: which args each primitive reads, bool ``(K, A)``
+    (:func:`~torchrl_raps.modules.arg_mask`); given, the REINFORCE log-prob and the entropy count
+    only the chosen primitive's args; ``None``: every primitive's, as the authors' Dreamer did.
 
     With ``num_primitives=K`` it is the hybrid actor of
     :func:`~torchrl_raps.modules.make_hybrid_actor` over the flat ``K + A`` action
@@ -92,6 +97,7 @@ def make_latent_actor(
         _LATENT_KEYS,
         num_primitives=num_primitives,
         return_log_prob=False,
+        arg_mask=arg_mask,
     )
 
 
