@@ -39,6 +39,8 @@ def test_ppo_paper_preset_is_the_papers_ppo_table():
     paper = ppo_config.PRESETS["paper"]
     assert paper["from_pixels"] and paper["image_size"] == 84 and paper["frame_stack"] == 4
     assert paper["workers"] == 12 and paper["frames_per_batch"] % paper["workers"] == 0
+    # the paper's lr; the default's 1e-3 is this package's (drawer-open, 2 workers)
+    assert paper["lr"] == 3e-4 and ppo_config.PPOConfig().lr == 1e-3
 
 
 def test_dreamer_paper_preset_replays_a_third_of_an_update_per_primitive_call():

@@ -92,8 +92,9 @@ class PPOConfig(RecipeConfig):
     """Passes over each batch."""
     minibatches: int = 10
     """Minibatches per epoch: the paper's table (the authors' code used 64)."""
-    lr: float = 3e-4
-    """Adam learning rate."""
+    lr: float = 1e-3
+    """Adam learning rate; paper: 3e-4. On drawer-open with the authors' primitives (2 workers,
+    seed 1) 1e-3 first succeeded at 6,000 calls and held; 3e-4 at 12,000, then flickered."""
     clip_epsilon: Annotated[float, Domain.open_unit] = 0.2
     """PPO's ratio clip."""
     score_args: Literal["chosen", "all"] = "chosen"
@@ -174,6 +175,7 @@ PRESETS = {
         distribution="gaussian",
         reward_scaling=True,
         clip_value=True,
+        lr=3e-4,
     ),
     "debug": dict(
         suite="toy",
