@@ -208,7 +208,8 @@ PRESETS = {
     ),
     # From state on 2 CPU cores (issue 19): each value differs from the paper's Dreamer table,
     # which trains from 64x64 pixels with a 50/200/200 RSSM, 400-unit heads and 500-episode
-    # batches on a GPU. Not yet tuned: a starting point for drawer-open in 30 minutes.
+    # batches on a GPU. It solves drawer-close (--task drawer-close) in minutes; on drawer-open
+    # its training episodes succeeded 3-5% of the time and no evaluation did in the trials.
     "cpu": dict(
         from_pixels=False,  # paper: pixels; here the 39-D state, MLP encoder and decoder
         stoch=16,  # paper: 50
@@ -219,6 +220,7 @@ PRESETS = {
         buffer_size=100_000,  # paper: 1M; a state transition is under 1 kB
         prefill_frames=500,  # paper: 2500 (100 random episodes here)
         eval_every=250,
+        score_args="chosen",  # paper: "all" (the REINFORCE log-prob of every primitive's args)
     ),
     "paper": dict(
         batch_episodes=None,
