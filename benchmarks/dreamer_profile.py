@@ -51,9 +51,8 @@ def load_recipe():
 
 
 def build(recipe_argv: list[str], prefill_episodes: int):
-    from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
+    from torchrl_raps.envs import make_env
     from torchrl_raps.modules import arg_mask, explore_hybrid
-    from torchrl_raps.training.config import resolve_gamma
 
     recipe = load_recipe()
     cfg = recipe.parse_config(recipe.DreamerConfig, recipe_argv, recipe.PRESETS)
@@ -66,15 +65,11 @@ def build(recipe_argv: list[str], prefill_episodes: int):
         image_size=64,
         seed=cfg.seed,
         horizon=cfg.horizon,
+        semantics=cfg.semantics if cfg.action_space == "raps" else None,
     )
     raps = cfg.action_space == "raps"
-    library = primitive_transform_of(env).library if raps else None
+    library, horizon, gamma, imagination, seq_len, batch_seqs = recipe.run_sizes(cfg, env)
     num_primitives = library.num_primitives if raps else None
-    horizon = episode_horizon(env)
-    gamma = resolve_gamma(cfg.gamma, env, cfg.action_space)
-    imagination = cfg.imagination_horizon or (horizon if raps else 15)
-    seq_len = horizon if raps else min(cfg.batch_length, horizon)
-    batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
     observation = "pixels" if cfg.from_pixels else "observation"
     observation_dim = None if cfg.from_pixels else env.observation_spec[observation].shape[-1]
     _, actor, losses, optimizers = agent = recipe.make_agent(

@@ -246,6 +246,20 @@ def replay_keys(observation: str) -> list:
     ]
 
 
+def run_sizes(cfg: DreamerConfig, env) -> tuple:
+    """What the config and the env make of a run: ``(library or None, episode horizon, gamma,
+    imagination horizon, sequence length, sequences per batch)``."""
+    raps = cfg.action_space == "raps"
+    library = primitive_transform_of(env).library if raps else None
+    horizon = episode_horizon(env)
+    gamma = resolve_gamma(cfg.gamma, env, cfg.action_space)
+    imagination = cfg.imagination_horizon or (horizon if raps else 15)
+    # RAPS: one sequence = one whole episode, ~2500 / H of them; raw: sequences of batch_length.
+    seq_len = horizon if raps else min(cfg.batch_length, horizon)
+    batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
+    return library, horizon, gamma, imagination, seq_len, batch_seqs
+
+
 def make_replay(capacity: int, seq_len: int, sequences: int) -> ReplayBuffer:
     """A buffer of transitions that samples ``sequences`` whole slices of ``seq_len`` steps of one
     episode each (the ``"episode"`` entry: one id per collected episode)."""
@@ -405,14 +419,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)
     raps = cfg.action_space == "raps"
-    library = primitive_transform_of(train_env).library if raps else None
+    library, horizon, gamma, imagination, seq_len, batch_seqs = run_sizes(cfg, train_env)
     num_primitives = library.num_primitives if raps else None
-    horizon = episode_horizon(train_env)
-    gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
-    imagination = cfg.imagination_horizon or (horizon if raps else 15)
-    # RAPS: one sequence = one whole episode, ~2500 / H of them; raw: sequences of batch_length.
-    seq_len = horizon if raps else min(cfg.batch_length, horizon)
-    batch_seqs = cfg.batch_episodes or max(1, 2500 // seq_len)
     torchrl_logger.info(
         f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: episode {horizon} steps, "
         f"gamma {gamma:.3f}, imagination {imagination}, batch {batch_seqs} x {seq_len}, "
