@@ -63,6 +63,21 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
         assert _scalar(run_dir, "eval/success_rate") == [float(r["success_rate"]) for r in rows]
 
 
+def test_a_run_without_the_dummy_primitive_never_calls_it(tmp_path):
+    # the paper's no-dummy ablation: --drop_primitives go_to_pose takes it out of the action
+    run_dir = tmp_path / "no_dummy"
+    ppo.main(["--preset", "debug", "--run_dir", str(run_dir), "--drop_primitives", "go_to_pose"])
+    whole = primitive_transform_of(make_env("toy", "reach")).library
+    smaller = primitive_transform_of(make_env("toy", "reach", drop_primitives=["go_to_pose"]))
+    assert smaller.library.names == tuple(n for n in whole.names if n != "go_to_pose")
+    usage = [_scalar(run_dir, f"train/primitive_usage/{n}")[-1] for n in smaller.library.names]
+    assert sum(usage) == pytest.approx(1.0)
+    assert not list((run_dir / "logs").glob("*/scalars/train/primitive_usage/go_to_pose.csv"))
+    assert json.loads((run_dir / "config.json").read_text())["drop_primitives"] == ["go_to_pose"]
+    with pytest.raises(ValueError, match="needs action_space='raps'"):
+        make_env("toy", "reach", action_space="raw", drop_primitives=["go_to_pose"])
+
+
 @pytest.mark.slow  # Metaworld
 def test_one_iteration_on_metaworld_from_state_with_a_video(tmp_path):
     run_dir = tmp_path / "mw"

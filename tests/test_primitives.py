@@ -77,6 +77,40 @@ def test_encode_decode_round_trip_in_physical_units():
     np.testing.assert_allclose(decision.physical_args, [0.05, -0.1, 0.2, 0.8], atol=1e-6)
 
 
+@pytest.mark.parametrize(
+    "factory", [metaworld_library, kitchen_library], ids=["metaworld", "kitchen"]
+)
+def test_a_library_without_the_dummy_decodes_the_rest_as_the_whole_library_does(factory):
+    whole = factory()
+    smaller = whole.without(["go_to_pose"])
+    assert "go_to_pose" not in smaller.names and smaller.num_primitives == whole.num_primitives - 1
+    assert smaller.num_args == whole.num_args - whole.primitive("go_to_pose").num_args
+    # Kitchen lays its args out in another order than its one-hot: that order is kept, less one
+    assert smaller.arg_order == tuple(n for n in whole.arg_order if n != "go_to_pose")
+    assert smaller.score_scale == whole.score_scale and smaller.semantics == whole.semantics
+    rng = np.random.default_rng(0)
+    for name in smaller.names:
+        primitive = smaller.primitive(name)
+        args = [float(rng.uniform(lo, hi)) for lo, hi in zip(primitive.low, primitive.high)]
+        ours, theirs = (
+            smaller.decode(smaller.encode(name, *args)),
+            whole.decode(whole.encode(name, *args)),
+        )
+        assert ours.name == theirs.name == name
+        np.testing.assert_allclose(ours.physical_args, theirs.physical_args, atol=1e-6)
+
+
+def test_dropping_an_unknown_or_every_primitive_is_refused_with_the_names():
+    lib = metaworld_library()
+    with pytest.raises(
+        ValueError, match=r"cannot drop \['dummy'\]: this library has \['go_to_pose'"
+    ):
+        lib.without(["dummy"])
+    with pytest.raises(ValueError, match="would leave no primitive"):
+        lib.without(lib.names)
+    assert lib.without("go_to_pose").names == lib.names[1:]  # one name, not its letters
+
+
 def test_composite_encoding_matches_flat():
     lib = kitchen_library()
     flat = lib.encode("x_twist", 0.3)

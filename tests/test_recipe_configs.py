@@ -139,6 +139,8 @@ def test_a_field_of_a_type_without_a_default_domain_must_declare_one():
         ({"task": "nope"}, "unknown metaworld task 'nope'; valid tasks"),
         ({"semantics": "nope"}, "unknown semantics 'nope'; valid: \\['paper', 'tuned'\\]"),
         ({"resume": True, "overwrite": True}, "overwrite=True deletes it: choose one"),
+        ({"drop_primitives": ("dummy",)}, "cannot drop \\['dummy'\\]: this library has"),
+        ({"action_space": "raw", "drop_primitives": ("go_to_pose",)}, "needs action_space='raps'"),
     ],
 )
 def test_unknown_names_list_the_valid_ones(recipe, overrides, message):

@@ -73,6 +73,9 @@ class DreamerConfig(RecipeConfig):
     semantics: str | None = None
     """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
     paper's suites)."""
+    drop_primitives: tuple[str, ...] = ()
+    """Primitives left out of the suite's library (RAPS only); the paper's ablation without the
+    dummy primitive: --drop_primitives go_to_pose."""
     horizon: int | None = None
     """Outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)."""
     # Batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5): a GPU-sized batch, so
@@ -415,6 +418,7 @@ def main(argv: list[str] | None = None) -> dict:
             horizon=cfg.horizon,
             video_size=video_size,
             semantics=cfg.semantics if cfg.action_space == "raps" else None,
+            drop_primitives=cfg.drop_primitives,
         )
 
     train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)

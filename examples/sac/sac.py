@@ -154,6 +154,9 @@ class SACConfig(RecipeConfig):
     semantics: str | None = None
     """The primitives' definitions, "paper" or "tuned"; None: the suite's default ("paper" on the
     paper's suites)."""
+    drop_primitives: tuple[str, ...] = ()
+    """Primitives left out of the suite's library (RAPS only); the paper's ablation without the
+    dummy primitive: --drop_primitives go_to_pose."""
     tolerance: float | None = None
     """Opt-in early exit: a primitive's phase ends once its pose error is below this (m / rad);
     None: the paper's fixed horizons. E.g. --tolerance 0.005 --stall_window 10."""
@@ -277,6 +280,7 @@ def main(argv: list[str] | None = None) -> dict:
                 video_size=video_size,
                 layout="composite" if hybrid else "flat",  # hybrid: {"primitive": one-hot, "args"}
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
+                drop_primitives=cfg.drop_primitives,
                 tolerance=cfg.tolerance,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )

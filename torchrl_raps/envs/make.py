@@ -8,7 +8,7 @@ assembles the robot env, that library and the transforms; :class:`EnvFactory` is
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -156,6 +156,7 @@ def make_library(
     semantics: str | None = None,
     *,
     control_period: float | None = None,
+    drop_primitives: Sequence[str] = (),
 ) -> PrimitiveLibrary:
     """The primitive library of a suite's task, built without a simulator.
 
@@ -170,6 +171,9 @@ def make_library(
             per low-level step of the robot the library drives, whose 100 (moves) and 50
             (gripper) steps make the horizons; default the suite robot's under its default
             control. :func:`make_env` passes the robot's own ``robot_spec.control_period``.
+        drop_primitives: primitives left out of the suite's library
+            (:meth:`~torchrl_raps.primitives.PrimitiveLibrary.without`), e.g. ``["go_to_pose"]``
+            for the paper's ablation without the dummy primitive.
 
     Examples:
         >>> from torchrl_raps.envs import primitive_transform_of
@@ -186,7 +190,8 @@ def make_library(
         kwargs["control_period"] = (
             entry.control_period(task) if control_period is None else control_period
         )
-    return entry.library(semantics=semantics, **kwargs)
+    library = entry.library(semantics=semantics, **kwargs)
+    return library.without(drop_primitives) if drop_primitives else library
 
 
 def _hwc_to_chw(frame: np.ndarray) -> torch.Tensor:
@@ -210,6 +215,7 @@ def make_env(
     reward: str | None = None,
     tolerance: float | None = None,
     stall: Stall | tuple[int, float] | None = None,
+    drop_primitives: Sequence[str] = (),
     **suite_kwargs,
 ) -> EnvBase:
     """Build a robot env of a suite, with the RAPS action space or the raw one.
@@ -245,6 +251,8 @@ def make_env(
             instead: each subtask once, read at the state a primitive ends in (the authors'
             reward).
         tolerance, stall: opt-in early exits of :class:`PrimitiveTransform`.
+        drop_primitives: primitives left out of the library (RAPS only), as
+            :func:`make_library`; applied to a prebuilt ``library`` too.
         **suite_kwargs: passed to the suite's robot env (e.g. ``robot="Sawyer"`` for Robosuite).
 
     Examples:
@@ -263,6 +271,11 @@ def make_env(
     positive_int(image_size, "image_size", minimum=8, expected="an int >= 8 (pixels a side)")
     positive_int(video_size, "video_size", minimum=8, optional=True)
     positive_int(seed, "seed", minimum=0, optional=True)
+    if drop_primitives and action_space != "raps":
+        raise ValueError(
+            f"drop_primitives={list(drop_primitives)} needs action_space='raps' (the raw action "
+            "space has no primitives)"
+        )
     semantics = check_semantics(entry.default_semantics if semantics is None else semantics)
     if action_space == "raps" and semantics == "paper" and entry.paper_control is not None:
         suite_kwargs.setdefault("control", entry.paper_control)
@@ -274,7 +287,11 @@ def make_env(
             if library is None:
                 # the "tuned" horizons are steps of this robot: read its period, not a default
                 period = robot.robot_spec.control_period
-                library = make_library(suite, task, semantics, control_period=period)
+                library = make_library(
+                    suite, task, semantics, control_period=period, drop_primitives=drop_primitives
+                )
+            elif drop_primitives:
+                library = library.without(drop_primitives)
             if reward is None:
                 reward = "sum" if multitask else entry.reward
             transforms.append(

@@ -144,6 +144,35 @@ class PrimitiveLibrary:
         """Whether some primitive turns the end effector (the robot action must carry rotation)."""
         return any(p.rotates for p in self.primitives)
 
+    def without(self, names: Sequence[str]) -> PrimitiveLibrary:
+        """This library less the named primitives (the paper's ablation drops ``go_to_pose``).
+
+        The rest keep their order, their args' layout order, the gains, the score scale and the
+        semantics, so the smaller library decodes its actions as this one would.
+
+        Examples:
+            >>> from torchrl_raps.primitives import metaworld_library
+            >>> lib = metaworld_library()
+            >>> no_dummy = lib.without(["go_to_pose"])
+            >>> no_dummy.names[:2], lib.num_args - no_dummy.num_args
+            (('top_grasp', 'lift'), 3)
+        """
+        names = (names,) if isinstance(names, str) else tuple(names)
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            raise ValueError(f"cannot drop {unknown}: this library has {list(self.names)}")
+        kept = [p for p in self.primitives if p.name not in names]
+        if not kept:
+            raise ValueError(f"dropping {list(names)} would leave no primitive in {self.names}")
+        return PrimitiveLibrary(
+            kept,
+            semantics=self.semantics,
+            position_gain=self.position_gain,
+            rotation_gain=self.rotation_gain,
+            score_scale=self.score_scale,
+            arg_order=[n for n in self.arg_order if n not in names],
+        )
+
     def index(self, name: str) -> int:
         """Position of a primitive by name."""
         try:

@@ -9,6 +9,7 @@ once, by the docstring under it (``--help`` shows it), and its valid values come
 * a ``Literal[...]`` must be one of its choices (``action_space: Literal["raps", "raw"]``);
 * a ``str`` or ``bool`` may be any value of its type (the names a recipe shares, suite, task and
   semantics, are checked against the registries by :func:`check_common`);
+* a ``tuple[str, ...]`` takes several names (``--drop_primitives go_to_pose``);
 * ``X | None`` also accepts ``None``; any other type needs a :class:`Domain` in its annotation.
 
 :func:`check_config` (called from the dataclass's ``__post_init__``) rejects a value outside its
@@ -33,7 +34,7 @@ from typing import Annotated, Any, Literal, TypeVar, get_type_hints
 
 import tyro
 
-from torchrl_raps.envs import check_task, episode_horizon
+from torchrl_raps.envs import check_task, episode_horizon, make_library
 from torchrl_raps.objectives import raps_discount
 from torchrl_raps.primitives import check_semantics
 
@@ -170,6 +171,7 @@ class _FieldRule:
     choices: tuple[Any, ...] | None
     domain: Domain | None
     optional: bool
+    element: type | None = None  # a tuple field's element type
 
 
 def _field_rule(config_name: str, name: str, hint: Any) -> _FieldRule:
@@ -189,6 +191,11 @@ def _field_rule(config_name: str, name: str, hint: Any) -> _FieldRule:
     if len(parts) == 1 and typing.get_origin(parts[0]) is Literal:
         choices = typing.get_args(parts[0])
         parts = tuple(dict.fromkeys(type(c) for c in choices))
+    if len(parts) == 1 and typing.get_origin(parts[0]) is tuple:
+        # tuple[str, ...]: a flag taking several names (``--drop_primitives go_to_pose lift``)
+        if typing.get_args(parts[0]) != (str, Ellipsis):
+            raise TypeError(f"{config_name}.{name}: of tuples only tuple[str, ...] is supported")
+        return _FieldRule((tuple,), None, None, optional, str)
     numeric = all(p in (int, float) for p in parts)
     if domain is None and choices is None:
         if numeric:
@@ -238,6 +245,8 @@ def _type_ok(value: Any, rule: _FieldRule) -> bool:
         return bool in rule.types
     if isinstance(value, int) and (int in rule.types or float in rule.types):
         return True
+    if rule.element is not None:
+        return isinstance(value, tuple) and all(isinstance(v, rule.element) for v in value)
     return any(isinstance(value, t) for t in rule.types)
 
 
@@ -301,6 +310,13 @@ def check_common(cfg: Any) -> None:
     semantics = getattr(cfg, "semantics", None)
     if semantics is not None:
         check_semantics(semantics)
+    dropped = getattr(cfg, "drop_primitives", ())
+    if dropped:
+        if getattr(cfg, "action_space", "raps") != "raps":
+            raise ValueError(
+                f"drop_primitives={list(dropped)} needs action_space='raps' (raw has no primitives)"
+            )
+        make_library(cfg.suite, cfg.task, semantics, drop_primitives=dropped)  # names checked
 
 
 def check_logger(logger: str) -> None:
