@@ -76,6 +76,22 @@ def test_debug_run_on_the_toy_robot_with_raw_actions(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.slow  # 100 episodes of each action space, ~20 s
+def test_eval_every_none_evaluates_every_fifty_episodes_whatever_the_action_space(tmp_path):
+    # raw episodes are 100x longer than RAPS's: spacing by steps would evaluate raw runs ~100x
+    # as often per episode
+    for space, horizon in (("raps", 1), ("raw", 2)):
+        run_dir = tmp_path / space
+        dreamer.main(
+            ["--preset", "debug", "--run_dir", str(run_dir), "--action_space", space,
+             "--horizon", str(horizon), "--total_frames", str(100 * horizon),
+             "--eval_every", "None"]
+        )  # fmt: skip
+        frames = [int(row["frames"]) for row in evaluations(run_dir)]
+        # the first: after the random prefill (debug: 10 frames)
+        assert frames[1:] == [50 * horizon, 100 * horizon], (space, frames)
+
+
 def test_one_iteration_on_metaworld_pixels(tmp_path):
     run_dir = tmp_path / "mw"
     summary = dreamer.main(

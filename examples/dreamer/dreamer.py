@@ -161,8 +161,10 @@ class DreamerConfig(RecipeConfig):
     """RAPS exploration: a random primitive with this probability."""
     explore_noise: Annotated[float, Domain.non_negative] = 0.3
     """Exploration noise: N(0, noise) on the RAPS arguments or on the raw action."""
-    eval_every: int = 1_000
-    """Outer steps between evaluations (each also writes a snapshot)."""
+    eval_every: int | None = 1_000
+    """Outer steps between evaluations (each also writes a snapshot); None: every 50 training
+    episodes (RAPS 250 primitive calls, raw 25,000 steps on Metaworld), so that raw runs do not
+    spend their budget evaluating 500-step episodes every half episode."""
     eval_episodes: int = 5
     """Episodes of the deterministic policy per evaluation; one when the eval env resets to one
     state (Metaworld at a seed): the others would repeat it."""
@@ -222,7 +224,7 @@ PRESETS = {
         batch_episodes=16,  # paper: 2500 // H = 500 episodes (also the imagination's starts)
         buffer_size=100_000,  # paper: 1M; a state transition is under 1 kB
         prefill_frames=500,  # paper: 2500 (100 random episodes here)
-        eval_every=250,
+        eval_every=None,  # every 50 episodes, RAPS and raw alike
         score_args="chosen",  # paper: "all" (the REINFORCE log-prob of every primitive's args)
     ),
     "paper": dict(
@@ -234,6 +236,9 @@ PRESETS = {
         prefill="authors",
     ),
 }
+
+
+EVAL_EVERY_EPISODES = 50  # eval_every=None: evaluate every this many training episodes
 
 
 def replay_keys(observation: str) -> list:
@@ -463,7 +468,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     schedule = Schedule(
         cfg.total_frames,
-        cfg.eval_every,
+        cfg.eval_every or EVAL_EVERY_EPISODES * horizon,
         cfg.budget_minutes,
         frames=run.counters.frames,
         elapsed=run.counters.wall_clock,  # a resumed run's earlier segments count
