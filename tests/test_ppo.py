@@ -60,7 +60,13 @@ def test_debug_run_on_the_toy_robot_updates_and_evaluates(tmp_path, flags):
         names = primitive_transform_of(make_env("toy", "reach")).library.names
         usage = [_scalar(run_dir, f"train/primitive_usage/{name}")[-1] for name in names]
         assert sum(usage) == pytest.approx(1.0)
+        # the last evaluation's primitives (claim 4 of the paper): its calls and distinct ones
+        counts, distinct = summary["primitive_counts"], summary["distinct_primitives"]
+        assert set(counts) <= set(names) and 1 <= distinct <= min(len(counts), sum(counts.values()))
+        assert _scalar(run_dir, "eval/distinct_primitives")[-1] == distinct
         assert _scalar(run_dir, "eval/success_rate") == [float(r["success_rate"]) for r in rows]
+    else:
+        assert "primitive_counts" not in summary and "distinct_primitives" not in summary
 
 
 def test_a_run_without_the_dummy_primitive_never_calls_it(tmp_path):

@@ -466,8 +466,8 @@ def main(argv: list[str] | None = None) -> dict:
             break
     collector.shutdown()
     progress.close()
-    # summary.json: the last evaluation, the counters, and where the wall-clock went ("time")
-    summary = run.write_summary(success_rate=result.success_rate if result else 0.0)
+    # summary.json: the last evaluation (and its primitives), the counters, where the time went
+    summary = run.write_summary(**(result.summary() if result else {"success_rate": 0.0}))
     torchrl_logger.info(f"{run_label(cfg)} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

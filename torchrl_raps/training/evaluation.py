@@ -54,10 +54,26 @@ class EvalResult:
     episodes: int
     primitive_counts: dict[str, int] = field(default_factory=dict)
     frames: list[np.ndarray] = field(default_factory=list)
+    #: distinct primitives an episode called, averaged over the episodes (the paper: 2.69 of a
+    #: Kitchen policy's 5 calls); ``None`` for a raw-action env
+    distinct_primitives: float | None = None
 
     def metrics(self, prefix: str = "eval/") -> dict[str, float]:
         out = {f"{prefix}success_rate": self.success_rate, f"{prefix}return": self.mean_return}
+        if self.distinct_primitives is not None:
+            out[f"{prefix}distinct_primitives"] = self.distinct_primitives
         return {**out, **primitive_usage(self.primitive_counts, prefix)}
+
+    def summary(self) -> dict:
+        """What a run's ``summary.json`` keeps of its last evaluation: the success rate, and for
+        RAPS the policy's calls per primitive and its distinct primitives per episode."""
+        out: dict = {"success_rate": self.success_rate}
+        if self.distinct_primitives is not None:
+            out.update(
+                distinct_primitives=self.distinct_primitives,
+                primitive_counts=self.primitive_counts,
+            )
+        return out
 
 
 def describe_action(library: PrimitiveLibrary | None, action: torch.Tensor) -> str:
@@ -152,7 +168,7 @@ def evaluate(
             library = primitive_transform_of(env).library
         except ValueError:  # a raw-action env: no primitive to count or caption
             library = None
-    successes, returns, counts, frames = [], [], Counter(), []
+    successes, returns, counts, frames, distinct = [], [], Counter(), [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         start = None
         if skip_repeats and episodes > 1:
@@ -174,7 +190,9 @@ def evaluate(
             successes.append(bool(success.any()) if success is not None else False)
             returns.append(float(rollout["next", "reward"].sum()))
             if library is not None:
-                counts.update(count_primitives(library, rollout["next", "primitive"]))
+                episode_counts = count_primitives(library, rollout["next", "primitive"])
+                counts.update(episode_counts)
+                distinct.append(sum(n > 0 for n in episode_counts.values()))
             if record_frames and episode == 0:
                 key = "video_frame" if "video_frame" in rollout.keys() else "pixels"
                 for t in range(rollout.shape[0]):
@@ -189,4 +207,5 @@ def evaluate(
         # the primitives it used (those at 0 dropped)
         primitive_counts=dict(+counts),
         frames=frames,
+        distinct_primitives=float(np.mean(distinct)) if distinct else None,
     )

@@ -482,7 +482,7 @@ class RunLog:
             self.save(modules, replay_buffer, best=best)
         return result
 
-    def write_summary(self, **results: float) -> dict:
+    def write_summary(self, **results: Any) -> dict:
         """Write ``summary.json`` (``results``, the counters, and the wall-clock's breakdown under
         ``"time"``: :meth:`TimeBreakdown.summary`), log the breakdown, and return the summary."""
         self.counters.wall_clock = self.wall_clock
