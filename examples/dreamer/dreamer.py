@@ -13,6 +13,11 @@ compare). Batches are whole primitive episodes (RAPS) or sequences of ``batch_le
     python examples/dreamer/dreamer.py --preset paper        # the paper's batch (GPU-sized)
     python examples/dreamer/dreamer.py --preset debug        # seconds on the toy robot
     python examples/dreamer/dreamer.py --preset cpu          # from state, sized for 2 CPU cores
+    python examples/dreamer/dreamer.py --preset cpu --explore plan2explore --explore_frames 2500
+
+``--explore plan2explore`` explores reward-free first (the paper's Plan2Explore with primitives):
+a one-step ensemble's disagreement is the reward of an exploration actor in imagination, until
+``explore_frames``; then the task actor fine-tunes from the explored world model and buffer.
 """
 
 from __future__ import annotations
@@ -34,13 +39,19 @@ from torchrl.envs.utils import exploration_type
 from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
 from torchrl_raps.modules import (
     DreamerRAPSWorldModel,
+    OneStepEnsemble,
     arg_mask,
     authors_random_action,
     explore_hybrid,
     make_latent_actor,
     make_latent_value,
 )
-from torchrl_raps.objectives import DreamerRAPSActorLoss, DreamerRAPSModelLoss, DreamerRAPSValueLoss
+from torchrl_raps.objectives import (
+    DreamerRAPSActorLoss,
+    DreamerRAPSModelLoss,
+    DreamerRAPSValueLoss,
+    Plan2ExploreLoss,
+)
 from torchrl_raps.training import Progress, RunLog, Schedule, count_primitives, primitive_usage
 from torchrl_raps.training.config import Domain, Logger, RecipeConfig, parse_config, resolve_gamma
 
@@ -157,6 +168,22 @@ class DreamerConfig(RecipeConfig):
     "chosen": the chosen primitive's, log pi(k|s) + log pi(a_k|s,k), as PPO scores them here."""
     value_layers: int = 3
     """Hidden layers of the value."""
+    explore: Literal["none", "plan2explore"] = "none"
+    """Reward-free exploration before the task (the paper's Plan2Explore with primitives, Sekar
+    et al. 2020): for explore_frames outer steps no loss reads the task reward; the world model
+    trains without its reward head, a one-step ensemble predicts the next latent, and an
+    exploration actor (and value) maximise the ensemble's disagreement in imagination and
+    collect the data. Then the task actor fine-tunes, from the explored world model and buffer,
+    after pretrain_updates task updates. "none": the task from the start."""
+    explore_frames: int = 2_500
+    """Outer steps of the reward-free phase (random prefill included), with --explore
+    plan2explore."""
+    ensemble_members: int = 10
+    """Members of Plan2Explore's one-step ensemble (authors: 10)."""
+    ensemble_layers: int = 4
+    """Hidden layers of each member, --hidden wide (authors: 4 x 400)."""
+    lr_ensemble: float = 3e-4
+    """The ensemble's learning rate (authors: the world model's, 3e-4)."""
     explore_prob: Annotated[float, Domain.probability] = 0.3
     """RAPS exploration: a random primitive with this probability."""
     explore_noise: Annotated[float, Domain.non_negative] = 0.3
@@ -326,6 +353,76 @@ class LatentPolicy:
         return td.set("action", action.squeeze(0).to(td.device or "cpu"))
 
 
+def make_behaviour(
+    cfg: DreamerConfig,
+    world_model: DreamerRAPSWorldModel,
+    num_primitives: int | None,
+    gamma: float,
+    imagination: int,
+    device: torch.device,
+    arg_mask: torch.Tensor | None = None,
+    reward_fn=None,
+):
+    """An actor and a value trained in the world model's imagination: ``(actor, actor_loss,
+    value_loss, optim_actor, optim_value)``. ``reward_fn``: the imagined reward in place of the
+    reward head's (Plan2Explore's disagreement, for the exploration actor)."""
+    raps = cfg.action_space == "raps"
+    actor = make_latent_actor(
+        world_model,
+        num_primitives=num_primitives,
+        hidden=cfg.hidden,
+        num_layers=cfg.actor_layers,
+        arg_std=cfg.arg_std,
+        arg_mask=arg_mask,
+    ).to(device)
+    value_loss = DreamerRAPSValueLoss(
+        make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),
+        target_update_period=cfg.target_update_period,
+    ).to(device)
+    actor_loss = DreamerRAPSActorLoss(
+        actor,
+        world_model,
+        value_loss.target_value_network,
+        horizon=imagination,
+        gamma=gamma,
+        lmbda=cfg.lmbda,
+        entropy_coeff=cfg.entropy_coeff,
+        gradient="reinforce" if raps else cfg.raw_gradient,
+        predict_continuation=raps,
+        reward_fn=reward_fn,
+    )
+    optim_actor, optim_value = (
+        torch.optim.Adam(network.parameters(), lr=lr, eps=cfg.adam_eps)
+        for network, lr in ((actor, cfg.lr_actor), (value_loss.value_network, cfg.lr_value))
+    )
+    return actor, actor_loss, value_loss, optim_actor, optim_value
+
+
+def make_model_loss(
+    cfg: DreamerConfig,
+    world_model: DreamerRAPSWorldModel,
+    gamma: float,
+    observation_dim: int | None,
+    reward_scale: float,
+) -> DreamerRAPSModelLoss:
+    """The world-model loss; ``reward_scale=0`` reads no reward (reward-free exploration)."""
+    model_loss = DreamerRAPSModelLoss(
+        world_model,
+        gamma=gamma,
+        kl_balance=cfg.kl_balance,
+        free_nats=cfg.free_nats,
+        reward_scale=reward_scale,
+        continuation_scale=cfg.continuation_scale,
+    )
+    # RAPS stores the time limit as terminal (the imagined episode ends where the real one does);
+    # raw Dreamer does not predict the discount (paper table) and ignores time limits.
+    model_loss.set_keys(
+        terminated="done" if cfg.action_space == "raps" else "terminated",
+        pixels="pixels" if observation_dim is None else "observation",
+    )
+    return model_loss
+
+
 def make_agent(
     cfg: DreamerConfig,
     action_dim: int,
@@ -346,7 +443,6 @@ def make_agent(
     ``arg_mask``: the library's ``(K, A)`` arg mask when the actor scores only the chosen
     primitive's args (``--score_args chosen``).
     """
-    raps = cfg.action_space == "raps"
     world_model = DreamerRAPSWorldModel(
         action_dim,
         stoch=cfg.stoch,
@@ -356,52 +452,13 @@ def make_agent(
         channels=cfg.conv_channels,
         observation_dim=observation_dim,
     ).to(device)
-    actor = make_latent_actor(
-        world_model,
-        num_primitives=num_primitives,
-        hidden=cfg.hidden,
-        num_layers=cfg.actor_layers,
-        arg_std=cfg.arg_std,
-        arg_mask=arg_mask,
-    ).to(device)
-    value_loss = DreamerRAPSValueLoss(
-        make_latent_value(world_model, hidden=cfg.hidden, num_layers=cfg.value_layers),
-        target_update_period=cfg.target_update_period,
-    ).to(device)
-    model_loss = DreamerRAPSModelLoss(
-        world_model,
-        gamma=gamma,
-        kl_balance=cfg.kl_balance,
-        free_nats=cfg.free_nats,
-        reward_scale=cfg.reward_scale,
-        continuation_scale=cfg.continuation_scale,
+    actor, actor_loss, value_loss, optim_actor, optim_value = make_behaviour(
+        cfg, world_model, num_primitives, gamma, imagination, device, arg_mask
     )
-    # RAPS stores the time limit as terminal (the imagined episode ends where the real one does);
-    # raw Dreamer does not predict the discount (paper table) and ignores time limits.
-    model_loss.set_keys(
-        terminated="done" if raps else "terminated",
-        pixels="pixels" if observation_dim is None else "observation",
-    )
-    actor_loss = DreamerRAPSActorLoss(
-        actor,
-        world_model,
-        value_loss.target_value_network,
-        horizon=imagination,
-        gamma=gamma,
-        lmbda=cfg.lmbda,
-        entropy_coeff=cfg.entropy_coeff,
-        gradient="reinforce" if raps else cfg.raw_gradient,
-        predict_continuation=raps,
-    )
-    optimizers = tuple(
-        torch.optim.Adam(network.parameters(), lr=lr, eps=cfg.adam_eps)
-        for network, lr in (
-            (world_model, cfg.lr_model),
-            (actor, cfg.lr_actor),
-            (value_loss.value_network, cfg.lr_value),
-        )
-    )
-    return world_model, actor, (model_loss, actor_loss, value_loss), optimizers
+    model_loss = make_model_loss(cfg, world_model, gamma, observation_dim, cfg.reward_scale)
+    optim_model = torch.optim.Adam(world_model.parameters(), lr=cfg.lr_model, eps=cfg.adam_eps)
+    losses = (model_loss, actor_loss, value_loss)
+    return world_model, actor, losses, (optim_model, optim_actor, optim_value)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -439,6 +496,7 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- agent: world model, latent actor (hybrid for RAPS, tanh-normal raw), latent value
     observation = "pixels" if cfg.from_pixels else "observation"
     observation_dim = None if cfg.from_pixels else train_env.observation_spec[observation].shape[-1]
+    mask = arg_mask(library) if raps and cfg.score_args == "chosen" else None
     world_model, actor, losses, optimizers = make_agent(
         cfg,
         train_env.action_spec.shape[-1],
@@ -447,11 +505,48 @@ def main(argv: list[str] | None = None) -> dict:
         imagination,
         device,
         observation_dim=observation_dim,
-        arg_mask=arg_mask(library) if raps and cfg.score_args == "chosen" else None,
+        arg_mask=mask,
     )
     model_loss, actor_loss, value_loss = losses
     optim_model, optim_actor, optim_value = optimizers
     policy = LatentPolicy(world_model, actor, num_primitives, cfg, explore=True)
+    task = (model_loss, actor_loss, value_loss, optim_actor, optim_value)
+
+    # ---- Plan2Explore: until explore_frames, an exploration actor and value trained on the
+    # ensemble's disagreement collect the data, and the world model learns without its reward
+    explorer = {}
+    if cfg.explore == "plan2explore":
+        stoch, deter = world_model.rssm.stoch, world_model.rssm.deter
+        ensemble_loss = Plan2ExploreLoss(
+            OneStepEnsemble(
+                stoch + deter + world_model.action_dim,
+                stoch,
+                members=cfg.ensemble_members,
+                hidden=cfg.hidden,
+                num_layers=cfg.ensemble_layers,
+            )
+        ).to(device)
+        explore_actor, *explore_losses = make_behaviour(
+            cfg, world_model, num_primitives, gamma, imagination, device, mask,
+            reward_fn=ensemble_loss.intrinsic_reward,
+        )  # fmt: skip
+        explorer = {
+            "explore_actor": explore_actor,
+            "explore_value_loss": explore_losses[1],
+            "optim_explore_actor": explore_losses[2],
+            "optim_explore_value": explore_losses[3],
+            "ensemble": ensemble_loss.ensemble,
+            "optim_ensemble": torch.optim.Adam(
+                ensemble_loss.ensemble.parameters(), lr=cfg.lr_ensemble, eps=cfg.adam_eps
+            ),
+        }
+        reward_free = make_model_loss(cfg, world_model, gamma, observation_dim, reward_scale=0.0)
+        exploration = (reward_free, *explore_losses)
+        explore_policy = LatentPolicy(world_model, explore_actor, num_primitives, cfg, explore=True)
+
+    def exploring() -> bool:
+        """Whether the run is in its reward-free phase."""
+        return bool(explorer) and run.counters.frames < cfg.explore_frames
 
     replay = make_replay(cfg.buffer_size, seq_len, batch_seqs)
     state = {
@@ -461,6 +556,7 @@ def main(argv: list[str] | None = None) -> dict:
         "optim_model": optim_model,
         "optim_actor": optim_actor,
         "optim_value": optim_value,
+        **explorer,
     }
     run.track_envs(train_env=train_env, eval_env=eval_env)  # their RNG states go into the snapshots
     # resume restores the RNG states last
@@ -502,11 +598,15 @@ def main(argv: list[str] | None = None) -> dict:
         progress.update(run.counters)
         return episode
 
-    def update() -> dict[str, float]:
+    def update(explore: bool = False) -> dict[str, float]:
+        """One update of the task's networks, or with ``explore`` of the reward-free phase's."""
         batch = replay.sample().reshape(batch_seqs, seq_len).to(device)
+        if explore:  # reward-free: the task reward is not in the batch any loss reads
+            batch = batch.exclude(("next", "reward"))
+        model, behaviour, values, optim_behaviour, optim_values = exploration if explore else task
         metrics = {}
         # world model: filters the sequences and writes the posterior latents (imagination starts)
-        out = model_loss(batch)
+        out = model(batch)
         total = sum(v for k, v in out.items() if k.startswith("loss_"))
         optim_model.zero_grad()
         total.backward()
@@ -514,21 +614,29 @@ def main(argv: list[str] | None = None) -> dict:
         metrics["losses/grad_norm_model"] = float(grad_norm)
         optim_model.step()
         metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
+        if explore:  # the ensemble: the next posterior latent from the features and the action
+            out = ensemble_loss(batch)
+            explorer["optim_ensemble"].zero_grad()
+            out["loss_ensemble"].backward()
+            torch.nn.utils.clip_grad_norm_(ensemble_loss.parameters(), cfg.grad_clip)
+            explorer["optim_ensemble"].step()
+            metrics.update({f"explore/{k}": v.item() for k, v in out.items()})
         # actor: imagination from every posterior latent; no gradient reaches the world model
-        out, imagined = actor_loss(batch)
-        optim_actor.zero_grad()
+        out, imagined = behaviour(batch)
+        optim_behaviour.zero_grad()
         out["loss_actor"].backward()
-        torch.nn.utils.clip_grad_norm_(actor.parameters(), cfg.grad_clip)
-        optim_actor.step()
-        metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
+        torch.nn.utils.clip_grad_norm_(behaviour.actor.parameters(), cfg.grad_clip)
+        optim_behaviour.step()
+        prefix = "explore/" if explore else "losses/"
+        metrics.update({f"{prefix}{k}": v.item() for k, v in out.items()})
         # value: lambda-returns of the same imagined trajectories; target copied every period
-        out = value_loss(imagined)
-        optim_value.zero_grad()
+        out = values(imagined)
+        optim_values.zero_grad()
         out["loss_value"].backward()
-        torch.nn.utils.clip_grad_norm_(value_loss.value_network.parameters(), cfg.grad_clip)
-        optim_value.step()
-        value_loss.step()
-        metrics.update({f"losses/{k}": v.item() for k, v in out.items()})
+        torch.nn.utils.clip_grad_norm_(values.value_network.parameters(), cfg.grad_clip)
+        optim_values.step()
+        values.step()
+        metrics.update({f"{prefix}{k}": v.item() for k, v in out.items()})
         run.counters.updates += 1
         return metrics
 
@@ -541,15 +649,23 @@ def main(argv: list[str] | None = None) -> dict:
     if not resumed:
         with run.timer("updates"):
             for _ in range(cfg.pretrain_updates):
-                update()
+                update(explore=exploring())
     result = None
     # each phase is timed where it runs (run.timer): simulation, updates, evaluation, snapshots
     while True:
+        explored = exploring()
         with set_exploration_type(ExplorationType.RANDOM), run.timer("simulation"):
-            episodes = [collect(policy) for _ in range(cfg.collect_episodes)]
+            collector = explore_policy if explored else policy
+            episodes = [collect(collector) for _ in range(cfg.collect_episodes)]
+        updates = cfg.updates_per_iteration
+        if explored and not exploring():
+            # the reward-free phase has just ended: the reward head, the task actor and its value
+            # first fit the explored buffer, as after a prefill
+            updates += cfg.pretrain_updates
+            torchrl_logger.info(f"plan2explore: reward-free phase over at {run.counters.frames}")
         with run.timer("updates"):
-            for _ in range(cfg.updates_per_iteration):
-                metrics = update()
+            for _ in range(updates):
+                metrics = update(explore=exploring())
         batch = torch.cat(episodes)
         metrics.update(
             {

@@ -15,6 +15,7 @@ from torchrl_raps.modules.actors import (
     rescore_actions,
 )
 from torchrl_raps.modules.composite import HybridCompositeDistribution
+from torchrl_raps.modules.disagreement import OneStepEnsemble
 from torchrl_raps.modules.distributions import HybridActionDistribution
 from torchrl_raps.modules.encoders import CatInputs, ConvEncoder, RADEncoder, RADHead, StateEncoder
 from torchrl_raps.modules.exploration import (
@@ -52,6 +53,7 @@ __all__ = [
     "HybridHead",
     "HybridQValueNetwork",
     "LayerNormGRUCell",
+    "OneStepEnsemble",
     "PixelDecoder",
     "RAD_CONV",
     "RAD_EMBEDDING",

@@ -1,5 +1,7 @@
 """Dreamer-RAPS losses (world model, REINFORCE actor, value) and :class:`HybridSACLoss`, SAC on
-the composite hybrid action (:mod:`~torchrl_raps.objectives.hybrid_sac`).
+the composite hybrid action (:mod:`~torchrl_raps.objectives.hybrid_sac`), and
+:class:`Plan2ExploreLoss`, the ensemble of reward-free exploration
+(:mod:`~torchrl_raps.objectives.exploration`).
 
 Pure loss math lives in :mod:`torchrl_raps.objectives.functional` (Dreamer) and
 :mod:`~torchrl_raps.objectives.hybrid_functional` (hybrid SAC); the Dreamer losses are in
@@ -10,6 +12,7 @@ The networks they train (RSSM, decoder, latent actor and value) are in :mod:`tor
 from __future__ import annotations
 
 from torchrl_raps.objectives.behaviour import DreamerRAPSActorLoss, DreamerRAPSValueLoss
+from torchrl_raps.objectives.exploration import Plan2ExploreLoss
 from torchrl_raps.objectives.functional import (
     continuation_weights,
     kl_balance_loss,
@@ -33,6 +36,7 @@ __all__ = [
     "DreamerRAPSModelLoss",
     "DreamerRAPSValueLoss",
     "HybridSACLoss",
+    "Plan2ExploreLoss",
     "continuation_weights",
     "hybrid_arg_mask",
     "hybrid_policy_sample",

@@ -20,6 +20,7 @@ both are written here, with the math in :mod:`torchrl_raps.objectives.functional
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -114,6 +115,11 @@ class DreamerRAPSActorLoss(LossModule):
         gradient: ``"reinforce"`` or ``"dynamics"``.
         predict_continuation: use the continuation head for :math:`d_t` (else the constant
             ``gamma``).
+        reward_fn: ``(state_t, belief_t, action_t) -> [..., 1]`` rewards of the imagined
+            transitions, in place of the reward head's prediction at :math:`s_{t+1}`: an
+            intrinsic reward, such as Plan2Explore's disagreement
+            (:meth:`~torchrl_raps.objectives.Plan2ExploreLoss.intrinsic_reward`), for an actor
+            that never reads the task reward.
         reduction: ``"mean"`` (the loss above), ``"sum"``, or ``"none"`` (the ``[N, H]`` steps).
 
     Examples:
@@ -168,6 +174,7 @@ class DreamerRAPSActorLoss(LossModule):
         entropy_coeff: float = 1e-4,
         gradient: str = "reinforce",
         predict_continuation: bool = True,
+        reward_fn: Callable[[Tensor, Tensor, Tensor], Tensor] | None = None,
         reduction: str = "mean",
     ) -> None:
         super().__init__()
@@ -181,6 +188,7 @@ class DreamerRAPSActorLoss(LossModule):
         self.horizon = horizon
         self.entropy_coeff, self.gradient = float(entropy_coeff), gradient
         self.predict_continuation = predict_continuation
+        self.reward_fn = reward_fn
         self.reduction = _check_reduction(reduction)
         self.make_value_estimator(gamma=gamma, lmbda=lmbda)
 
@@ -230,7 +238,12 @@ class DreamerRAPSActorLoss(LossModule):
                 self.horizon,
                 through_dynamics=not reinforce,
             )
-            reward = wm.reward(states[:, 1:], beliefs[:, 1:])
+            if self.reward_fn is None:
+                reward = wm.reward(states[:, 1:], beliefs[:, 1:])
+            else:
+                # through the dynamics the actor follows the reward's gradient in its actions
+                taken = actions.detach() if reinforce else actions
+                reward = self.reward_fn(states[:, :-1], beliefs[:, :-1], taken)
             if self.predict_continuation:
                 discount = wm.continuation(states[:, 1:], beliefs[:, 1:])
             else:

@@ -49,7 +49,8 @@ class DreamerRAPSModelLoss(LossModule):
         gamma: the discount of the continuation target (RAPS: ``1 - 1/H``).
         kl_balance: :math:`\\alpha` of the KL balancing.
         free_nats: free nats of each KL term.
-        reward_scale: weight of the reward loss.
+        reward_scale: weight of the reward loss; 0: the reward is not read (reward-free
+            exploration) and the reward head is not trained.
         continuation_scale: weight of the continuation loss.
         image_scale: weight of the reconstruction loss.
 
@@ -136,8 +137,11 @@ class DreamerRAPSModelLoss(LossModule):
                 f"action must have {wm.action_dim} features, got shape {tuple(action.shape)}"
             )
         action = torch.cat([torch.zeros_like(action[:, :1]), action], 1).float()
-        reward = tensordict.get(("next", keys.reward)).float()
-        reward = torch.cat([torch.zeros_like(reward[:, :1]), reward], 1)
+        # reward_scale 0 (reward-free exploration): the reward is not read, its head not trained
+        reward = None
+        if self.reward_scale:
+            reward = tensordict.get(("next", keys.reward)).float()
+            reward = torch.cat([torch.zeros_like(reward[:, :1]), reward], 1)
         terminated = tensordict.get(("next", keys.terminated)).float()
         terminated = torch.cat([torch.zeros_like(terminated[:, :1]), terminated], 1)
 
@@ -156,8 +160,11 @@ class DreamerRAPSModelLoss(LossModule):
         reco_error = wm.decoder(features) - target
         observation_dims = tuple(range(-len(wm.observation_shape), 0))
         reco_loss = 0.5 * reco_error.pow(2).sum(observation_dims).mean()
-        reward_pred = wm.reward_head(features)
-        reward_loss = 0.5 * (reward_pred - reward).pow(2).mean()
+        if reward is None:
+            reward_error = reward_loss = features.new_zeros(())
+        else:
+            reward_error = wm.reward_head(features) - reward
+            reward_loss = 0.5 * reward_error.pow(2).mean()
         continuation_logit = wm.continuation_head(features)
         continuation_target = self.gamma * (1.0 - terminated)
         continuation_loss = F.binary_cross_entropy_with_logits(
@@ -177,7 +184,7 @@ class DreamerRAPSModelLoss(LossModule):
                 "loss_model_continuation": self.continuation_scale * continuation_loss,
                 "kl": kl,
                 "reco_mse": reco_loss.detach() * 2 / reco_error[0, 0].numel(),
-                "reward_mse": (reward_pred - reward).detach().pow(2).mean(),
+                "reward_mse": reward_error.detach().pow(2).mean(),
                 "continuation_mean": torch.sigmoid(continuation_logit.detach()).mean(),
                 "prior_std": seq["prior_std"].detach().mean(),
                 "post_std": seq["post_std"].detach().mean(),
