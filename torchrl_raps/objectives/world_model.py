@@ -140,7 +140,13 @@ class DreamerRAPSModelLoss(LossModule):
         # reward_scale 0 (reward-free exploration): the reward is not read, its head not trained
         reward = None
         if self.reward_scale:
-            reward = tensordict.get(("next", keys.reward)).float()
+            reward = tensordict.get(("next", keys.reward), None)
+            if reward is None:
+                raise KeyError(
+                    f"('next', {keys.reward!r}) is missing: the reward loss needs it "
+                    "(reward_scale=0 trains the model without reward)"
+                )
+            reward = reward.float()
             reward = torch.cat([torch.zeros_like(reward[:, :1]), reward], 1)
         terminated = tensordict.get(("next", keys.terminated)).float()
         terminated = torch.cat([torch.zeros_like(terminated[:, :1]), terminated], 1)
