@@ -96,11 +96,31 @@ def test_check_env_specs_lift(lift):
     check_env_specs(lift, seed=0)
     td = lift.reset()
     assert td["observation"].dtype == torch.float32
-    # Panda: robot0_proprio-state (50) + Lift object-state (10)
-    assert td["observation"].shape == (60,)
+    # arm-agnostic: end effector (3), gripper opening (1), Lift object-state (10)
+    assert td["observation"].shape == (14,)
+    state = lift.robot_state()
+    torch.testing.assert_close(td["observation"][:3], torch.as_tensor(state.ee_pos).float())
+    assert float(td["observation"][3]) == pytest.approx(state.gripper, abs=1e-6)
+    # the cube's position is robosuite's object-state's first entry
+    np.testing.assert_allclose(td["observation"][4:7].numpy(), lift.object_pos, atol=1e-5)
     assert lift.action_spec.shape == (4,) and not lift.robot_spec.has_rotation
     assert lift.robot_spec.metres_per_unit == 0.05 and lift.control_freq == 40
     assert lift.task == "Lift" and lift.robot == "Panda"
+
+
+@pytest.mark.slow  # builds two more robosuite models
+def test_the_default_observation_is_the_same_size_on_every_arm_and_robosuites_is_not():
+    sizes = {}
+    for robot in ("Panda", "UR5e"):
+        for observation in ("arm_agnostic", "robosuite"):
+            env = RobosuiteRobotEnv("Lift", robot=robot, seed=0, observation=observation)
+            sizes[robot, observation] = env.reset()["observation"].shape[0]
+            env.close()
+    assert sizes["Panda", "arm_agnostic"] == sizes["UR5e", "arm_agnostic"] == 14
+    # proprio-state: 7 vs 6 joints, 2 vs 6 gripper joints
+    assert (sizes["Panda", "robosuite"], sizes["UR5e", "robosuite"]) == (60, 63)
+    with pytest.raises(ValueError, match=r"valid observations: \['arm_agnostic', 'robosuite'\]"):
+        RobosuiteRobotEnv("Lift", observation="joints")
 
 
 def test_check_env_specs_door(door):

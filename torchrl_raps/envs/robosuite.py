@@ -24,10 +24,17 @@ from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.rendering import FreeCamera, MujocoFrameRenderer, ensure_mujoco_gl
 
-__all__ = ["RobosuiteRobotEnv", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
+__all__ = ["RobosuiteRobotEnv", "ROBOSUITE_OBSERVATIONS", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
 
 #: Tasks, by robosuite's environment name.
 ROBOSUITE_TASKS = ("Lift", "Door")
+
+#: What the ``"observation"`` vector holds: ``"arm_agnostic"`` (the default) the end effector's
+#: position, the gripper's opening (0 closed, 1 open, calibrated per gripper) and robosuite's
+#: ``object-state``, the same size on every arm, so that a policy trained on one arm reads another;
+#: ``"robosuite"`` robosuite's ``robot0_proprio-state`` (joint positions, sin/cos, velocities, the
+#: end effector, the gripper's joints: its size depends on the arm) and ``object-state``.
+ROBOSUITE_OBSERVATIONS = ("arm_agnostic", "robosuite")
 
 #: Single-arm robosuite robots with a parallel gripper whose ``+1`` closes (Jaco's three-finger
 #: gripper is left out: robosuite 1.5 drives it inverted and 20x slower; bimanual and mobile robots
@@ -92,8 +99,9 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
     Its target ``ee + delta`` is clipped to the task's workspace box (:attr:`workspace`), as in the
     authors' code, so an end effector outside the box (robosuite's Lift starts at x < 0, z > 1) is
     pulled in by the first actions and one driven into a face is held there. The observation is
-    robosuite's ``robot0_proprio-state`` followed by its ``object-state``; ``"success"`` and the
-    sparse reward are robosuite's ``_check_success()``.
+    the same on every arm by default: end-effector position, gripper opening and robosuite's
+    ``object-state`` (:data:`ROBOSUITE_OBSERVATIONS`); ``"success"`` and the sparse reward are
+    robosuite's ``_check_success()``.
 
     Resets are robosuite's soft resets (a few ms); :meth:`set_seed` makes the object placement and
     the arm's initial joint noise reproducible. The model's own random parts (Lift's cube size) are
@@ -111,6 +119,8 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             :class:`~torchrl_raps.envs.rendering.FreeCamera`.
         workspace: ``(low, high)`` world corners of the box the end-effector target is clipped to;
             default the paper's box of the task.
+        observation: ``"arm_agnostic"`` (Lift 14 values, Door 18, whatever the arm) or
+            ``"robosuite"`` (robosuite's proprio-state and object-state: Panda Lift 60).
         max_episode_steps, terminate_on_success, device: as in
             :class:`~torchrl_raps.envs.robot_env.RobotEnv`.
 
@@ -130,6 +140,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         image_size: int = 64,
         camera: str | FreeCamera = "paper",
         workspace: tuple[Sequence[float], Sequence[float]] | None = None,
+        observation: str = "arm_agnostic",
         max_episode_steps: int | None = None,
         terminate_on_success: bool = False,
         device="cpu",
@@ -150,6 +161,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         )
         self.task = task
         self.robot = robot
+        self.observation = _canonical(observation, ROBOSUITE_OBSERVATIONS, "observation")
         self._mj = mujoco
         config = _TASKS[task]
         self.control_freq = config.control_freq
@@ -317,9 +329,12 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     def _sim_observation(self) -> np.ndarray:
         observations = self.robosuite_env._get_observations(force_update=True)
-        return np.concatenate(
-            [observations["robot0_proprio-state"], observations["object-state"]]
-        ).astype(np.float32)
+        if self.observation == "robosuite":
+            robot = [observations["robot0_proprio-state"]]
+        else:
+            state = self._sim_robot_state()
+            robot = [state.ee_pos, [state.gripper]]
+        return np.concatenate([*robot, observations["object-state"]]).astype(np.float32)
 
     def _sim_success(self) -> bool:
         return bool(self.robosuite_env._check_success())
