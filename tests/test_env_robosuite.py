@@ -261,6 +261,22 @@ def test_other_arm_constructs_and_moves():
         env.close()
 
 
+@pytest.mark.slow  # one robosuite model (and gripper calibration) per arm
+@pytest.mark.parametrize("robot", ROBOSUITE_ROBOTS)
+def test_every_arm_builds_reads_the_same_observation_and_closes_its_gripper_on_plus_one(robot):
+    # Jaco included: robosuite drives its three fingers inverted and 20x slower than the others
+    env = RobosuiteRobotEnv("Lift", robot=robot, seed=0)
+    try:
+        assert env.reset()["observation"].shape == (14,)
+        # closed within 1 s at 40 Hz; open within 2 s (Jaco's fingers open slower: 0.72 at 1 s)
+        for grip, steps, low, high in ((1.0, 40, 0.0, 0.1), (-1.0, 80, 0.9, 1.0)):
+            for _ in range(steps):
+                env.step_low_level(np.array([0.0, 0.0, 0.0, grip]))
+            assert low <= env.robot_state().gripper <= high, (grip, env.robot_state().gripper)
+    finally:
+        env.close()
+
+
 # ---------------------------------------------------------------------------- resets and seeds
 def test_soft_reset_is_seeded(lift):
     # (how fast a soft reset is belongs to benchmarks/throughput.py, not to a timed test)

@@ -36,10 +36,14 @@ ROBOSUITE_TASKS = ("Lift", "Door")
 #: end effector, the gripper's joints: its size depends on the arm) and ``object-state``.
 ROBOSUITE_OBSERVATIONS = ("arm_agnostic", "robosuite")
 
-#: Single-arm robosuite robots with a parallel gripper whose ``+1`` closes (Jaco's three-finger
-#: gripper is left out: robosuite 1.5 drives it inverted and 20x slower; bimanual and mobile robots
-#: have other action layouts).
-ROBOSUITE_ROBOTS = ("Panda", "Sawyer", "IIWA", "Kinova3", "UR5e", "XArm7")
+#: Single-arm robosuite robots (bimanual and mobile robots have other action layouts).
+ROBOSUITE_ROBOTS = ("Panda", "Sawyer", "IIWA", "Kinova3", "UR5e", "XArm7", "Jaco")
+
+#: Gripper classes robosuite 1.5 drives unlike the others: (sign of the command that closes,
+#: speed of its command ramp). Jaco's three fingers close on -1 and ramp at 0.01 per step, 20x
+#: slower than the parallel grippers' 0.2 (~300 control steps to close, longer than any gripper
+#: primitive): here ``+1`` closes every gripper, and Jaco's ramps as fast as Panda's.
+_GRIPPER_DRIVE = {"JacoThreeFingerGripper": (-1.0, 0.2)}
 
 
 @dataclass(frozen=True)
@@ -255,6 +259,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         finally:
             env.hard_reset = False
         self._close_renderers()
+        _fit_gripper(env)
         self._bind_sim()
         self._bind_robot()
         self._model_seed = seed
@@ -365,6 +370,9 @@ def _step_robosuite(env, substeps: int, action: np.ndarray, *, keep_arm_goal: bo
 
     ``keep_arm_goal``: set only the grippers' goals from ``action`` and keep the arm's last one
     (every substep with ``policy_step=False``, as the authors' gripper primitives step it)."""
+    sign, _ = _drive_of(env.robots[0].gripper["right"])
+    if sign != 1.0:
+        action = np.append(action[:-1], sign * action[-1])
     sim = env.sim
     env.timestep += 1
     policy_step = not keep_arm_goal
@@ -420,7 +428,7 @@ def _make_robosuite(task: str, robot: str, *, seed: int | None, use_object_obs: 
     import robosuite
 
     config = _TASKS[task]
-    return robosuite.make(
+    env = robosuite.make(
         task,
         robots=robot,
         controller_configs=_osc_position_config(config.max_action),
@@ -434,6 +442,27 @@ def _make_robosuite(task: str, robot: str, *, seed: int | None, use_object_obs: 
         has_offscreen_renderer=False,
         seed=seed,
     )
+    _fit_gripper(env)
+    return env
+
+
+def _drive_of(gripper) -> tuple[float, float | None]:
+    """``(closing sign, ramp speed or None)`` of a robosuite gripper (:data:`_GRIPPER_DRIVE`)."""
+    for cls in type(gripper).__mro__:
+        if cls.__name__ in _GRIPPER_DRIVE:
+            return _GRIPPER_DRIVE[cls.__name__]
+    return 1.0, None
+
+
+def _fit_gripper(env) -> None:
+    """Jaco's ramp as fast as the parallel grippers' (:data:`_GRIPPER_DRIVE`), again after a hard
+    reset (it rebuilds the gripper). robosuite's ``speed`` is a read-only class property, so the
+    instance gets a subclass that overrides it."""
+    gripper = env.robots[0].gripper["right"]
+    _, speed = _drive_of(gripper)
+    if speed is not None and gripper.speed != speed:
+        base = type(gripper)
+        gripper.__class__ = type(base.__name__, (base,), {"speed": speed})
 
 
 def _osc_position_config(max_action: float) -> dict:
