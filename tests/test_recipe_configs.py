@@ -140,6 +140,11 @@ def test_a_field_of_a_type_without_a_default_domain_must_declare_one():
         ({"semantics": "nope"}, "unknown semantics 'nope'; valid: \\['paper', 'tuned'\\]"),
         ({"resume": True, "overwrite": True}, "overwrite=True deletes it: choose one"),
         ({"drop_primitives": ("dummy",)}, "cannot drop \\['dummy'\\]: this library has"),
+        ({"robot": "UR5e"}, "robot='UR5e' is a Robosuite option; suite is 'metaworld'"),
+        (
+            {"suite": "robosuite", "task": "Lift", "robot": "R2D2"},
+            "unknown robosuite robot 'R2D2'; valid robots: \\['Panda'",
+        ),
         ({"action_space": "raw", "drop_primitives": ("go_to_pose",)}, "needs action_space='raps'"),
     ],
 )

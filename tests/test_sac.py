@@ -67,6 +67,21 @@ def test_one_iteration_on_metaworld_with_a_video(tmp_path):
     assert usage, "primitive usage counts were not logged"
 
 
+@pytest.mark.slow  # Robosuite
+def test_a_robosuite_run_on_another_arm(tmp_path, monkeypatch):
+    built = []
+    make_env = sac.make_env
+    monkeypatch.setattr(
+        sac, "make_env", lambda *a, **k: built.append(make_env(*a, **k)) or built[-1]
+    )
+    run_dir = tmp_path / "ur5e"
+    flags = ["--suite", "robosuite", "--task", "Lift", "--robot", "UR5e", "--total_frames", "20"]
+    summary = sac.main(["--preset", "debug", *flags, "--run_dir", str(run_dir)])
+    assert summary["frames"] == 20 and summary["low_level_steps"] > 20
+    assert {env.base_env.robot for env in built} == {"UR5e"}  # the train and the eval env
+    assert json.loads((run_dir / "config.json").read_text())["robot"] == "UR5e"
+
+
 @pytest.mark.slow  # two or three recipe runs
 def test_resume_continues_from_the_saved_counters(tmp_path):
     run_dir = tmp_path / "resume"

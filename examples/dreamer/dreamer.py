@@ -87,6 +87,8 @@ class DreamerConfig(RecipeConfig):
     drop_primitives: tuple[str, ...] = ()
     """Primitives left out of the suite's library (RAPS only); the paper's ablation without the
     dummy primitive: --drop_primitives go_to_pose."""
+    robot: str | None = None
+    """Robosuite only: the arm (Panda, Sawyer, IIWA, Kinova3, UR5e, XArm7, Jaco); None: Panda."""
     horizon: int | None = None
     """Outer steps per episode; None: make_env's (RAPS 5, multitask 15; raw 300-500)."""
     # Batches. RAPS: whole episodes, about 2500 / H of them (500 for H=5): a GPU-sized batch, so
@@ -481,6 +483,7 @@ def main(argv: list[str] | None = None) -> dict:
             video_size=video_size,
             semantics=cfg.semantics if cfg.action_space == "raps" else None,
             drop_primitives=cfg.drop_primitives,
+            **({"robot": cfg.robot} if cfg.robot else {}),
         )
 
     train_env, eval_env = build_env(), build_env(cfg.video_size if cfg.video else None)

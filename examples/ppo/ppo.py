@@ -124,6 +124,8 @@ class PPOConfig(RecipeConfig):
     drop_primitives: tuple[str, ...] = ()
     """Primitives left out of the suite's library (RAPS only); the paper's ablation without the
     dummy primitive: --drop_primitives go_to_pose."""
+    robot: str | None = None
+    """Robosuite only: the arm (Panda, Sawyer, IIWA, Kinova3, UR5e, XArm7, Jaco); None: Panda."""
     tolerance: float | None = None
     """Opt-in early exit: a primitive's phase ends once its pose error is below this (m / rad);
     None: the paper's fixed horizons. E.g. --tolerance 0.005 --stall_window 10."""
@@ -221,6 +223,7 @@ def main(argv: list[str] | None = None) -> dict:
                 tolerance=cfg.tolerance,
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 drop_primitives=cfg.drop_primitives,
+                **({"robot": cfg.robot} if cfg.robot else {}),
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )
             if from_pixels and cfg.frame_stack > 1:  # the paper's 4 stacked frames, as channels

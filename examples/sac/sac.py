@@ -157,6 +157,8 @@ class SACConfig(RecipeConfig):
     drop_primitives: tuple[str, ...] = ()
     """Primitives left out of the suite's library (RAPS only); the paper's ablation without the
     dummy primitive: --drop_primitives go_to_pose."""
+    robot: str | None = None
+    """Robosuite only: the arm (Panda, Sawyer, IIWA, Kinova3, UR5e, XArm7, Jaco); None: Panda."""
     tolerance: float | None = None
     """Opt-in early exit: a primitive's phase ends once its pose error is below this (m / rad);
     None: the paper's fixed horizons. E.g. --tolerance 0.005 --stall_window 10."""
@@ -281,6 +283,7 @@ def main(argv: list[str] | None = None) -> dict:
                 layout="composite" if hybrid else "flat",  # hybrid: {"primitive": one-hot, "args"}
                 semantics=cfg.semantics if cfg.action_space == "raps" else None,
                 drop_primitives=cfg.drop_primitives,
+                **({"robot": cfg.robot} if cfg.robot else {}),
                 tolerance=cfg.tolerance,
                 stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
             )

@@ -310,6 +310,16 @@ def check_common(cfg: Any) -> None:
     semantics = getattr(cfg, "semantics", None)
     if semantics is not None:
         check_semantics(semantics)
+    robot = getattr(cfg, "robot", None)
+    if robot is not None:
+        from torchrl_raps.envs.robosuite import ROBOSUITE_ROBOTS
+
+        if cfg.suite != "robosuite":
+            raise ValueError(f"robot={robot!r} is a Robosuite option; suite is {cfg.suite!r}")
+        if robot not in ROBOSUITE_ROBOTS:
+            raise ValueError(
+                f"unknown robosuite robot {robot!r}; valid robots: {list(ROBOSUITE_ROBOTS)}"
+            )
     dropped = getattr(cfg, "drop_primitives", ())
     if dropped:
         if getattr(cfg, "action_space", "raps") != "raps":
