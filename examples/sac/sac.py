@@ -262,6 +262,56 @@ PRESETS = {  # --preset NAME
 }
 
 
+def make_agent(cfg: SACConfig, env) -> tuple:
+    """The actor, the SAC loss (with its twin critics) and RAD's shared encoder (or None), built
+    from ``env``'s specs as ``cfg`` says: ``(actor, loss, alpha_losses, rad, acting)``, ``acting``
+    being the policy that acts from the env's output (RAD: conv features first, then the actor).
+    ``examples/transfer.py`` rebuilds a trained agent with it."""
+    raps = cfg.action_space == "raps"
+    hybrid = raps and cfg.loss == "hybrid"
+    library = primitive_transform_of(env).library if raps else None
+    activation = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU}[cfg.activation]
+    actor_net = critic_net = dict(
+        from_pixels=cfg.from_pixels, hidden=cfg.hidden, activation=activation
+    )
+    rad = None
+    if cfg.from_pixels and cfg.encoder == "rad":  # one encoder, run on the batch before the loss
+        channels, _, size = env.observation_spec["pixels"].shape[-3:]
+        rad = RADFeatures(channels, size)
+        layers = dict(hidden=cfg.hidden, activation=activation)
+        actor_net = dict(in_keys=[RAD_CONV], encoder=rad.actor_encoder(), **layers)
+        critic_net = dict(in_keys=[RAD_EMBEDDING], encoder=rad.critic_encoder(), **layers)
+    # ---- agent: an actor, twin Q networks and their SAC loss
+    if hybrid:
+        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); 2 temperatures
+        actor = make_hybrid_sac_actor(env, **actor_net)
+        qvalue = make_hybrid_qvalue(env, library=library, **critic_net)
+        loss = HybridSACLoss(
+            actor,
+            qvalue,
+            arg_mask=arg_mask(library),
+            alpha_init_discrete=cfg.alpha_init,
+            alpha_init_continuous=cfg.alpha_init,
+            args_entropy=cfg.args_entropy,
+        )
+        alpha_losses = ["loss_alpha_discrete", "loss_alpha_continuous"]
+    else:
+        # a tanh-Gaussian actor over the (flat) action: the paper's continuous relaxation for RAPS
+        actor = make_actor(env, relaxed=True, **actor_net)
+        qvalue = make_qvalue(env, **critic_net)
+        loss = SACLoss(
+            actor,
+            qvalue,
+            num_qvalue_nets=2,
+            target_entropy=-float(env.action_spec.shape[-1]),
+            alpha_init=cfg.alpha_init,
+        )
+        alpha_losses = ["loss_alpha"]
+    # RAD: the actor acts on the encoder's conv features of the pixels
+    acting = actor if rad is None else TensorDictSequential(rad.policy_features(), actor)
+    return actor, loss, alpha_losses, rad, acting
+
+
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse_config(SACConfig, argv, PRESETS)  # every field checked when it is built
     raps = cfg.action_space == "raps"
@@ -299,43 +349,7 @@ def main(argv: list[str] | None = None) -> dict:
     gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
 
     library = primitive_transform_of(train_env).library if raps else None
-    activation = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU}[cfg.activation]
-    actor_net = critic_net = dict(
-        from_pixels=cfg.from_pixels, hidden=cfg.hidden, activation=activation
-    )
-    rad = None
-    if cfg.from_pixels and cfg.encoder == "rad":  # one encoder, run on the batch before the loss
-        channels, _, size = train_env.observation_spec["pixels"].shape[-3:]
-        rad = RADFeatures(channels, size)
-        layers = dict(hidden=cfg.hidden, activation=activation)
-        actor_net = dict(in_keys=[RAD_CONV], encoder=rad.actor_encoder(), **layers)
-        critic_net = dict(in_keys=[RAD_EMBEDDING], encoder=rad.critic_encoder(), **layers)
-    # ---- agent: an actor, twin Q networks and their SAC loss
-    if hybrid:
-        # pi(k|s) pi(args|s,k): categorical + tanh-Gaussian args; Q(s, k, k's args); 2 temperatures
-        actor = make_hybrid_sac_actor(train_env, **actor_net)
-        qvalue = make_hybrid_qvalue(train_env, library=library, **critic_net)
-        loss = HybridSACLoss(
-            actor,
-            qvalue,
-            arg_mask=arg_mask(library),
-            alpha_init_discrete=cfg.alpha_init,
-            alpha_init_continuous=cfg.alpha_init,
-            args_entropy=cfg.args_entropy,
-        )
-        alpha_losses = ["loss_alpha_discrete", "loss_alpha_continuous"]
-    else:
-        # a tanh-Gaussian actor over the (flat) action: the paper's continuous relaxation for RAPS
-        actor = make_actor(train_env, relaxed=True, **actor_net)
-        qvalue = make_qvalue(train_env, **critic_net)
-        loss = SACLoss(
-            actor,
-            qvalue,
-            num_qvalue_nets=2,
-            target_entropy=-float(train_env.action_spec.shape[-1]),
-            alpha_init=cfg.alpha_init,
-        )
-        alpha_losses = ["loss_alpha"]
+    actor, loss, alpha_losses, rad, acting = make_agent(cfg, train_env)
     loss.make_value_estimator(gamma=gamma)
     target_update = SoftUpdate(loss, tau=cfg.tau)
     temperatures = [p for name, p in loss.named_parameters() if "log_alpha" in name]
@@ -367,8 +381,6 @@ def main(argv: list[str] | None = None) -> dict:
         run.resume(learned, replay)  # RNG states restored last
     remaining = cfg.total_frames - run.counters.frames
     warmup_left = max(cfg.init_random_frames - run.counters.frames, 0)  # what is left of it
-    # RAD: the actor acts on the encoder's conv features of the pixels
-    acting = actor if rad is None else TensorDictSequential(rad.policy_features(), actor)
     policy, random_frames = acting, warmup_left
     if raps and cfg.warmup == "authors":  # the collector's warm-up draws from the action spec
         layout = "composite" if hybrid else "flat"
