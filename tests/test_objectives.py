@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.utils import ValueEstimators
 
 from torchrl_raps.modules import (
@@ -161,6 +162,46 @@ def test_reinforce_moves_a_bandit_policy_to_its_optimum():
         optim.step()
     assert torch.softmax(logits, -1)[1] > 0.95
     torch.testing.assert_close(torch.tanh(loc), torch.full((2,), 0.5), atol=0.1, rtol=0)
+
+
+def test_the_dreamer_actor_loss_learns_a_narrow_band_bandit_in_imagination():
+    """One imagined step; only primitive 2 pays, and only with its own arg in (0.35, 0.65); the
+    other args are noise nothing reads. ``DreamerRAPSActorLoss`` (REINFORCE on the chosen args'
+    log-prob, the target value as baseline) with ``DreamerRAPSValueLoss`` finds the primitive
+    and the band; the imagined reward is the bandit's (``reward_fn``), not a learned head's."""
+    torch.manual_seed(0)
+    k, a = 4, 6  # primitive j reads arg j (j < 4); args 4 and 5 belong to nobody
+    mask = torch.zeros(k, a, dtype=torch.bool)
+    mask[torch.arange(k), torch.arange(k)] = True
+    wm = DreamerRAPSWorldModel(action_dim=k + a, **TINY)
+    actor = make_latent_actor(wm, num_primitives=k, hidden=32, num_layers=2, arg_mask=mask)
+    value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=16, num_layers=1),
+                                      target_update_period=10)  # fmt: skip
+
+    def pays(state, belief, action):
+        chosen, arg = action[..., :k].argmax(-1), action[..., k + 2]
+        return ((chosen == 2) & ((arg - 0.5).abs() < 0.15)).float().unsqueeze(-1)
+
+    loss = DreamerRAPSActorLoss(actor, wm, value_loss.target_value_network, horizon=1,
+                                gamma=0.8, entropy_coeff=1e-3, reward_fn=pays)  # fmt: skip
+    latent = {"state": torch.zeros(256, TINY["stoch"]), "belief": torch.zeros(256, TINY["deter"])}
+    start = TensorDict(latent, batch_size=[256])
+    optim = torch.optim.Adam([*actor.parameters(), *value_loss.parameters()], lr=3e-3)
+
+    def deterministic_reward() -> float:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = actor(start[:1].clone())["action"]
+        return pays(None, None, action).item()
+
+    assert deterministic_reward() == 0.0
+    for _ in range(300):
+        losses, imagined = loss(start)
+        optim.zero_grad()
+        (losses["loss_actor"] + value_loss(imagined)["loss_value"]).backward()
+        optim.step()
+        value_loss.step()
+    assert deterministic_reward() == 1.0
+    assert float(imagined["reward"].mean()) > 0.5  # the sampling policy pays too
 
 
 def test_the_latent_actor_with_an_arg_mask_scores_only_the_chosen_primitives_args():
