@@ -186,6 +186,9 @@ class DreamerConfig(RecipeConfig):
     """Hidden layers of each member, --hidden wide (authors: 4 x 400)."""
     lr_ensemble: float = 3e-4
     """The ensemble's learning rate (authors: the world model's, 3e-4)."""
+    explore_reward_scale: float = 1.0
+    """The disagreement's weight as the exploration actor's reward (authors'
+    exploration_intrinsic_reward_scale: 1)."""
     explore_prob: Annotated[float, Domain.probability] = 0.3
     """RAPS exploration: a random primitive with this probability."""
     explore_noise: Annotated[float, Domain.non_negative] = 0.3
@@ -529,9 +532,13 @@ def main(argv: list[str] | None = None) -> dict:
                 num_layers=cfg.ensemble_layers,
             )
         ).to(device)
+
+        def intrinsic_reward(state, belief, action):
+            return cfg.explore_reward_scale * ensemble_loss.intrinsic_reward(state, belief, action)
+
         explore_actor, *explore_losses = make_behaviour(
             cfg, world_model, num_primitives, gamma, imagination, device, mask,
-            reward_fn=ensemble_loss.intrinsic_reward,
+            reward_fn=intrinsic_reward,
         )  # fmt: skip
         explorer = {
             "explore_actor": explore_actor,
