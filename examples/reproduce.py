@@ -153,7 +153,7 @@ def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[
 PAPER_COST = {
     "low_level_step_s": 150e-6,  # RESULTS_speed.md: a paper-semantics Metaworld step, 143-172 us
     # a paper-semantics call's low-level steps, measured in the README's algorithms table runs
-    # (Metaworld: Dreamer drawer-close 335, PPO drawer-open 450-550 per call)
+    # (Metaworld: Dreamer drawer-close 335, PPO drawer-open 415-550 per call)
     "low_level_steps_per_call": 400,
     "render_s": 5e-3,  # one 64x64 (PPO: 84x84) EGL frame per outer step: assumed
     "cpu_update_s": 2.0,  # a 1024-unit pixel SAC/RAD update, batch 512, one core: assumed
