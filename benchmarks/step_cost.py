@@ -120,12 +120,12 @@ def time_floor(suite: str, robot, steps: int = _BARE_STEPS // 4) -> float | None
             success()
         return (time.thread_time() - start) / steps
     if suite == "robosuite":
-        from torchrl_raps.envs.robosuite import _step_robosuite
+        from torchrl_raps.envs.robosuite_sim import step_robosuite
 
         action = np.zeros(4)
         start = time.thread_time()
         for _ in range(steps // 10):
-            _step_robosuite(robot.robosuite_env, robot._substeps, action)
+            step_robosuite(robot.robosuite_env, robot._substeps, action)
         return (time.thread_time() - start) / (steps // 10)
     return None
 

@@ -36,7 +36,14 @@ FLOORS = {
             f"{PACKAGE}.envs.make",
             f"{PACKAGE}.envs.stack",
         )
-        for adapter in ("metaworld", "metaworld_fast", "robosuite", "kitchen", "toy")
+        for adapter in (
+            "metaworld",
+            "metaworld_fast",
+            "robosuite",
+            "robosuite_sim",
+            "kitchen",
+            "toy",
+        )
     },
     f"{PACKAGE}.modules": (f"{PACKAGE}.envs", f"{PACKAGE}.transforms"),
     f"{PACKAGE}.objectives": (f"{PACKAGE}.transforms", f"{PACKAGE}.envs", f"{PACKAGE}.primitives"),

@@ -3,8 +3,8 @@
 As in RAPS (Dalal et al. 2021): operational-space *position* control of the end effector (delta
 ``[dx, dy, dz]`` plus a gripper command), 40 Hz and 5 cm per unit for Lift, 20 Hz and 10 cm per
 unit for Door, the end effector kept inside the paper's workspace box, a sparse reward from the
-suite's own ``_check_success``. Any single-arm robosuite robot with a parallel gripper can drive
-the task (``robot="Panda"`` by default).
+suite's own ``_check_success``. Any single-arm robosuite robot can drive the task
+(``robot="Panda"`` by default; :data:`ROBOSUITE_ROBOTS`), Jaco's three fingers included.
 
 The simulator is stepped like ``robosuite``'s ``env.step`` (the same ``step1 / controller / step2``
 substeps, bit for bit) but without refreshing robosuite's observables or building its observation
@@ -23,6 +23,12 @@ import numpy as np
 from torchrl_raps.contract import RobotSpec, RobotState
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.rendering import FreeCamera, MujocoFrameRenderer, ensure_mujoco_gl
+from torchrl_raps.envs.robosuite_sim import (
+    fit_gripper,
+    make_robosuite,
+    measure_gripper_range,
+    step_robosuite,
+)
 
 __all__ = ["RobosuiteRobotEnv", "ROBOSUITE_OBSERVATIONS", "ROBOSUITE_TASKS", "ROBOSUITE_ROBOTS"]
 
@@ -38,12 +44,6 @@ ROBOSUITE_OBSERVATIONS = ("arm_agnostic", "robosuite")
 
 #: Single-arm robosuite robots (bimanual and mobile robots have other action layouts).
 ROBOSUITE_ROBOTS = ("Panda", "Sawyer", "IIWA", "Kinova3", "UR5e", "XArm7", "Jaco")
-
-#: Gripper classes robosuite 1.5 drives unlike the others: (sign of the command that closes,
-#: speed of its command ramp). Jaco's three fingers close on -1 and ramp at 0.01 per step, 20x
-#: slower than the parallel grippers' 0.2 (~300 control steps to close, longer than any gripper
-#: primitive): here ``+1`` closes every gripper, and Jaco's ramps as fast as Panda's.
-_GRIPPER_DRIVE = {"JacoThreeFingerGripper": (-1.0, 0.2)}
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,6 @@ _POSITION_GAIN = 1.0
 # Gripper open / closed joint positions, measured once per process and gripper model (the joint
 # ranges of the XML are not what the fingers reach: a Robotiq 85 closes to 0.52 of its 0.8 range).
 _GRIPPER_RANGES: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-_GRIPPER_CALIBRATION_STEPS = 80
 
 _HIDDEN_GEOM_GROUP = 3
 
@@ -178,7 +177,9 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
             )
         self.workspace = (low, high)
 
-        self.robosuite_env = _make_robosuite(task, robot, seed=seed, use_object_obs=True)
+        self.robosuite_env = make_robosuite(
+            task, robot, seed=seed, control_freq=config.control_freq, max_action=config.max_action
+        )
         if camera == "paper":
             camera = config.camera
         cameras = list(self.robosuite_env.sim.model.camera_names)
@@ -259,7 +260,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         finally:
             env.hard_reset = False
         self._close_renderers()
-        _fit_gripper(env)
+        fit_gripper(env)
         self._bind_sim()
         self._bind_robot()
         self._model_seed = seed
@@ -269,7 +270,7 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
 
     def _robosuite_step(self, action: np.ndarray, *, keep_arm_goal: bool = False) -> None:
         """``robosuite``'s ``env.step(action)`` without observables, observation dict and reward."""
-        _step_robosuite(self.robosuite_env, self._substeps, action, keep_arm_goal=keep_arm_goal)
+        step_robosuite(self.robosuite_env, self._substeps, action, keep_arm_goal=keep_arm_goal)
 
     def _gripper_range(self) -> tuple[np.ndarray, np.ndarray]:
         """The gripper joints' positions when fully open and fully closed on nothing.
@@ -281,7 +282,10 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         """
         key = f"{self.robot}/{type(self._gripper).__name__}"
         if key not in _GRIPPER_RANGES:
-            _GRIPPER_RANGES[key] = _measure_gripper_range(self.robot)
+            lift = _TASKS["Lift"]
+            _GRIPPER_RANGES[key] = measure_gripper_range(
+                self.robot, control_freq=lift.control_freq, max_action=lift.max_action
+            )
         return _GRIPPER_RANGES[key]
 
     # ------------------------------------------------------------------ simulator hooks
@@ -362,119 +366,3 @@ class RobosuiteRobotEnv(MujocoRobotEnv):
         if self.task == "Lift":
             return self.data.xpos[self.robosuite_env.cube_body_id].copy()
         return self.data.site_xpos[self.robosuite_env.door_handle_site_id].copy()
-
-
-def _step_robosuite(env, substeps: int, action: np.ndarray, *, keep_arm_goal: bool = False) -> None:
-    """``env.step(action)`` of robosuite (the same ``step1 / controller / step2`` substeps, bit for
-    bit) without refreshing observables, building the observation dict or the reward.
-
-    ``keep_arm_goal``: set only the grippers' goals from ``action`` and keep the arm's last one
-    (every substep with ``policy_step=False``, as the authors' gripper primitives step it)."""
-    sign, _ = _drive_of(env.robots[0].gripper["right"])
-    if sign != 1.0:
-        action = np.append(action[:-1], sign * action[-1])
-    sim = env.sim
-    env.timestep += 1
-    policy_step = not keep_arm_goal
-    if keep_arm_goal:
-        composite = env.robots[0].composite_controller
-        for part, gripper in composite.grippers.items():
-            start, end = composite._action_split_indexes[part]
-            composite.part_controllers[part].set_goal(gripper.format_action(action[start:end]))
-    for _ in range(substeps):
-        if env.lite_physics:
-            sim.step1()
-        else:
-            sim.forward()
-        env._pre_action(action, policy_step)
-        if env.lite_physics:
-            sim.step2()
-        else:
-            sim.step()
-        policy_step = False
-    env.cur_time += env.control_timestep
-
-
-def _measure_gripper_range(robot: str) -> tuple[np.ndarray, np.ndarray]:
-    """Open and closed gripper joint positions of ``robot``, on a seeded Lift of its own."""
-    env = _make_robosuite("Lift", robot, seed=0, use_object_obs=False)
-    try:
-        env.reset()
-        qpos_index = np.array(env.robots[0]._ref_gripper_joint_pos_indexes["right"])
-        substeps = int(env.control_timestep / env.model_timestep)
-        qpos_of = env.sim.data._data.qpos
-        ends = []
-        for grip in (1.0, -1.0):
-            previous = qpos_of[qpos_index].copy()
-            for _ in range(_GRIPPER_CALIBRATION_STEPS):
-                _step_robosuite(env, substeps, np.array([0.0, 0.0, 0.0, grip]))
-                qpos = qpos_of[qpos_index].copy()
-                settled = np.abs(qpos - previous).max() < 1e-5
-                previous = qpos
-                if settled:
-                    break
-            ends.append(previous)
-    finally:
-        env.close()
-    closed, opened = ends
-    if np.linalg.norm(opened - closed) < 1e-3:
-        raise RuntimeError(f"{robot}'s gripper did not move when commanded ({opened})")
-    return opened, closed
-
-
-def _make_robosuite(task: str, robot: str, *, seed: int | None, use_object_obs: bool):
-    """``robosuite.make`` as this adapter runs it: OSC position control at the task's rate, no
-    rendering, no camera observations, soft resets, sparse reward, no done."""
-    import robosuite
-
-    config = _TASKS[task]
-    env = robosuite.make(
-        task,
-        robots=robot,
-        controller_configs=_osc_position_config(config.max_action),
-        control_freq=config.control_freq,
-        ignore_done=True,
-        hard_reset=False,
-        reward_shaping=False,
-        use_camera_obs=False,
-        use_object_obs=use_object_obs,
-        has_renderer=False,
-        has_offscreen_renderer=False,
-        seed=seed,
-    )
-    _fit_gripper(env)
-    return env
-
-
-def _drive_of(gripper) -> tuple[float, float | None]:
-    """``(closing sign, ramp speed or None)`` of a robosuite gripper (:data:`_GRIPPER_DRIVE`)."""
-    for cls in type(gripper).__mro__:
-        if cls.__name__ in _GRIPPER_DRIVE:
-            return _GRIPPER_DRIVE[cls.__name__]
-    return 1.0, None
-
-
-def _fit_gripper(env) -> None:
-    """Jaco's ramp as fast as the parallel grippers' (:data:`_GRIPPER_DRIVE`), again after a hard
-    reset (it rebuilds the gripper). robosuite's ``speed`` is a read-only class property, so the
-    instance gets a subclass that overrides it."""
-    gripper = env.robots[0].gripper["right"]
-    _, speed = _drive_of(gripper)
-    if speed is not None and gripper.speed != speed:
-        base = type(gripper)
-        gripper.__class__ = type(base.__name__, (base,), {"speed": speed})
-
-
-def _osc_position_config(max_action: float) -> dict:
-    """A composite ``BASIC`` config: OSC_POSITION on the arm (world-frame deltas), GRIP on the
-    gripper."""
-    from robosuite.controllers import load_part_controller_config
-
-    arm = load_part_controller_config(default_controller="OSC_POSITION")
-    arm.update(
-        output_max=[max_action] * 3,
-        output_min=[-max_action] * 3,
-        input_ref_frame="world",
-        gripper={"type": "GRIP"},
-    )
-    return {"type": "BASIC", "body_parts": {"right": arm}}
