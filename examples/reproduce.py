@@ -31,6 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import argparse
 import csv
 import ctypes
+import fcntl
 import json
 import platform
 import signal
@@ -336,6 +337,26 @@ def machine_and_versions() -> dict:
     }  # fmt: skip
 
 
+def hold_lock(out: Path):
+    """An exclusive lock on ``<out>/runner.lock`` for as long as the runner lives (released by the
+    kernel when it dies, however it dies), or an error naming the runner that holds it."""
+    out.mkdir(parents=True, exist_ok=True)
+    lock = (out / "runner.lock").open("a+")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.seek(0)
+        raise SystemExit(
+            f"another runner holds {out / 'runner.lock'} ({lock.read().strip() or 'pid unknown'}): "
+            "one runner a grid, or the same cells would run twice"
+        ) from None
+    lock.seek(0)
+    lock.truncate()
+    lock.write(f"pid {os.getpid()}, since {now()}\n")
+    lock.flush()
+    return lock
+
+
 # ---- the runner
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
@@ -392,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
             )
 
     out = Path(args.results_dir) / args.grid
+    lock = hold_lock(out)  # one runner a grid: a second would start the same cells again
     cell_dirs = {cell: (out / "cells" / cell.name).resolve() for cell in cells}
     manifest = read_json(out / "manifest.json")
     manifest.setdefault("cells", {})
@@ -478,6 +500,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join("    " + line for line in failure["stderr_tail"][-10:]))
     if failed:
         print(f"\n{len(failed)} failed cells: --rerun_failed true reruns them (resumed)")
+    lock.close()
     return 1 if failed else 0
 
 

@@ -201,6 +201,18 @@ def test_a_name_outside_the_grid_fails_at_start_with_the_grids_choices(tmp_path,
     assert not list(tmp_path.iterdir())  # refused before anything was written
 
 
+def test_a_second_runner_on_the_same_grid_is_refused_before_it_starts_a_cell(tmp_path, capsys):
+    import fcntl
+
+    (tmp_path / "smoke").mkdir()
+    with (tmp_path / "smoke" / "runner.lock").open("a+") as held:  # as a live runner holds it
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(SystemExit, match="another runner holds .*runner.lock"):
+            reproduce.main(["--grid", "smoke", "--results_dir", str(tmp_path)])
+    assert "start " not in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "smoke").iterdir()) == ["runner.lock"]
+
+
 def test_the_paper_grid_refuses_without_cuda_and_estimates_its_time(tmp_path):
     import torch
 
