@@ -439,6 +439,22 @@ def main(argv: list[str] | None = None) -> int:
     running: dict[Cell, tuple[subprocess.Popen, float, float]] = {}  # process, spent, started at
     total = len(pending)
     grid_started, cell_seconds = time.monotonic(), 0.0
+    manifest.update(machine_and_versions(), grid=args.grid, budget_minutes=budget)
+
+    def save_manifest() -> None:
+        """After every cell, and when interrupted: a kill loses no cell's record."""
+        slots = (time.monotonic() - grid_started) * min(args.workers, max(total, 1))
+        session.update(end=now(), cells_run=total, cell_seconds=round(cell_seconds, 1))
+        if cell_seconds:  # the runner's overhead: the cells' own time against its slots
+            session["cell_share_of_slots"] = round(cell_seconds / slots, 4)
+        scratch = out / "manifest.json.tmp"
+        scratch.write_text(json.dumps(manifest, indent=1))
+        scratch.replace(out / "manifest.json")
+
+    def stop(signum, frame):  # SIGTERM as Ctrl-C: the cells stop and resume next time
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous_handler = signal.signal(signal.SIGTERM, stop)
     try:
         while pending or running:
             while pending and len(running) < args.workers:
@@ -472,27 +488,27 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[{total - len(pending) - len(running)}/{total}] end {cell.name}: {line}, "
                       f"{seconds / 60:.1f} min, peak {peak_mb:.0f} MB; ETA <= {eta:.1f} min",
                       flush=True)  # fmt: skip
+                save_manifest()
             time.sleep(0.5)  # the runner's only cost: a poll every half second
+    except KeyboardInterrupt:
+        session["interrupted"] = now()
+        raise
     finally:  # interrupted: the cells stop too and resume from their last snapshot next time
         for process, _, _ in running.values():
             process.kill()
             process.wait()
+        save_manifest()
+        signal.signal(signal.SIGTERM, previous_handler)
 
     # ---- the outputs, from every done cell (this session's and earlier ones')
     out.mkdir(parents=True, exist_ok=True)
     print("table:", write_table(out, args.grid, cells, cell_dirs))
     for plot in write_plots(out, cells, cell_dirs):
         print("plot:", plot)
-    session["end"] = now()
-    # the runner's overhead: the cells' own time against the slots it had (grid wall-clock x
-    # workers); under 1 also when fewer cells than workers were left to run
-    slots = (time.monotonic() - grid_started) * min(args.workers, max(total, 1))
-    session.update(cells_run=total, cell_seconds=round(cell_seconds, 1))
-    if total:
-        session["cell_share_of_slots"] = round(cell_seconds / slots, 4)
-        print(f"cells ran {cell_seconds / slots:.1%} of the grid's wall-clock x workers")
-    manifest.update(machine_and_versions(), grid=args.grid, budget_minutes=budget)
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    save_manifest()  # with the outputs' time: the cells' share of the slots, under 1 also when
+    # fewer cells than workers were left to run
+    if "cell_share_of_slots" in session:
+        print(f"cells ran {session['cell_share_of_slots']:.1%} of the grid's wall-clock x workers")
     failed = [c for c in cells if (cell_dirs[c] / "failed.json").exists()]
     for cell in failed:  # never silently dropped: each failure, its status and its stderr's end
         failure = read_json(cell_dirs[cell] / "failed.json")

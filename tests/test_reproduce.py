@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -164,6 +165,35 @@ def test_a_killed_cell_is_recorded_then_resumes_as_if_uninterrupted(tmp_path, sm
     expected = json.loads((reference / "summary.json").read_text())
     for key in ("frames", "updates", "low_level_steps", "success_rate"):
         assert summary[key] == expected[key]
+
+
+@pytest.mark.slow  # a runner and its cells as subprocesses
+def test_a_terminated_runner_stops_its_cells_and_keeps_the_finished_ones_records(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    runner = subprocess.Popen(
+        [sys.executable, str(SCRIPT), "--grid", "smoke", "--results_dir", str(tmp_path),
+         "--workers", "1"],
+        env=env, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    for line in runner.stdout:  # the first cell's end line: one cell done, the next one started
+        if "] end " in line:
+            break
+    runner.send_signal(signal.SIGTERM)
+    assert runner.wait(timeout=120) != 0
+    out = tmp_path / "smoke"
+    manifest = json.loads((out / "manifest.json").read_text())
+    (session,) = manifest["sessions"]
+    assert session["interrupted"] and session["cell_seconds"] > 0
+    done = [name for name, record in manifest["cells"].items() if record["status"] == "done"]
+    assert done == [SMOKE_CELLS[0]] and manifest["cells"][done[0]]["peak_rss_mb"] > 50
+    # the cell that was running was killed with the runner: nothing writes to its run any more
+    second = out / "cells" / SMOKE_CELLS[1] / "run"
+    before = {p: p.stat().st_mtime_ns for p in second.rglob("*") if p.is_file()}
+    time.sleep(3)
+    assert {p: p.stat().st_mtime_ns for p in second.rglob("*") if p.is_file()} == before
+    again = _grid(tmp_path, "--workers", "1")  # and the next runner finishes the grid
+    assert again.returncode == 0, again.stdout[-2000:]
+    assert f"done {SMOKE_CELLS[0]}" in again.stdout
 
 
 # ---------------------------------------------------------------------- bad input, refusals
