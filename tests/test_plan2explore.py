@@ -188,3 +188,9 @@ def test_the_exploration_phase_learns_from_no_task_reward(tmp_path, monkeypatch)
     # the control: the task phase reads the reward, and the NaN reaches the actor's logits
     with pytest.raises(RuntimeError, match="probability tensor contains either `inf`, `nan`"):
         dreamer.main([*FROM_STATE, "--run_dir", str(tmp_path / "task")])
+
+
+def test_an_ensemble_of_one_is_refused_when_the_config_is_built(tmp_path):
+    with pytest.raises(ValueError, match="ensemble_members must be >= 2"):
+        dreamer.main([*FROM_STATE, "--ensemble_members", "1", "--run_dir", str(tmp_path / "one")])
+    assert not (tmp_path / "one").exists()

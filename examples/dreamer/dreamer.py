@@ -217,6 +217,12 @@ class DreamerConfig(RecipeConfig):
     progress: bool = True
     """Show a progress bar."""
 
+    def check(self) -> None:
+        if self.ensemble_members < 2:  # one member has no disagreement
+            raise ValueError(
+                f"ensemble_members must be >= 2 (a disagreement), got {self.ensemble_members}"
+            )
+
 
 PRESETS = {
     "debug": dict(
