@@ -321,7 +321,10 @@ def machine_and_versions() -> dict:
     ]
     git = ["git", "-C", str(ROOT)]
     commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True).stdout
-    dirty = subprocess.run([*git, "status", "--porcelain"], capture_output=True, text=True).stdout
+    # tracked files changed (untracked ones, a venv link or a run directory, are not the code)
+    dirty = subprocess.run(
+        [*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+    ).stdout
     versions = {}
     for package in ("torch", "torchrl", "tensordict", "mujoco", "numpy"):
         try:
