@@ -32,7 +32,7 @@ from pathlib import Path
 
 import torch
 
-from torchrl_raps.envs import episode_horizon, make_env, primitive_transform_of
+from torchrl_raps.envs import episode_horizon, primitive_transform_of
 from torchrl_raps.envs.robosuite import ROBOSUITE_ROBOTS
 from torchrl_raps.training import evaluate
 
@@ -56,18 +56,8 @@ def load_config(run_dir: Path) -> sac.SACConfig:
 
 
 def build_env(cfg: sac.SACConfig, robot: str, seed: int):
-    """The env the run trained on, with another arm (and another seed)."""
-    return make_env(
-        cfg.suite,
-        cfg.task,
-        action_space=cfg.action_space,
-        from_pixels=cfg.from_pixels,
-        seed=seed,
-        layout="composite" if cfg.action_space == "raps" and cfg.loss == "hybrid" else "flat",
-        semantics=cfg.semantics if cfg.action_space == "raps" else None,
-        drop_primitives=cfg.drop_primitives,
-        robot=robot,
-    )
+    """The env the run trained on (the recipe's own ``build_env``), with another arm and seed."""
+    return sac.build_env(dataclasses.replace(cfg, robot=robot, seed=seed))
 
 
 def interface(env) -> dict:

@@ -262,6 +262,30 @@ PRESETS = {  # --preset NAME
 }
 
 
+def build_env(cfg: SACConfig, video_size: int | None = None):
+    """The run's env, as the config says: make_env (robot env + PrimitiveTransform + render + step
+    limit), plus the paper's stacked frames from pixels. ``examples/transfer.py`` builds its
+    other arms' envs with it (``dataclasses.replace(cfg, robot=..., seed=...)``)."""
+    hybrid = cfg.action_space == "raps" and cfg.loss == "hybrid"
+    env = make_env(
+        cfg.suite,
+        cfg.task,
+        action_space=cfg.action_space,
+        from_pixels=cfg.from_pixels,
+        seed=cfg.seed,
+        video_size=video_size,
+        layout="composite" if hybrid else "flat",  # hybrid: {"primitive": one-hot, "args"}
+        semantics=cfg.semantics if cfg.action_space == "raps" else None,
+        drop_primitives=cfg.drop_primitives,
+        **({"robot": cfg.robot} if cfg.robot else {}),
+        tolerance=cfg.tolerance,
+        stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
+    )
+    if cfg.from_pixels and cfg.frame_stack > 1:  # the paper's 4 stacked frames, as channels
+        env.append_transform(CatFrames(N=cfg.frame_stack, dim=-3, in_keys=["pixels"]))
+    return env
+
+
 def make_agent(cfg: SACConfig, env) -> tuple:
     """The actor, the SAC loss (with its twin critics) and RAD's shared encoder (or None), built
     from ``env``'s specs as ``cfg`` says: ``(actor, loss, alpha_losses, rad, acting)``, ``acting``
@@ -321,30 +345,8 @@ def main(argv: list[str] | None = None) -> dict:
     run = RunLog(cfg.run_dir, logger=cfg.logger, config=asdict(cfg))
 
     # ---- envs: the whole stack is make_env (robot env + PrimitiveTransform + render + step limit)
-    def env_maker(from_pixels: bool, video_size: int | None = None):
-        def build():
-            env = make_env(
-                cfg.suite,
-                cfg.task,
-                action_space=cfg.action_space,
-                from_pixels=from_pixels,
-                seed=cfg.seed,
-                video_size=video_size,
-                layout="composite" if hybrid else "flat",  # hybrid: {"primitive": one-hot, "args"}
-                semantics=cfg.semantics if cfg.action_space == "raps" else None,
-                drop_primitives=cfg.drop_primitives,
-                **({"robot": cfg.robot} if cfg.robot else {}),
-                tolerance=cfg.tolerance,
-                stall=(cfg.stall_window, cfg.stall_distance) if cfg.stall_window else None,
-            )
-            if from_pixels and cfg.frame_stack > 1:  # the paper's 4 stacked frames, as channels
-                env.append_transform(CatFrames(N=cfg.frame_stack, dim=-3, in_keys=["pixels"]))
-            return env
-
-        return build
-
-    train_env = env_maker(cfg.from_pixels)()
-    eval_env = env_maker(cfg.from_pixels, cfg.video_size if cfg.video else None)()
+    train_env = build_env(cfg)
+    eval_env = build_env(cfg, cfg.video_size if cfg.video else None)
     # the paper: 1 - 1/H for RAPS, H the primitive calls per episode (5 -> 0.8); 0.99 for raw
     gamma = resolve_gamma(cfg.gamma, train_env, cfg.action_space)
 
