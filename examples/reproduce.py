@@ -443,6 +443,8 @@ def main(argv: list[str] | None = None) -> int:
     total = len(pending)
     grid_started, cell_seconds = time.monotonic(), 0.0
     manifest.update(machine_and_versions(), grid=args.grid, budget_minutes=budget)
+    # a grid may span sessions and commits: each session, and each cell segment, says its own
+    session.update(commit=manifest["commit"], dirty=manifest["dirty"])
 
     def save_manifest() -> None:
         """After every cell, and when interrupted: a kill loses no cell's record."""
@@ -476,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
                 record["segments"] += 1
                 record["peak_rss_mb"] = max(record["peak_rss_mb"], round(peak_mb, 1))
                 record.update(exit_status=status, last_segment_s=round(seconds, 1))
+                record.setdefault("commits", []).append(manifest["commit"])
                 if status == 0 and (cell_dir / "run" / "summary.json").exists():
                     record["status"] = "done"
                     line = f"last-3 {last3_and_first(cell_dir / 'run')[0]:.2f}"
