@@ -264,7 +264,8 @@ def test_other_arm_constructs_and_moves():
 @pytest.mark.slow  # one robosuite model (and gripper calibration) per arm
 @pytest.mark.parametrize("robot", ROBOSUITE_ROBOTS)
 def test_every_arm_builds_reads_the_same_observation_and_closes_its_gripper_on_plus_one(robot):
-    # Jaco included: robosuite drives its three fingers inverted and 20x slower than the others
+    # Jaco included: robosuite ramps its three fingers 20x slower than the others (the adapter
+    # ramps them as fast); whether +1 physically closes is tests/test_raps_suites.py's lift per arm
     env = RobosuiteRobotEnv("Lift", robot=robot, seed=0)
     try:
         assert env.reset()["observation"].shape == (14,)

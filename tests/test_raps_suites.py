@@ -24,6 +24,7 @@ from torchrl.envs import ParallelEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_raps.envs import make_env, primitive_transform_of  # noqa: E402
+from torchrl_raps.envs.robosuite import ROBOSUITE_ROBOTS  # noqa: E402
 
 from _helpers import Script  # noqa: E402
 
@@ -150,6 +151,31 @@ def test_primitives_by_name_lift_the_robosuite_cube(seed):
     # 0.17 above the table): the hand heads for the box's top, not 0.5 m up
     assert robot.object_pos[2] > cube[2] + 0.05
     assert robot.robot_state().ee_pos[2] <= robot.workspace[1][2] + 0.01
+    env.close()
+
+
+@pytest.mark.slow  # one robosuite model per arm
+@pytest.mark.parametrize("robot", ROBOSUITE_ROBOTS)
+def test_every_arm_lifts_the_cube_with_the_same_scripted_primitives(robot):
+    """go_to_pose until 1 cm above-cube, top_z_grasp, lift: the same plan on every arm. Seed 0's cube
+    lies inside the authors' workspace box (x >= 0); seeds 1-3 put it at x < 0, where no arm's
+    hand can be centred over it. Sawyer and xArm7 close the last centimetre slowly (their OSC
+    response near the table is ~20% of the error a call in y, Panda's ~60%): up to 15 calls."""
+    env = make_env("robosuite", "Lift", seed=0, robot=robot)
+    run = Script(env)
+    robot_env = env.base_env
+    cube = robot_env.object_pos
+    above = cube + [0.0, 0.0, 0.04]
+    for _ in range(15):
+        if np.abs(run.ee - above).max() <= 0.01:
+            break
+        run("go_to_pose", *(above - run.ee))
+    assert np.abs(run.ee - above).max() < 0.015, (robot, run.ee - above)
+    out = run("top_z_grasp", 0.15)
+    assert not out["success"].item()
+    out = run("lift", 0.5)
+    assert out["success"].item() and out["reward"].item() == 1.0, robot
+    assert robot_env.object_pos[2] > cube[2] + 0.05  # in the hand, not pushed
     env.close()
 
 

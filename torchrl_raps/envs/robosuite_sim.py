@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "drive_of",
+    "ramp_of",
     "fit_gripper",
     "make_robosuite",
     "measure_gripper_range",
@@ -18,11 +18,11 @@ __all__ = [
     "step_robosuite",
 ]
 
-#: Gripper classes robosuite 1.5 drives unlike the others: (sign of the command that closes,
-#: speed of its command ramp). Jaco's three fingers close on -1 and ramp at 0.01 per step, 20x
-#: slower than the parallel grippers' 0.2 (~300 control steps to close, longer than any gripper
-#: primitive): here ``+1`` closes every gripper, and Jaco's ramps as fast as Panda's.
-GRIPPER_DRIVE = {"JacoThreeFingerGripper": (-1.0, 0.2)}
+#: Gripper classes whose command ramp robosuite 1.5 runs slower than the parallel grippers' 0.2 a
+#: control step: Jaco's three fingers ramp at 0.01 (~300 control steps to close, longer than any
+#: gripper primitive), so here they ramp as fast as Panda's. ``+1`` closes every gripper,
+#: Jaco's included (measured: its fingertips 2.6 cm apart on +1, 10 cm on -1).
+GRIPPER_RAMP = {"JacoThreeFingerGripper": 0.2}
 
 # control steps a calibration waits for the fingers to settle
 _GRIPPER_CALIBRATION_STEPS = 80
@@ -34,9 +34,6 @@ def step_robosuite(env, substeps: int, action: np.ndarray, *, keep_arm_goal: boo
 
     ``keep_arm_goal``: set only the grippers' goals from ``action`` and keep the arm's last one
     (every substep with ``policy_step=False``, as the authors' gripper primitives step it)."""
-    sign, _ = drive_of(env.robots[0].gripper["right"])
-    if sign != 1.0:
-        action = np.append(action[:-1], sign * action[-1])
     sim = env.sim
     env.timestep += 1
     policy_step = not keep_arm_goal
@@ -126,20 +123,21 @@ def make_robosuite(
     return env
 
 
-def drive_of(gripper) -> tuple[float, float | None]:
-    """``(closing sign, ramp speed or None)`` of a robosuite gripper (:data:`GRIPPER_DRIVE`)."""
+def ramp_of(gripper) -> float | None:
+    """The command ramp speed this package gives a robosuite gripper (:data:`GRIPPER_RAMP`), or
+    None for robosuite's own."""
     for cls in type(gripper).__mro__:
-        if cls.__name__ in GRIPPER_DRIVE:
-            return GRIPPER_DRIVE[cls.__name__]
-    return 1.0, None
+        if cls.__name__ in GRIPPER_RAMP:
+            return GRIPPER_RAMP[cls.__name__]
+    return None
 
 
 def fit_gripper(env) -> None:
-    """Jaco's ramp as fast as the parallel grippers' (:data:`GRIPPER_DRIVE`), again after a hard
+    """Jaco's ramp as fast as the parallel grippers' (:data:`GRIPPER_RAMP`), again after a hard
     reset (it rebuilds the gripper). robosuite's ``speed`` is a read-only class property, so the
     instance gets a subclass that overrides it."""
     gripper = env.robots[0].gripper["right"]
-    _, speed = drive_of(gripper)
+    speed = ramp_of(gripper)
     if speed is not None and gripper.speed != speed:
         base = type(gripper)
         gripper.__class__ = type(base.__name__, (base,), {"speed": speed})
