@@ -157,10 +157,10 @@ def test_primitives_by_name_lift_the_robosuite_cube(seed):
 @pytest.mark.slow  # one robosuite model per arm
 @pytest.mark.parametrize("robot", ROBOSUITE_ROBOTS)
 def test_every_arm_lifts_the_cube_with_the_same_scripted_primitives(robot):
-    """go_to_pose until 1 cm above-cube, top_z_grasp, lift: the same plan on every arm. Seed 0's cube
-    lies inside the authors' workspace box (x >= 0); seeds 1-3 put it at x < 0, where no arm's
-    hand can be centred over it. Sawyer and xArm7 close the last centimetre slowly (their OSC
-    response near the table is ~20% of the error a call in y, Panda's ~60%): up to 15 calls."""
+    """go_to_pose until 1 cm above the cube, top_z_grasp, lift: the same plan on every arm. Seed
+    0's cube lies inside the authors' workspace box (x >= 0); seeds 1-3 put it at x < 0, where no
+    arm's hand can be centred over it. Sawyer and xArm7 close the last centimetre slowly
+    (Sawyer's OSC closes ~20% of a y error a call near the table): up to 15 calls."""
     env = make_env("robosuite", "Lift", seed=0, robot=robot)
     run = Script(env)
     robot_env = env.base_env
