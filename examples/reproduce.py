@@ -151,30 +151,50 @@ def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[
 
 
 # ---- the paper grid's time, estimated from constants (not measured on this project's GPU runs)
-PAPER_COST = {
-    "low_level_step_s": 150e-6,  # RESULTS_speed.md: a paper-semantics Metaworld step, 143-172 us
-    # a paper-semantics call's low-level steps, measured in the README's algorithms table runs
-    # (Metaworld: Dreamer drawer-close 335, PPO drawer-open 415-550 per call)
-    "low_level_steps_per_call": 400,
-    "render_s": 5e-3,  # one 64x64 (PPO: 84x84) EGL frame per outer step: assumed
-    "cpu_update_s": 2.0,  # a 1024-unit pixel SAC/RAD update, batch 512, one core: assumed
-    "gpu_update_s": 0.05,  # the same on a GPU: assumed
-}
-#: learner -> (the --preset paper run's outer steps, its updates per outer step), from the recipes
+#: What the estimate reads: seconds per update of each learner's --preset paper and seconds per
+#: outer step of each suite from pixels, measured on this machine by benchmarks/paper_cost.py
+PAPER_COST_FILE = ROOT / "benchmarks" / "paper_cost.json"
+#: learner -> (the --preset paper run's outer steps, its updates per outer step), from the recipes'
+#: presets (tests/test_reproduce.py checks them against the configs)
 PAPER_RUN = {"sac-relaxed": (20_000, 1.0), "ppo": (500_000, 100 / 2040), "dreamer": (25_000, 1 / 3)}
+PAPER_IMAGE_SIZE = {"sac-relaxed": 64, "ppo": 84, "dreamer": 64}
 
 
-def paper_hours(cells: list[Cell], workers: int, update_key: str) -> float:
-    c = PAPER_COST
+def paper_hours(cells: list[Cell], workers: int, cost: dict) -> float:
+    """The cells' hours on ``workers`` at once, from ``cost`` (benchmarks/paper_cost.json): each
+    cell's outer steps at its suite's measured cost plus its updates at its learner's."""
     seconds = 0.0
     for cell in cells:
         frames, updates_per_frame = PAPER_RUN[cell.learner]
-        steps = c["low_level_steps_per_call"] if cell.action_space == "raps" else 1
-        seconds += frames * (steps * c["low_level_step_s"] + c["render_s"])
-        # only dreamer.py has a --device: SAC's and PPO's updates stay on the CPU even on a GPU box
-        key = update_key if cell.learner == "dreamer" else "cpu_update_s"
-        seconds += frames * updates_per_frame * c[key]
+        space = "raw" if cell.action_space == "raw" else "raps"
+        step = cost["steps"][f"{cell.suite}-{space}-{PAPER_IMAGE_SIZE[cell.learner]}"]
+        update = cost["updates"][f"{cell.learner}-{space}"]["seconds_per_update"]
+        if update is None:
+            raise KeyError(f"{cell.learner}-{space}: too few updates measured")
+        seconds += frames * (step["seconds_per_step"] + updates_per_frame * update)
     return seconds / workers / 3600
+
+
+def paper_estimate(cells: list[Cell], workers: int) -> str:
+    """What the paper grid would take here, or why it cannot be said."""
+    if not PAPER_COST_FILE.exists():
+        return (f"its time here is not estimated: {PAPER_COST_FILE.relative_to(ROOT)} is missing "
+                "(python benchmarks/paper_cost.py measures it)")  # fmt: skip
+    cost = json.loads(PAPER_COST_FILE.read_text())
+    try:
+        hours = paper_hours(cells, workers, cost)
+    except KeyError as missing:
+        return (f"its time here is not estimated: {PAPER_COST_FILE.relative_to(ROOT)} lacks "
+                f"{missing} (python benchmarks/paper_cost.py measures it)")  # fmt: skip
+    per_update = ", ".join(f"{name} {entry['seconds_per_update']} s"
+                           for name, entry in cost["updates"].items())  # fmt: skip
+    return (
+        f"Estimated time here: ~{hours:,.0f} h on {workers} workers, from seconds per update "
+        f"and per outer step measured on {cost['device']} at commit {str(cost['commit'])[:7]} "
+        f"({PAPER_COST_FILE.relative_to(ROOT)}: updates {per_update}). On a GPU: not measured "
+        "(run benchmarks/paper_cost.py --device cuda there; sac.py and ppo.py have no --device "
+        "and train on CPU wherever they run)"
+    )
 
 
 # ---- one cell's process: started, polled with wait4 (its own rusage: the peak RSS), recorded
@@ -405,14 +425,10 @@ def main(argv: list[str] | None = None) -> int:
         probe = "import torch; print(torch.cuda.is_available())"
         cuda = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
         if cuda.stdout.strip() != "True":
-            hours = paper_hours(cells, args.workers, "cpu_update_s")
             raise SystemExit(
                 f"--grid paper trains {len(cells)} cells from pixels with the recipes' --preset "
-                f"paper: it needs a CUDA GPU, and this machine has none. Estimated time here: "
-                f"~{hours:,.0f} h on {args.workers} workers (on a GPU: "
-                f"~{paper_hours(cells, args.workers, 'gpu_update_s'):,.0f} h; sac.py and ppo.py "
-                "have no --device and train on CPU wherever they run). A rough estimate from "
-                f"constants, not a measurement: {PAPER_COST}, runs {PAPER_RUN}."
+                f"paper: it needs a CUDA GPU, and this machine has none. "
+                f"{paper_estimate(cells, args.workers)}."
             )
 
     out = Path(args.results_dir) / args.grid

@@ -243,20 +243,77 @@ def test_a_second_runner_on_the_same_grid_is_refused_before_it_starts_a_cell(tmp
     assert sorted(p.name for p in (tmp_path / "smoke").iterdir()) == ["runner.lock"]
 
 
-def test_the_paper_grid_refuses_without_cuda_and_estimates_its_time(tmp_path):
+def _paper_cost(update_s: float, step_s: float) -> dict:
+    """A benchmarks/paper_cost.json of round numbers: every learner, space, suite and size."""
+    learners, spaces = ("dreamer", "sac-relaxed", "ppo"), ("raps", "raw")
+    return {
+        "commit": "0123456789", "device": "cpu",
+        "updates": {f"{learner}-{a}": {"seconds_per_update": update_s}
+                    for learner in learners for a in spaces},
+        "steps": {f"{s}-{a}-{px}": {"seconds_per_step": step_s}
+                  for s in ("kitchen", "metaworld") for a in spaces for px in (64, 84)},
+    }  # fmt: skip
+
+
+def test_the_paper_grid_refuses_without_cuda_and_estimates_its_time_from_measurements(
+    tmp_path, monkeypatch
+):
     import torch
 
     if torch.cuda.is_available():
         pytest.skip("this machine has CUDA: the paper grid would run")
-    with pytest.raises(SystemExit) as exit_:
-        reproduce.main(["--grid", "paper", "--results_dir", str(tmp_path)])
-    message = str(exit_.value.code)
-    assert "needs a CUDA GPU" in message and "Estimated time here: ~" in message
+    cost_file = tmp_path / "paper_cost.json"
+    monkeypatch.setattr(reproduce, "PAPER_COST_FILE", cost_file)
+    monkeypatch.setattr(reproduce, "ROOT", tmp_path)
+    results = tmp_path / "results"
+
+    def refusal() -> str:
+        with pytest.raises(SystemExit) as exit_:
+            reproduce.main(["--grid", "paper", "--results_dir", str(results)])
+        return str(exit_.value.code)
+
+    message = refusal()  # nothing measured: no number is made up
+    assert "needs a CUDA GPU" in message and "not estimated: paper_cost.json is missing" in message
+    assert "benchmarks/paper_cost.py" in message
+    cost_file.write_text(json.dumps(_paper_cost(update_s=2.0, step_s=0.1)))
+    message = refusal()
     combos = reproduce.grid_cells("paper")[0]
     cells = [reproduce.Cell("paper", *combo, seed) for combo in combos for seed in (0, 1, 2)]
-    hours = reproduce.paper_hours(cells, 2, "cpu_update_s")
-    assert f"~{hours:,.0f} h on 2 workers" in message
-    assert not list(tmp_path.iterdir())
+    # by hand: per cell, frames x (step + updates per frame x update), 3 seeds of each combo
+    by_hand = 0.0
+    for learner, (frames, per_frame) in reproduce.PAPER_RUN.items():
+        n = sum(c.learner == learner for c in cells)
+        by_hand += n * frames * (0.1 + per_frame * 2.0)
+    hours = reproduce.paper_hours(cells, 2, _paper_cost(update_s=2.0, step_s=0.1))
+    assert hours == pytest.approx(by_hand / 2 / 3600)
+    assert f"Estimated time here: ~{hours:,.0f} h on 2 workers" in message
+    assert "at commit 0123456" in message and "On a GPU: not measured" in message
+    broken = _paper_cost(update_s=2.0, step_s=0.1)
+    broken["updates"]["ppo-raw"]["seconds_per_update"] = None  # too few updates were measured
+    cost_file.write_text(json.dumps(broken))
+    assert "not estimated: paper_cost.json lacks 'ppo-raw: too few updates" in refusal()
+    assert not results.exists()
+
+
+def test_the_paper_runs_frames_and_updates_are_the_presets():
+    sac, ppo = load_recipe("examples/sac/sac.py"), load_recipe("examples/ppo/ppo.py")
+    dreamer = load_recipe("examples/dreamer/dreamer.py")
+    cfg = sac.parse_config(sac.SACConfig, ["--preset", "paper", "--loss", "relaxed"], sac.PRESETS)
+    assert reproduce.PAPER_RUN["sac-relaxed"] == (
+        cfg.total_frames,
+        cfg.updates_per_batch / cfg.frames_per_batch,
+    )
+    cfg = ppo.parse_config(ppo.PPOConfig, ["--preset", "paper"], ppo.PRESETS)
+    assert reproduce.PAPER_RUN["ppo"] == (
+        cfg.total_frames,
+        cfg.epochs * cfg.minibatches / cfg.frames_per_batch,
+    )
+    assert reproduce.PAPER_IMAGE_SIZE["ppo"] == cfg.image_size
+    cfg = dreamer.parse_config(dreamer.DreamerConfig, ["--preset", "paper"], dreamer.PRESETS)
+    horizon = 5  # a RAPS episode's calls (Metaworld and Kitchen single-task)
+    assert reproduce.PAPER_RUN["dreamer"] == pytest.approx(
+        (cfg.total_frames, cfg.updates_per_iteration / (cfg.collect_episodes * horizon))
+    )
 
 
 def test_every_cell_of_every_grid_is_a_valid_recipe_command_line():
