@@ -1,0 +1,173 @@
+"""Plan2Explore on the toy robot's lift (issue 21): does reward-free exploration move the block more
+than random primitives, and does fine-tuning from the explored model succeed in fewer updates?
+
+Every run is ``examples/dreamer/dreamer.py --preset cpu --suite toy --task lift`` (one torch
+thread, its own process, ``--workers`` at a time), seeds ``--seeds``:
+
+* ``spread``: for ``--calls`` primitive calls, ``--explore plan2explore`` (a random prefill of
+  ``--prefill`` calls, then the exploration actor; no loss reads the reward) against random
+  primitives (``--prefill_frames`` = ``--calls``: the recipe's own uniform prefill). Read from the
+  run's replay buffer, over the calls after the prefill (the exploration actor's own): the share of
+  calls that leave the block more than 1 cm from where its episode started, the share that lift it
+  more than 2 cm, and how many distinct 2 cm cells its end-of-call positions occupy.
+* ``finetune``: ``--explore plan2explore --explore_frames E`` then the task, against Dreamer from
+  scratch, both for ``--calls`` calls; from each run's evaluations: the first success (updates in
+  all, task updates, calls, seconds) and the mean of the last 3 evaluations.
+
+``--flags`` are passed to every Plan2Explore run (e.g. ``"--explore_reward_scale 10"``),
+``--common`` to every run of both arms (e.g. ``"--eval_every 250"``).
+
+    python benchmarks/plan2explore_toy.py spread --calls 1000 --out /tmp/p2e
+    python benchmarks/plan2explore_toy.py finetune --explore_calls 500 --calls 2000 --out /tmp/p2e
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "examples" / "dreamer" / "dreamer.py"
+BLOCK = slice(8, 11)  # the toy's observation: ee 3, quat 4, gripper 1, block position 3, ...
+MOVED, LIFTED, CELL = 0.01, 0.02, 0.02  # metres
+
+
+def dreamer_argv(run_dir: Path, seed: int, calls: int, *flags: str) -> list[str]:
+    """The recipe's command line of one run (flags later on the line win)."""
+    return [sys.executable, str(RECIPE), "--preset", "cpu", "--suite", "toy", "--task", "lift",
+            "--seed", str(seed), "--total_frames", str(calls), "--progress", "false",
+            "--overwrite", "true", "--run_dir", str(run_dir), *flags]  # fmt: skip
+
+
+def run_all(jobs: dict[str, list[str]], workers: int) -> None:
+    """The jobs' processes, ``workers`` at a time; a failure stops everything with its stderr."""
+    pending, running = list(jobs.items()), {}
+    while pending or running:
+        while pending and len(running) < workers:
+            name, argv = pending.pop(0)
+            env = dict(os.environ, OMP_NUM_THREADS="1")
+            running[name] = (
+                subprocess.Popen(
+                    argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env
+                ),
+                argv,
+            )
+        for name, (process, argv) in list(running.items()):
+            if process.poll() is None:
+                continue
+            del running[name]
+            stderr = process.stderr.read()
+            if process.returncode != 0:
+                for other, _ in running.values():
+                    other.kill()
+                raise RuntimeError(f"{shlex.join(argv)} failed:\n{stderr[-3000:]}")
+            print(f"done {name}", flush=True)
+        time.sleep(0.5)
+
+
+def block_moves(run_dir: Path, skip: int, end: int) -> dict:
+    """The block's displacement per call, calls ``skip`` to ``end`` of the run's buffer."""
+    import torch
+    from tensordict import TensorDict
+
+    snapshot = sorted((run_dir / "snapshots").iterdir())[-1] / "replay_buffer" / "storage"
+    stored = json.loads((run_dir / "summary.json").read_text())["frames"]  # the filled part
+    td = TensorDict.load_memmap(snapshot)[:stored]
+    episode = td["episode"].reshape(-1)
+    first = torch.ones_like(episode, dtype=torch.bool)
+    first[1:] = episode[1:] != episode[:-1]
+    start = td["observation"][first][:, BLOCK][torch.cumsum(first.long(), 0) - 1]
+    final = td["next", "observation"][:, BLOCK]
+    displacement = (final - start)[skip:end]
+    distance = displacement.norm(dim=-1)
+    cells = {tuple(c) for c in torch.floor(final[skip:end] / CELL).long().tolist()}
+    return {
+        "calls": len(distance),
+        "moved_share": round(float((distance > MOVED).float().mean()), 4),
+        "lifted_share": round(float((displacement[:, 2] > LIFTED).float().mean()), 4),
+        "cells": len(cells),
+    }
+
+
+def first_success(run_dir: Path, explore_updates: int) -> dict:
+    rows = list(csv.DictReader((run_dir / "evaluations.csv").open()))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    hit = next((r for r in rows if float(r["success_rate"]) > 0), None)
+    last3 = statistics.fmean(float(r["success_rate"]) for r in rows[-3:])
+    return {
+        "last3": round(last3, 3),
+        "first_success_updates": None if hit is None else int(hit["updates"]),
+        "first_success_task_updates": None if hit is None
+        else int(hit["updates"]) - explore_updates,
+        "first_success_calls": None if hit is None else int(hit["frames"]),
+        "first_success_s": None if hit is None else round(float(hit["wall_clock"]), 1),
+        "updates": summary["updates"],
+        "wall_clock_s": round(summary["wall_clock"], 1),
+    }  # fmt: skip
+
+
+def explore_updates(run_dir: Path, explore_calls: int) -> int:
+    """Updates made before the task phase: the last evaluation row at or before explore_calls."""
+    rows = list(csv.DictReader((run_dir / "evaluations.csv").open()))
+    before = [int(r["updates"]) for r in rows if int(r["frames"]) <= explore_calls]
+    return before[-1] if before else 0
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("what", choices=["spread", "finetune"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--calls", type=int, default=1000)
+    parser.add_argument("--prefill", type=int, default=100, help="spread: P2E's random calls")
+    parser.add_argument("--explore_calls", type=int, default=500, help="finetune: reward-free")
+    parser.add_argument("--flags", default="", help="more dreamer.py flags for the P2E runs")
+    parser.add_argument("--common", default="", help="more dreamer.py flags for every run")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    extra, common = shlex.split(args.flags), shlex.split(args.common)
+    out = args.out / args.what
+    jobs = {}
+    for seed in args.seeds:
+        if args.what == "spread":
+            jobs[f"p2e-s{seed}"] = dreamer_argv(
+                out / f"p2e-s{seed}", seed, args.calls, "--explore", "plan2explore",
+                "--explore_frames", str(args.calls), "--prefill_frames", str(args.prefill),
+                "--eval_every", str(args.calls), *common, *extra)  # fmt: skip
+            jobs[f"random-s{seed}"] = dreamer_argv(
+                out / f"random-s{seed}", seed, args.calls, "--prefill_frames", str(args.calls),
+                "--eval_every", str(args.calls), *common)  # fmt: skip
+        else:
+            jobs[f"p2e-s{seed}"] = dreamer_argv(
+                out / f"p2e-s{seed}", seed, args.calls, "--explore", "plan2explore",
+                "--explore_frames", str(args.explore_calls), *common, *extra)  # fmt: skip
+            jobs[f"scratch-s{seed}"] = dreamer_argv(
+                out / f"scratch-s{seed}", seed, args.calls, *common)  # fmt: skip
+    run_all(jobs, args.workers)
+    results = {}
+    for name in jobs:
+        run_dir = out / name
+        if args.what == "spread":  # both: the calls after P2E's prefill, the same window
+            results[name] = block_moves(run_dir, args.prefill, args.calls)
+        else:
+            before = explore_updates(run_dir, args.explore_calls) if name.startswith("p2e") else 0
+            results[name] = first_success(run_dir, before)
+        print(name, results[name], flush=True)
+    record = {"what": args.what, "argv": sys.argv[1:] if argv is None else argv,
+              "results": results}  # fmt: skip
+    (out / "results.json").write_text(json.dumps(record, indent=1))
+    return record
+
+
+if __name__ == "__main__":
+    main()
