@@ -255,11 +255,13 @@ def now() -> str:
 
 # ---- what a grid leaves behind: the table, the plots, the manifest
 def mean_ci(values: list[float]) -> str:
-    """Mean +- the 95% CI half-width (normal approximation, as training.plots draws it)."""
+    """Mean +- the 95% CI half-width over seeds (Student's t, as training.plots draws it)."""
+    from torchrl_raps.training import ci_half_width  # (torch: only once the cells are over)
+
     if not values:
         return "-"
-    half = 1.96 * np.std(values, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0
-    return f"{np.mean(values):.3g} ± {half:.2g}"
+    std = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+    return f"{np.mean(values):.3g} ± {ci_half_width(std, len(values)):.2g}"
 
 
 COUNTERS = ("updates", "frames", "low_level_steps")  # summary.json's, the table's last columns
@@ -306,7 +308,8 @@ def write_table(out: Path, grid: str, cells: list[Cell], cell_dirs: dict[Cell, P
     lines += [
         "",
         "Last-3 success: the mean of a run's last 3 evaluations (the deterministic policy); ± is "
-        "the 95% CI half-width over seeds (1.96 s / sqrt(n)). First success: over the seeds that "
+        "the 95% CI half-width over seeds (Student's t: t(0.975, n-1) s / sqrt(n), 2.48 s with "
+        "3 seeds). First success: over the seeds that "
         "had one (how many in brackets). Primitive calls: outer steps. The last two columns "
         "are the paper's claim 4, from each seed's last evaluation (the deterministic policy): "
         "the distinct primitives an episode called, and the share of each primitive in the "
@@ -321,7 +324,7 @@ def write_table(out: Path, grid: str, cells: list[Cell], cell_dirs: dict[Cell, P
 
 def write_plots(out: Path, cells: list[Cell], cell_dirs: dict[Cell, Path]) -> list[Path]:
     """Per learner and task: success vs wall-clock and vs updates, one curve per action space."""
-    from torchrl_raps.training import plot_groups
+    from torchrl_raps.training import plot_groups, plot_summary
 
     panels: dict[tuple, dict[str, list[str]]] = {}
     for cell in cells:
@@ -330,8 +333,24 @@ def write_plots(out: Path, cells: list[Cell], cell_dirs: dict[Cell, Path]) -> li
         if (run_dir / "summary.json").exists() and len(csv_path.read_text().splitlines()) > 1:
             key = (cell.learner, cell.suite, cell.task)
             panels.setdefault(key, {}).setdefault(cell.action_space, []).append(str(run_dir))
-    return [plot_groups(groups, out / "plots" / f"{'-'.join(key)}.png")
-            for key, groups in panels.items()]  # fmt: skip
+    plots = [plot_groups(groups, out / "plots" / f"{'-'.join(key)}.png")
+             for key, groups in panels.items()]  # fmt: skip
+    # one summary: each task's last-3 success per learner and action space, mean and 95% CI
+    learners = {cell.learner for cell in cells}
+    bars: dict[str, dict[str, list[float]]] = {}
+    for cell in cells:
+        run_dir = cell_dirs[cell] / "run"
+        if (run_dir / "summary.json").exists():
+            series = (
+                cell.action_space if len(learners) == 1 else f"{cell.learner} {cell.action_space}"
+            )
+            last3 = last3_and_first(run_dir)[0]
+            bars.setdefault(f"{cell.suite}/{cell.task}", {}).setdefault(series, []).append(last3)
+    if bars:
+        title = f"{next(iter(learners))}: " if len(learners) == 1 else ""
+        plots.append(plot_summary(bars, out / "plots" / "summary.png",
+                                  title=f"{title}last-3 success over seeds, 95% CI"))  # fmt: skip
+    return plots
 
 
 def machine_and_versions() -> dict:

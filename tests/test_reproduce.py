@@ -94,12 +94,16 @@ def test_smoke_grid_writes_the_table_the_plots_and_the_manifest(smoke):
         assert (_mean(updates), _mean(frames)) == (8, 40)
         assert _mean(low_level) > 40 if space == "raps" else _mean(low_level) == 40
 
-    (plot,) = (out / "plots").iterdir()
-    assert plot.name == "sac-hybrid-toy-reach.png"
-    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    plots = sorted(p.name for p in (out / "plots").iterdir())
+    assert plots == ["sac-hybrid-toy-reach.png", "summary.png"]  # per task, and the summary
+    for plot in plots:
+        assert (out / "plots" / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     manifest = json.loads((out / "manifest.json").read_text())
     assert len(manifest["commit"]) == 40
+    assert manifest["sessions"][0]["commit"] == manifest["commit"]
+    for record in manifest["cells"].values():  # which code each cell's segments ran
+        assert record["commits"] == [manifest["commit"]]
     assert manifest["machine"]["cores"] == os.cpu_count() and manifest["machine"]["cpu"]
     assert set(manifest["versions"]) == {"torch", "torchrl", "tensordict", "mujoco", "numpy"}
     assert all(manifest["versions"].values())

@@ -170,6 +170,30 @@ def test_evaluation_table_and_plot(tmp_path):
     assert out.stat().st_size > 10_000
 
 
+def test_confidence_intervals_are_students_t_over_seeds():
+    from torchrl_raps.training import ci_half_width, mean_ci
+
+    values = np.array([0.0, 0.5, 1.0])  # std 0.5: t(0.975, 2) = 4.303
+    assert ci_half_width(values.std(ddof=1), 3) == pytest.approx(4.303 * 0.5 / np.sqrt(3))
+    assert ci_half_width(0.5, 1) == 0.0
+    assert ci_half_width(1.0, 100) == pytest.approx(1.96 / 10)  # many seeds: the normal's
+    runs = [{"updates": np.array([0.0, 10.0]), "success_rate": np.array([v, v])} for v in values]
+    grid, mean, half = mean_ci(runs, "updates", points=3)
+    np.testing.assert_allclose(mean, 0.5)
+    np.testing.assert_allclose(half, 4.303 * 0.5 / np.sqrt(3))
+
+
+def test_the_summary_plot_draws_one_bar_per_group_and_series(tmp_path):
+    from torchrl_raps.training import plot_summary
+
+    bars = {
+        "drawer-open": {"raps": [1.0, 1.0, 1.0], "raw": [0.0, 0.0, 0.0]},
+        "hinge-cabinet": {"raps": [0.2, 0.4, 0.9], "raps-no-dummy": [0.0, 0.1, 0.0]},
+    }
+    out = plot_summary(bars, tmp_path / "summary.png", title="cpu grid")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
 def test_plot_names_a_missing_run(tmp_path):
     from torchrl_raps.training import load_run
 
