@@ -150,7 +150,7 @@ def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[
     )  # fmt: skip
 
 
-# ---- the paper grid's time, estimated from constants (not measured on this project's GPU runs)
+# ---- the paper grid's time, estimated from this machine's measured update and step costs
 #: What the estimate reads: seconds per update of each learner's --preset paper and seconds per
 #: outer step of each suite from pixels, measured on this machine by benchmarks/paper_cost.py
 PAPER_COST_FILE = ROOT / "benchmarks" / "paper_cost.json"
