@@ -8,8 +8,9 @@ thread, its own process, ``--workers`` at a time), seeds ``--seeds``:
   ``--prefill`` calls, then the exploration actor; no loss reads the reward) against random
   primitives (``--prefill_frames`` = ``--calls``: the recipe's own uniform prefill). Read from the
   run's replay buffer, over the calls after the prefill (the exploration actor's own): the share of
-  calls that leave the block more than 1 cm from where its episode started, the share that lift it
-  more than 2 cm, and how many distinct 2 cm cells its end-of-call positions occupy.
+  calls that leave the block more than 1 cm from where its episode started (also by windows of
+  ``--window`` calls), the share that lift it more than 2 cm, and how many distinct 2 cm cells its
+  end-of-call positions occupy (the block's start is drawn anew each episode: most of those).
 * ``finetune``: ``--explore plan2explore --explore_frames E`` then the task, against Dreamer from
   scratch, both for ``--calls`` calls; from each run's evaluations: the first success (updates in
   all, task updates, calls, seconds) and the mean of the last 3 evaluations.
@@ -130,6 +131,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--calls", type=int, default=1000)
     parser.add_argument("--prefill", type=int, default=100, help="spread: P2E's random calls")
     parser.add_argument("--explore_calls", type=int, default=500, help="finetune: reward-free")
+    parser.add_argument("--window", type=int, default=500, help="spread: calls per window")
     parser.add_argument("--flags", default="", help="more dreamer.py flags for the P2E runs")
     parser.add_argument("--common", default="", help="more dreamer.py flags for every run")
     parser.add_argument("--workers", type=int, default=2)
@@ -159,6 +161,12 @@ def main(argv: list[str] | None = None) -> dict:
         run_dir = out / name
         if args.what == "spread":  # both: the calls after P2E's prefill, the same window
             results[name] = block_moves(run_dir, args.prefill, args.calls)
+            # and by windows of --window calls: exploration's share grows as it learns
+            starts = range(args.prefill, args.calls, args.window)
+            results[name]["moved_share_by_window"] = [
+                block_moves(run_dir, a, min(a + args.window, args.calls))["moved_share"]
+                for a in starts
+            ]
         else:
             before = explore_updates(run_dir, args.explore_calls) if name.startswith("p2e") else 0
             results[name] = first_success(run_dir, before)
