@@ -194,3 +194,18 @@ def test_an_ensemble_of_one_is_refused_when_the_config_is_built(tmp_path):
     with pytest.raises(ValueError, match="ensemble_members must be >= 2"):
         dreamer.main([*FROM_STATE, "--ensemble_members", "1", "--run_dir", str(tmp_path / "one")])
     assert not (tmp_path / "one").exists()
+
+
+def test_the_exploration_actor_takes_its_own_entropy_bonus_and_learning_rate():
+    cfg = dreamer.DreamerConfig(suite="toy", task="lift", stoch=STOCH, deter=DETER, rssm_hidden=8,
+                                hidden=8, entropy_coeff=1e-4, lr_actor=8e-5)  # fmt: skip
+    world_model = DreamerRAPSWorldModel(ACTION, stoch=STOCH, deter=DETER, rssm_hidden=8, hidden=8,
+                                        observation_dim=5)  # fmt: skip
+    build = dict(world_model=world_model, num_primitives=None, gamma=0.99, imagination=3,
+                 device=torch.device("cpu"))  # fmt: skip
+    _, task_loss, _, task_optim, _ = dreamer.make_behaviour(cfg, **build)
+    _, explore_loss, _, explore_optim, _ = dreamer.make_behaviour(
+        cfg, **build, entropy_coeff=3e-3, lr_actor=1e-3
+    )
+    assert (task_loss.entropy_coeff, task_optim.param_groups[0]["lr"]) == (1e-4, 8e-5)
+    assert (explore_loss.entropy_coeff, explore_optim.param_groups[0]["lr"]) == (3e-3, 1e-3)

@@ -189,6 +189,12 @@ class DreamerConfig(RecipeConfig):
     explore_reward_scale: float = 1.0
     """The disagreement's weight as the exploration actor's reward (authors'
     exploration_intrinsic_reward_scale: 1)."""
+    explore_entropy_coeff: Annotated[float | None, Domain.non_negative] = None
+    """The exploration actor's entropy bonus; None: entropy_coeff. The disagreement moves as the
+    ensemble learns, and with the task's 1e-4 the toy lift's exploration actor collapsed onto one
+    primitive (push 72%, or angled_forward_grasp 50%) within 1,000 calls."""
+    lr_explore_actor: Annotated[float | None, Domain.positive] = None
+    """The exploration actor's learning rate; None: lr_actor."""
     explore_prob: Annotated[float, Domain.probability] = 0.3
     """RAPS exploration: a random primitive with this probability."""
     explore_noise: Annotated[float, Domain.non_negative] = 0.3
@@ -373,10 +379,13 @@ def make_behaviour(
     device: torch.device,
     arg_mask: torch.Tensor | None = None,
     reward_fn=None,
+    entropy_coeff: float | None = None,
+    lr_actor: float | None = None,
 ):
     """An actor and a value trained in the world model's imagination: ``(actor, actor_loss,
     value_loss, optim_actor, optim_value)``. ``reward_fn``: the imagined reward in place of the
-    reward head's (Plan2Explore's disagreement, for the exploration actor)."""
+    reward head's (Plan2Explore's disagreement, for the exploration actor); ``entropy_coeff`` and
+    ``lr_actor``: the actor's own, in place of the config's (None: the config's)."""
     raps = cfg.action_space == "raps"
     actor = make_latent_actor(
         world_model,
@@ -397,14 +406,17 @@ def make_behaviour(
         horizon=imagination,
         gamma=gamma,
         lmbda=cfg.lmbda,
-        entropy_coeff=cfg.entropy_coeff,
+        entropy_coeff=cfg.entropy_coeff if entropy_coeff is None else entropy_coeff,
         gradient="reinforce" if raps else cfg.raw_gradient,
         predict_continuation=raps,
         reward_fn=reward_fn,
     )
     optim_actor, optim_value = (
         torch.optim.Adam(network.parameters(), lr=lr, eps=cfg.adam_eps)
-        for network, lr in ((actor, cfg.lr_actor), (value_loss.value_network, cfg.lr_value))
+        for network, lr in (
+            (actor, cfg.lr_actor if lr_actor is None else lr_actor),
+            (value_loss.value_network, cfg.lr_value),
+        )
     )
     return actor, actor_loss, value_loss, optim_actor, optim_value
 
@@ -544,7 +556,8 @@ def main(argv: list[str] | None = None) -> dict:
 
         explore_actor, *explore_losses = make_behaviour(
             cfg, world_model, num_primitives, gamma, imagination, device, mask,
-            reward_fn=intrinsic_reward,
+            reward_fn=intrinsic_reward, entropy_coeff=cfg.explore_entropy_coeff,
+            lr_actor=cfg.lr_explore_actor,
         )  # fmt: skip
         explorer = {
             "explore_actor": explore_actor,
