@@ -116,12 +116,13 @@ def step_cost(suite: str, space: str, size: int, steps: int) -> dict:
     for _ in range(steps):
         started = time.perf_counter()
         td = env.rand_step(td)
+        # the call's low-level steps, read from its output before a reset replaces it
+        low_level += int(td["next", "low_level_steps"].sum()) if space == "raps" else 1
         if td["next", "done"].item():
             td = env.reset()
         else:
             td = td["next"].exclude("reward", "done", "terminated", "truncated")
         times.append(time.perf_counter() - started)
-        low_level += int(td.get("low_level_steps", torch.ones(1)).sum()) if space == "raps" else 1
     env.close()
     return {
         "steps": steps,

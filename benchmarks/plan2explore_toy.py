@@ -76,8 +76,9 @@ def run_all(jobs: dict[str, list[str]], workers: int) -> None:
         time.sleep(0.5)
 
 
-def block_moves(run_dir: Path, skip: int, end: int) -> dict:
-    """The block's displacement per call, calls ``skip`` to ``end`` of the run's buffer."""
+def block_moves(run_dir: Path) -> tuple:
+    """Per call of the run's buffer: the block's displacement from where its episode started, and
+    where it ended (the buffer read once)."""
     import torch
     from tensordict import TensorDict
 
@@ -89,8 +90,14 @@ def block_moves(run_dir: Path, skip: int, end: int) -> dict:
     first[1:] = episode[1:] != episode[:-1]
     start = td["observation"][first][:, BLOCK][torch.cumsum(first.long(), 0) - 1]
     final = td["next", "observation"][:, BLOCK]
-    displacement = (final - start)[skip:end]
-    distance = displacement.norm(dim=-1)
+    return final - start, final
+
+
+def spread(displacement, final, skip: int, end: int) -> dict:
+    """How far calls ``skip`` to ``end`` moved the block (:func:`block_moves`' arrays)."""
+    import torch
+
+    displacement, distance = displacement[skip:end], displacement[skip:end].norm(dim=-1)
     cells = {tuple(c) for c in torch.floor(final[skip:end] / CELL).long().tolist()}
     return {
         "calls": len(distance),
@@ -160,12 +167,12 @@ def main(argv: list[str] | None = None) -> dict:
     for name in jobs:
         run_dir = out / name
         if args.what == "spread":  # both: the calls after P2E's prefill, the same window
-            results[name] = block_moves(run_dir, args.prefill, args.calls)
+            moves = block_moves(run_dir)
+            results[name] = spread(*moves, args.prefill, args.calls)
             # and by windows of --window calls: exploration's share grows as it learns
-            starts = range(args.prefill, args.calls, args.window)
             results[name]["moved_share_by_window"] = [
-                block_moves(run_dir, a, min(a + args.window, args.calls))["moved_share"]
-                for a in starts
+                spread(*moves, a, min(a + args.window, args.calls))["moved_share"]
+                for a in range(args.prefill, args.calls, args.window)
             ]
         else:
             before = explore_updates(run_dir, args.explore_calls) if name.startswith("p2e") else 0

@@ -256,12 +256,12 @@ def now() -> str:
 # ---- what a grid leaves behind: the table, the plots, the manifest
 def mean_ci(values: list[float]) -> str:
     """Mean +- the 95% CI half-width over seeds (Student's t, as training.plots draws it)."""
-    from torchrl_raps.training import ci_half_width  # (torch: only once the cells are over)
+    from torchrl_raps.training import seed_mean_ci  # (torch: only once the cells are over)
 
     if not values:
         return "-"
-    std = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
-    return f"{np.mean(values):.3g} ± {ci_half_width(std, len(values)):.2g}"
+    mean, half = seed_mean_ci(values)
+    return f"{mean:.3g} ± {half:.2g}"
 
 
 COUNTERS = ("updates", "frames", "low_level_steps")  # summary.json's, the table's last columns

@@ -28,7 +28,14 @@ from torchrl_raps.training.evaluation import (
 )
 from torchrl_raps.training.hooks import LossHistory
 from torchrl_raps.training.launch import as_flags, launch
-from torchrl_raps.training.plots import ci_half_width, load_run, mean_ci, plot_groups, plot_summary
+from torchrl_raps.training.plots import (
+    ci_half_width,
+    load_run,
+    mean_ci,
+    plot_groups,
+    plot_summary,
+    seed_mean_ci,
+)
 from torchrl_raps.training.reward_scaling import ReturnScaler
 from torchrl_raps.training.run import EVAL_COLUMNS, Counters, Progress, RunLog, Schedule
 from torchrl_raps.training.workers import (
@@ -71,6 +78,7 @@ __all__ = [
     "plot_groups",
     "plot_summary",
     "ci_half_width",
+    "seed_mean_ci",
     "primitive_usage",
     "read_snapshot",
     "save_video",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ci_half_width", "load_run", "mean_ci", "plot_groups", "plot_summary"]
+__all__ = ["ci_half_width", "load_run", "mean_ci", "plot_groups", "plot_summary", "seed_mean_ci"]
 
 # Student's t, two-sided 95%, by degrees of freedom (1-30); beyond, the normal's 1.96
 _T_975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
@@ -32,6 +32,37 @@ def ci_half_width(std: np.ndarray | float, n: int) -> np.ndarray | float:
         return 0.0 * std
     t = _T_975[n - 2] if n - 1 <= len(_T_975) else 1.96
     return t * std / np.sqrt(n)
+
+
+def seed_mean_ci(values: list[float]) -> tuple[float, float]:
+    """The mean of one value per seed and its 95% CI half-width (:func:`ci_half_width`).
+
+    Examples:
+        >>> mean, half = seed_mean_ci([0.0, 0.5, 1.0])
+        >>> mean, round(half, 3)
+        (0.5, 1.242)
+    """
+    std = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+    return float(np.mean(values)), float(ci_half_width(std, len(values)))
+
+
+def _pyplot():
+    # matplotlib is the plots' own dependency, and its backend must be chosen before pyplot loads
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(plt, fig, out: str | Path) -> Path:
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
 
 
 def load_run(run_dir: str | Path) -> dict[str, np.ndarray]:
@@ -59,12 +90,7 @@ def mean_ci(runs: list[dict[str, np.ndarray]], x_key: str, points: int = 50):
 
 def plot_groups(groups: dict[str, list[str]], out: str | Path) -> Path:
     """One panel per x-axis (wall-clock, updates), one curve per group (``raps``, ``raw``)."""
-    # matplotlib is the plots' own dependency, and its backend must be chosen before pyplot loads
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, dirs in groups.items():
         runs = [load_run(d) for d in dirs]
@@ -83,23 +109,14 @@ def plot_groups(groups: dict[str, list[str]], out: str | Path) -> Path:
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out)
 
 
 def plot_summary(bars: dict[str, dict[str, list[float]]], out: str | Path, title: str = "") -> Path:
     """One bar per (group, series): the mean of the seeds' values and its 95% CI, groups side by
     side (e.g. ``{"drawer-open": {"raps": [1, 1, 1], "raw": [0, 0, 0]}}``: tasks and action
     spaces); a series missing from a group leaves its slot empty."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     groups = list(bars)
     series = list(dict.fromkeys(name for group in bars.values() for name in group))
     width = 0.8 / max(len(series), 1)
@@ -110,9 +127,9 @@ def plot_summary(bars: dict[str, dict[str, list[float]]], out: str | Path, title
             values = bars[group].get(name)
             if values:
                 xs.append(j + (i - (len(series) - 1) / 2) * width)
-                means.append(float(np.mean(values)))
-                std = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
-                halves.append(float(ci_half_width(std, len(values))))
+                mean, half = seed_mean_ci(values)
+                means.append(mean)
+                halves.append(half)
         ax.bar(xs, means, width, yerr=halves, capsize=3, label=name)
     ax.set_xticks(range(len(groups)), groups, rotation=20, ha="right")
     ax.set_ylabel("last-3 eval success")
@@ -121,9 +138,4 @@ def plot_summary(bars: dict[str, dict[str, list[float]]], out: str | Path, title
     ax.legend()
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out)
