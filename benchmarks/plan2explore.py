@@ -1,8 +1,9 @@
-"""Plan2Explore on the toy robot's lift (issue 21): does reward-free exploration move the block more
+"""Plan2Explore with primitives (issue 21): does reward-free exploration move the toy's block more
 than random primitives, and does fine-tuning from the explored model succeed in fewer updates?
 
-Every run is ``examples/dreamer/dreamer.py --preset cpu --suite toy --task lift`` (one torch
-thread, its own process, ``--workers`` at a time), seeds ``--seeds``:
+Every run is ``examples/dreamer/dreamer.py --preset cpu`` (one torch thread, its own process,
+``--workers`` at a time), seeds ``--seeds``, on the toy robot's lift unless ``--suite`` /
+``--task`` say otherwise (``finetune`` only: the real-task figure):
 
 * ``spread``: for ``--calls`` primitive calls, ``--explore plan2explore`` (a random prefill of
   ``--prefill`` calls, then the exploration actor; no loss reads the reward) against random
@@ -18,8 +19,10 @@ thread, its own process, ``--workers`` at a time), seeds ``--seeds``:
 ``--flags`` are passed to every Plan2Explore run (e.g. ``"--explore_reward_scale 10"``),
 ``--common`` to every run of both arms (e.g. ``"--eval_every 250"``).
 
-    python benchmarks/plan2explore_toy.py spread --calls 1000 --out /tmp/p2e
-    python benchmarks/plan2explore_toy.py finetune --explore_calls 500 --calls 2000 --out /tmp/p2e
+    python benchmarks/plan2explore.py spread --calls 1000 --out /tmp/p2e
+    python benchmarks/plan2explore.py finetune --explore_calls 500 --calls 2000 --out /tmp/p2e
+    python benchmarks/plan2explore.py finetune --suite metaworld --task drawer-close \
+        --explore_calls 1000 --calls 4000 --out /tmp/p2e-mw
 """
 
 from __future__ import annotations
@@ -43,9 +46,11 @@ BLOCK = slice(8, 11)  # the toy's observation: ee 3, quat 4, gripper 1, block po
 MOVED, LIFTED, CELL = 0.01, 0.02, 0.02  # metres
 
 
-def dreamer_argv(run_dir: Path, seed: int, calls: int, *flags: str) -> list[str]:
+def dreamer_argv(
+    run_dir: Path, seed: int, calls: int, *flags: str, suite: str = "toy", task: str = "lift"
+) -> list[str]:
     """The recipe's command line of one run (flags later on the line win)."""
-    return [sys.executable, str(RECIPE), "--preset", "cpu", "--suite", "toy", "--task", "lift",
+    return [sys.executable, str(RECIPE), "--preset", "cpu", "--suite", suite, "--task", task,
             "--seed", str(seed), "--total_frames", str(calls), "--progress", "false",
             "--overwrite", "true", "--run_dir", str(run_dir), *flags]  # fmt: skip
 
@@ -142,8 +147,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--flags", default="", help="more dreamer.py flags for the P2E runs")
     parser.add_argument("--common", default="", help="more dreamer.py flags for every run")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--suite", default="toy", help="finetune: any suite (spread: toy only)")
+    parser.add_argument("--task", default="lift", help="finetune: a task of the suite")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
+    if args.what == "spread" and (args.suite, args.task) != ("toy", "lift"):
+        parser.error("spread reads the toy lift's block from the buffer: --suite toy --task lift")
+    where = {"suite": args.suite, "task": args.task}
     extra, common = shlex.split(args.flags), shlex.split(args.common)
     out = args.out / args.what
     jobs = {}
@@ -159,9 +169,9 @@ def main(argv: list[str] | None = None) -> dict:
         else:
             jobs[f"p2e-s{seed}"] = dreamer_argv(
                 out / f"p2e-s{seed}", seed, args.calls, "--explore", "plan2explore",
-                "--explore_frames", str(args.explore_calls), *common, *extra)  # fmt: skip
+                "--explore_frames", str(args.explore_calls), *common, *extra, **where)  # fmt: skip
             jobs[f"scratch-s{seed}"] = dreamer_argv(
-                out / f"scratch-s{seed}", seed, args.calls, *common)  # fmt: skip
+                out / f"scratch-s{seed}", seed, args.calls, *common, **where)  # fmt: skip
     run_all(jobs, args.workers)
     results = {}
     for name in jobs:
