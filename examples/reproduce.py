@@ -254,14 +254,20 @@ def now() -> str:
 
 
 # ---- what a grid leaves behind: the table, the plots, the manifest
-def mean_ci(values: list[float]) -> str:
-    """Mean +- the 95% CI half-width over seeds (Student's t, as training.plots draws it)."""
+def mean_ci(values: list[float], fmt: str = ",.0f") -> str:
+    """Mean +- the 95% CI half-width over seeds (Student's t, as training.plots draws it), each
+    in ``fmt``; one seed has no CI: its value alone.
+
+    Examples:
+        >>> mean_ci([1.0, 1.0, 0.0], ".2f"), mean_ci([5560.0]), mean_ci([])
+        ('0.67 ± 1.43', '5,560', '-')
+    """
     from torchrl_raps.training import seed_mean_ci  # (torch: only once the cells are over)
 
     if not values:
         return "-"
     mean, half = seed_mean_ci(values)
-    return f"{mean:.3g} ± {half:.2g}"
+    return f"{mean:{fmt}}" if len(values) == 1 else f"{mean:{fmt}} ± {half:{fmt}}"
 
 
 COUNTERS = ("updates", "frames", "low_level_steps")  # summary.json's, the table's last columns
@@ -279,7 +285,7 @@ def primitive_columns(summaries: list[dict]) -> list[str]:
     total = sum(calls.values()) or 1
     ranked = sorted(calls.items(), key=lambda item: -item[1])
     histogram = ", ".join(f"{name} {count / total:.0%}" for name, count in ranked)
-    return [mean_ci([s["distinct_primitives"] for s in summaries]), histogram]
+    return [mean_ci([s["distinct_primitives"] for s in summaries], ".2f"), histogram]
 
 
 def write_table(out: Path, grid: str, cells: list[Cell], cell_dirs: dict[Cell, Path]) -> Path:
@@ -298,10 +304,12 @@ def write_table(out: Path, grid: str, cells: list[Cell], cell_dirs: dict[Cell, P
         last3, firsts = zip(*(last3_and_first(d) for d in done)) if done else ((), ())
         solved = [f for f in firsts if f is not None]
         first = f"{mean_ci(solved)} ({len(solved)}/{len(done)})" if solved else "never"
+        if not done:
+            first = "-"
         failed = sum((cell_dirs[c] / "failed.json").exists() for c in members)
         row = [learner, space, f"{suite}/{task}",
                f"{len(done)}/{len(members)}" + (f", {failed} failed" if failed else ""),
-               mean_ci(list(last3)), first,
+               mean_ci(list(last3), ".2f"), first,
                *(mean_ci([s[k] for s in summaries]) for k in COUNTERS),
                *primitive_columns(summaries)]  # fmt: skip
         lines.append("| " + " | ".join(row) + " |")
