@@ -127,6 +127,18 @@ SPACE_FLAGS = {
 }
 
 
+#: grid -> {the recipe's preset: flags pinned on top of it}. The cpu grid keeps the network and
+#: replay ratio it was measured with (README, at a416e99: 256 units, and 10 updates per 10 calls
+#: for RAPS), so that its table stays what the command reruns; sac.py has since moved to 128
+#: units and the raps preset to 20 updates per 10 calls (issue 17).
+GRID_PINS = {
+    "cpu": {
+        "raps": ["--hidden", "256", "--updates_per_batch", "10"],
+        "raw": ["--hidden", "256"],
+    }
+}
+
+
 def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[str]:
     """The recipe's command line for a cell: the grid's preset, the learner, the cell's values."""
     recipe, learner_flags = LEARNERS[cell.learner]
@@ -138,6 +150,7 @@ def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[
         "paper": "paper",
     }[cell.grid]
     argv = ["--preset", preset] if preset else []
+    argv += GRID_PINS.get(cell.grid, {}).get(preset, [])
     if cell.grid == "algorithms" and recipe == "ppo":
         # PPO's 2-process collector, as its README result was measured: two PPO cells side by
         # side then run 4 env processes on 2 cores (each ~0.6x as fast, the same data)

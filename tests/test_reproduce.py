@@ -349,5 +349,9 @@ def test_every_cell_of_every_grid_is_a_valid_recipe_command_line():
             assert cfg.from_pixels == (grid == "paper"), cell
             if recipe == "sac" and space == "raps":
                 assert cfg.loss == cell.learner.removeprefix("sac-")
+            if grid == "cpu" and recipe == "sac":  # as the README's table was measured
+                assert cfg.hidden == 256
+                if space == "raps":
+                    assert (cfg.updates_per_batch, cfg.frames_per_batch) == (10, 10)
     # 3 seeds each: cpu 16 x 3 = 48 cells, algorithms 14 x 3 = 42
     assert counts == {"smoke": 2, "cpu": 16, "algorithms": 14, "paper": 72}

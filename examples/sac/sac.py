@@ -98,7 +98,7 @@ class SACConfig(RecipeConfig):
     (modules.authors_random_action); the same on Metaworld and Robosuite, skewed on the Kitchen
     (28.6% angled_forward_grasp ... 0.9% x_twist, 28.6% of the args at their bounds)."""
     updates_per_batch: int = 10
-    """Gradient steps after each batch."""
+    """Gradient steps after each batch; the raps preset: 20 (two per primitive call)."""
     batch_size: int = 256
     """Transitions per gradient step; paper: 512. 256 here: an update costs about half, so a
     14-minute CPU run makes ~1.7x the updates and primitive calls; on drawer-open, seeds 0 and 1
@@ -146,8 +146,12 @@ class SACConfig(RecipeConfig):
     here (entropy ~17 after 2.5k updates)."""
     grad_clip: float = 10.0
     """Gradient-norm clip; not in the paper (no clipping there)."""
-    hidden: int = 256
-    """Hidden units per layer; authors' code: 1024; 256 is ~10x faster per update on 2 CPU cores."""
+    hidden: int = 128
+    """Hidden units per layer; authors' code: 1024. 128 here: a hybrid update costs ~2.5x less
+    than at 256 (26 against 66 ms at batch 256, one CPU thread), so the raps preset affords two
+    updates per primitive call. On drawer-open, 128 units and two updates a call first succeeded
+    after 1,500 and 2,500 calls (seeds 0, 1) where 256 units and one update a call took 3,750 and
+    3,250, and 128 units with one update 4,500 and 5,500."""
     activation: Literal["relu", "elu"] = "relu"
     """The actor's and critics' hidden activation: relu as in the authors' code (RAD), and
     cheaper: an ELU's exp over every primitive's critic rows was ~25% of a hybrid update."""
@@ -216,7 +220,7 @@ PRESETS = {  # --preset NAME
     "raps": dict(
         action_space="raps",
         frames_per_batch=10,
-        updates_per_batch=10,
+        updates_per_batch=20,
         init_random_frames=500,
         eval_every=250,
     ),
