@@ -55,8 +55,9 @@ def _table_rows(table: Path) -> dict[tuple[str, str, str], list[str]]:
 
 
 def _mean(text: str) -> float:
-    """``"0.5 ± 0.1"`` -> 0.5 (raises on "-", "never" or anything else that is not a number)."""
-    return float(text.split("±")[0])
+    """``"0.5 ± 0.1"`` -> 0.5, ``"5,425 ± 12"`` -> 5425.0, ``"213 (1/2)"`` -> 213.0 (raises on
+    "-", "never" or anything else that is not a number)."""
+    return float(text.split("±")[0].split("(")[0].replace(",", ""))
 
 
 @pytest.fixture(scope="module")
