@@ -149,9 +149,9 @@ class SACConfig(RecipeConfig):
     hidden: int = 128
     """Hidden units per layer; authors' code: 1024. 128 here: a hybrid update costs ~2x less than
     at 256 (29 against 61 ms at batch 256, one CPU thread, benchmarks/update_cost.py), so the raps
-    preset affords two updates per primitive call. On drawer-open, 128 units and two updates a call first succeeded
-    after 1,500 and 2,500 calls (seeds 0, 1) where 256 units and one update a call took 3,750 and
-    3,250, and 128 units with one update 4,500 and 5,500."""
+    preset affords two updates per primitive call. On drawer-open, 128 units and two updates a
+    call first succeeded after 1,500 and 2,500 calls (seeds 0, 1) where 256 units and one update
+    a call took 3,750 and 3,250, and 128 units with one update 4,500 and 5,500."""
     activation: Literal["relu", "elu"] = "relu"
     """The actor's and critics' hidden activation: relu as in the authors' code (RAD), and
     cheaper: an ELU's exp over every primitive's critic rows was ~25% of a hybrid update."""
