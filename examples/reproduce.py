@@ -317,8 +317,7 @@ def write_table(out: Path, grid: str, cells: list[Cell], cell_dirs: dict[Cell, P
         last3, firsts = zip(*(last3_and_first(d) for d in done)) if done else ((), ())
         solved = [f for f in firsts if f is not None]
         first = f"{mean_ci(solved)} ({len(solved)}/{len(done)})" if solved else "never"
-        if not done:
-            first = "-"
+        first = first if done else "-"
         failed = sum((cell_dirs[c] / "failed.json").exists() for c in members)
         row = [learner, space, f"{suite}/{task}",
                f"{len(done)}/{len(members)}" + (f", {failed} failed" if failed else ""),
