@@ -127,18 +127,6 @@ SPACE_FLAGS = {
 }
 
 
-#: grid -> {the recipe's preset: flags pinned on top of it}. The cpu grid keeps the network and
-#: replay ratio it was measured with (README, at a416e99: 256 units, and 10 updates per 10 calls
-#: for RAPS), so that its table stays what the command reruns; sac.py has since moved to 128
-#: units and the raps preset to 20 updates per 10 calls (issue 17).
-GRID_PINS = {
-    "cpu": {
-        "raps": ["--hidden", "256", "--updates_per_batch", "10"],
-        "raw": ["--hidden", "256"],
-    }
-}
-
-
 def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[str]:
     """The recipe's command line for a cell: the grid's preset, the learner, the cell's values."""
     recipe, learner_flags = LEARNERS[cell.learner]
@@ -150,7 +138,6 @@ def recipe_argv(cell: Cell, run_dir: Path, budget: float, resume: bool) -> list[
         "paper": "paper",
     }[cell.grid]
     argv = ["--preset", preset] if preset else []
-    argv += GRID_PINS.get(cell.grid, {}).get(preset, [])
     if cell.grid == "algorithms" and recipe == "ppo":
         # PPO's 2-process collector, as its README result was measured: two PPO cells side by
         # side then run 4 env processes on 2 cores (each ~0.6x as fast, the same data)
@@ -235,8 +222,12 @@ def start(cell: Cell, cell_dir: Path, budget: float) -> tuple[subprocess.Popen, 
                                stderr=logs[1], preexec_fn=die_with_runner)  # fmt: skip
     for log in logs:
         log.close()  # the child holds its own copies
-    spent = read_json(run_dir / "checkpoint.json").get("counters", {}).get("wall_clock", 0.0)
-    print(f"start {cell.name} ({f'resumed at {spent / 60:.1f} min' if resume else 'fresh'})")
+    snapshot = read_json(run_dir / "checkpoint.json")
+    spent = snapshot.get("counters", {}).get("wall_clock", 0.0)
+    # a run dir without a snapshot: an attempt killed before its first one, or a cell that was
+    # mid-way in a clone (snapshots are not committed); the recipe's --resume starts it over
+    how = f"resumed at {spent / 60:.1f} min" if snapshot else "no snapshot: from the start"
+    print(f"start {cell.name} ({how if resume else 'fresh'})")
     return process, spent
 
 

@@ -196,9 +196,32 @@ def test_a_terminated_runner_stops_its_cells_and_keeps_the_finished_ones_records
     before = {p: p.stat().st_mtime_ns for p in second.rglob("*") if p.is_file()}
     time.sleep(3)
     assert {p: p.stat().st_mtime_ns for p in second.rglob("*") if p.is_file()} == before
+    # a fresh clone of a commit that holds these results: what .gitignore keeps out is not there
+    dropped = _drop_what_git_ignores(tmp_path)
+    assert any("snapshots" in p.parts for p in dropped), dropped
+    assert (out / "cells" / SMOKE_CELLS[0] / "run" / "summary.json").exists()
     again = _grid(tmp_path, "--workers", "1")  # and the next runner finishes the grid
     assert again.returncode == 0, again.stdout[-2000:]
     assert f"done {SMOKE_CELLS[0]}" in again.stdout
+    # the cell that was mid-way has no snapshot in the clone: it starts over, and ends as a fresh
+    # run of the same seed does
+    assert f"start {SMOKE_CELLS[1]} (no snapshot: from the start)" in again.stdout
+    assert not (out / "cells" / SMOKE_CELLS[0] / "run" / "snapshots").exists()  # done: not rerun
+
+
+def _drop_what_git_ignores(root: Path) -> list[Path]:
+    """Delete the files under ``root`` (a results dir) that the repo's .gitignore keeps out of
+    git, as if ``root`` were the clone's ``results/``; return them."""
+    files = [p for p in root.rglob("*") if p.is_file()]
+    names = "\n".join(f"results/{p.relative_to(root)}" for p in files)
+    check = subprocess.run(
+        ["git", "-C", str(ROOT), "check-ignore", "--no-index", "--stdin"],
+        input=names, capture_output=True, text=True,
+    )  # fmt: skip
+    ignored = {root / line.removeprefix("results/") for line in check.stdout.splitlines()}
+    for path in ignored:
+        path.unlink()
+    return sorted(ignored)
 
 
 # ---------------------------------------------------------------------- bad input, refusals
@@ -350,9 +373,11 @@ def test_every_cell_of_every_grid_is_a_valid_recipe_command_line():
             assert cfg.from_pixels == (grid == "paper"), cell
             if recipe == "sac" and space == "raps":
                 assert cfg.loss == cell.learner.removeprefix("sac-")
-            if grid == "cpu" and recipe == "sac":  # as the README's table was measured
-                assert cfg.hidden == 256
-                if space == "raps":
-                    assert (cfg.updates_per_batch, cfg.frames_per_batch) == (10, 10)
+            if grid == "cpu" and recipe == "sac":  # the default job's runs, flag for flag
+                preset = {"raw": "raw"}.get(space, "raps")
+                default = module.parse_config(module.SACConfig, ["--preset", preset], module.PRESETS)
+                assert (cfg.hidden, cfg.updates_per_batch, cfg.frames_per_batch) == (
+                    default.hidden, default.updates_per_batch, default.frames_per_batch
+                )
     # 3 seeds each: cpu 16 x 3 = 48 cells, algorithms 14 x 3 = 42
     assert counts == {"smoke": 2, "cpu": 16, "algorithms": 14, "paper": 72}
