@@ -374,10 +374,12 @@ def test_every_cell_of_every_grid_is_a_valid_recipe_command_line():
             if recipe == "sac" and space == "raps":
                 assert cfg.loss == cell.learner.removeprefix("sac-")
             if grid == "cpu" and recipe == "sac":  # the default job's runs, flag for flag
-                preset = {"raw": "raw"}.get(space, "raps")
-                default = module.parse_config(module.SACConfig, ["--preset", preset], module.PRESETS)
+                preset = ["--preset", "raw" if space == "raw" else "raps"]
+                default = module.parse_config(module.SACConfig, preset, module.PRESETS)
                 assert (cfg.hidden, cfg.updates_per_batch, cfg.frames_per_batch) == (
-                    default.hidden, default.updates_per_batch, default.frames_per_batch
+                    default.hidden,
+                    default.updates_per_batch,
+                    default.frames_per_batch,
                 )
     # 3 seeds each: cpu 16 x 3 = 48 cells, algorithms 14 x 3 = 42
     assert counts == {"smoke": 2, "cpu": 16, "algorithms": 14, "paper": 72}
