@@ -199,7 +199,8 @@ def test_a_terminated_runner_stops_its_cells_and_keeps_the_finished_ones_records
     # a fresh clone of a commit that holds these results: what .gitignore keeps out is not there
     dropped = _drop_what_git_ignores(tmp_path)
     assert any("snapshots" in p.parts for p in dropped), dropped
-    summary_written = (out / "cells" / SMOKE_CELLS[0] / "run" / "summary.json").stat().st_mtime_ns
+    done_summary = out / "cells" / SMOKE_CELLS[0] / "run" / "summary.json"
+    summary_written = done_summary.stat().st_mtime_ns
     again = _grid(tmp_path, "--workers", "1")  # and the next runner finishes the grid
     assert again.returncode == 0, again.stdout[-2000:]
     assert f"done {SMOKE_CELLS[0]}" in again.stdout
@@ -208,7 +209,6 @@ def test_a_terminated_runner_stops_its_cells_and_keeps_the_finished_ones_records
     started = next(line for line in again.stdout.splitlines() if SMOKE_CELLS[1] in line)
     assert started in (f"start {SMOKE_CELLS[1]} (no snapshot: from the start)",
                        f"start {SMOKE_CELLS[1]} (fresh)"), started  # fmt: skip
-    done_summary = out / "cells" / SMOKE_CELLS[0] / "run" / "summary.json"
     assert done_summary.stat().st_mtime_ns == summary_written  # done in the clone: not rerun
 
 
