@@ -686,6 +686,73 @@ def test_the_shared_pass_over_every_primitive_gives_the_expanded_batchs_losses_a
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("activation", [nn.ReLU, nn.ELU])
+@pytest.mark.parametrize("grad", [False, True])
+def test_the_copies_pass_is_vmaps_bit_for_bit_in_values_and_gradients(activation, grad):
+    """every_primitive_of_copies (one baddbmm a layer for both critics) against torch.vmap of
+    every_primitive over the same stacked params: equal to the last bit, on a (T, B) batch."""
+    torch.manual_seed(0)
+    mask = torch.rand(4, 6) < 0.5
+    nets = [
+        HybridQValueNetwork(nn.Identity(), 7, mask, hidden=16, num_layers=2, activation=activation)
+        for _ in range(2)
+    ]
+    assert nets[0].stacks_copies
+    params = TensorDict.from_modules(*nets)
+    obs = torch.randn(3, 5, 7)
+    args = torch.randn(3, 5, 4, 6, requires_grad=True)
+
+    def one_copy(obs, args, copy_params):
+        with copy_params.to_module(nets[0], preserve_module_state=False):
+            return nets[0].every_primitive(obs, args)
+
+    weights = [p for p in params.values(True, True) if p.requires_grad]
+    results = []
+    for run in (
+        lambda: torch.vmap(one_copy, (None, None, 0))(obs, args, params),
+        lambda: nets[0].every_primitive_of_copies(params, obs, args),
+    ):
+        with torch.set_grad_enabled(grad):
+            q = run()
+        assert q.shape == (2, 3, 5, 4, 1)
+        grads = torch.autograd.grad(q.pow(2).sum(), [args, *weights]) if grad else ()
+        results.append((q.detach(), grads))
+    (q_vmap, grads_vmap), (q_copies, grads_copies) = results
+    assert torch.equal(q_vmap, q_copies)
+    assert all(torch.equal(a, b) for a, b in zip(grads_vmap, grads_copies, strict=True))
+
+
+def test_a_critic_with_a_learned_encoder_is_mapped_over_its_copies_instead():
+    from torchrl_raps.objectives.hybrid_critics import critic_values_every_choice
+
+    torch.manual_seed(0)
+    mask = torch.ones(2, 3, dtype=torch.bool)
+    copies = [
+        ValueOperator(
+            HybridQValueNetwork(nn.Linear(7, 5), 5, mask, hidden=8, num_layers=1),
+            in_keys=["observation", *ACTION_KEYS],
+            out_keys=["state_action_value"],
+        )
+        for _ in range(2)
+    ]
+    assert not copies[0].module.stacks_copies  # weights of its own in the encoder: torch.vmap
+    td = TensorDict(observation=torch.randn(4, 7), batch_size=[4])
+    per_choice_args = torch.randn(4, 2, 3)
+    q = critic_values_every_choice(
+        copies[0],
+        None,  # the K-fold expanded batch's function: not used when the module shares the pass
+        td,
+        per_choice_args,
+        TensorDict.from_modules(*copies),
+        primitive_key=ACTION_KEYS[0],
+        args_key=ACTION_KEYS[1],
+        value_key="state_action_value",
+    )
+    for i, critic in enumerate(copies):
+        expected = critic.module.every_primitive(td["observation"], per_choice_args).squeeze(-1)
+        torch.testing.assert_close(q[i], expected)
+
+
 # ---------------------------------------------------------------------- a plain TorchRL env
 class PickANumberEnv(EnvBase):
     """A one-step parameterized-action bandit built from plain TorchRL pieces, no robot.

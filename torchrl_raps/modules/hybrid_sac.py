@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite
@@ -157,6 +158,74 @@ class HybridQValueNetwork(nn.Module):
         for layer in rest:
             hidden = layer(hidden)
         return hidden.reshape(*batch, num_primitives, hidden.shape[-1])
+
+    @property
+    def stacks_copies(self) -> bool:
+        """Whether :meth:`every_primitive_of_copies` can run: a parameter-free encoder, and an
+        MLP of ``nn.Linear`` layers and parameter-free activations."""
+        encoder_state = [*self.encoder.parameters(), *self.encoder.buffers()]
+        return not encoder_state and all(
+            isinstance(layer, nn.Linear) or not [*layer.parameters(), *layer.buffers()]
+            for layer in self.mlp
+        )
+
+    def every_primitive_of_copies(
+        self, params: TensorDictBase, *inputs: torch.Tensor
+    ) -> torch.Tensor:
+        """:meth:`every_primitive` of ``N`` copies of this network at once: ``(N, *batch, K, 1)``.
+
+        ``params`` holds the copies' parameters and buffers stacked on a leading dim (as
+        :meth:`~tensordict.TensorDict.from_modules` stacks them, keys as this module's
+        ``state_dict``); the inputs are shared by the copies. Bit for bit what ``torch.vmap`` of
+        :meth:`every_primitive` over ``params`` gives, values and gradients: each layer is the
+        same batched matmul on every copy's rows as vmap's, but its bias joins the matmul
+        (``baddbmm``) where vmap adds it in a pass of its own over the ``B x K`` rows. Without
+        autograd (the value target's pass) the first layer's args part is added in place and the
+        ReLUs run in place too: grid-sized tensors the less. Needs :attr:`stacks_copies`.
+
+        Examples:
+            >>> from tensordict import TensorDict
+            >>> nets = [HybridQValueNetwork(nn.Identity(), 5, torch.eye(2), hidden=8, num_layers=1)
+            ...         for _ in range(2)]
+            >>> params = TensorDict.from_modules(*nets)
+            >>> obs, args = torch.randn(3, 5), torch.randn(3, 2, 2)
+            >>> q = nets[0].every_primitive_of_copies(params, obs, args)
+            >>> q.shape, bool(torch.equal(q[1], nets[1].every_primitive(obs, args)))
+            (torch.Size([2, 3, 2, 1]), True)
+        """
+        *observations, args = inputs
+        num_primitives, num_args = self.mask.shape
+        if args.shape[-2:] != self.mask.shape:
+            raise ValueError(
+                f"expected args (..., {num_primitives}, {num_args}), got shape {tuple(args.shape)}"
+            )
+        first, *rest = (params.get(("mlp", str(i)), None) for i in range(len(self.mlp)))
+        weight = first.get("weight")
+        copies, width = weight.shape[:2]
+        embedding = self.encoder(*observations)
+        batch = embedding.shape[:-1]
+        states = embedding.reshape(1, -1, self.embed).expand(copies, -1, -1)
+        weight_obs = weight[..., : self.embed]
+        weight_args = weight[..., self.embed + num_primitives :]
+        # (made contiguous, the one-hot's columns give a contiguous sum, whose reshape is a view)
+        onehot_rows = weight[..., self.embed : self.embed + num_primitives].mT.contiguous()
+        per_state = torch.baddbmm(first.get("bias").unsqueeze(-2), states, weight_obs.mT)
+        masks = params.get("mask").reshape(copies, *(1,) * len(batch), num_primitives, num_args)
+        rows = (args.unsqueeze(0) * masks).reshape(copies, -1, num_args)
+        joined = (per_state.unsqueeze(-2) + onehot_rows.unsqueeze(1)).reshape(copies, -1, width)
+        in_place = not torch.is_grad_enabled()  # in-place ops made autograd's backward slower
+        if in_place:
+            hidden = joined.baddbmm_(rows, weight_args.mT)
+        else:
+            hidden = torch.bmm(rows, weight_args.mT) + joined
+        for layer, layer_params in zip(list(self.mlp)[1:], rest):
+            if layer_params is None:
+                in_place_relu = in_place and type(layer) is nn.ReLU
+                hidden = hidden.relu_() if in_place_relu else layer(hidden)
+            else:
+                bias = layer_params.get("bias").unsqueeze(-2)
+                hidden = torch.baddbmm(bias, hidden, layer_params.get("weight").mT)
+        return hidden.reshape(copies, *batch, num_primitives, hidden.shape[-1])
 
 
 def _arg_mask_of(

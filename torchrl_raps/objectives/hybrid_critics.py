@@ -3,7 +3,9 @@
 :func:`critic_values_every_choice` scores all ``K`` choices of each state: in one pass that shares
 the observation's part when the critic's module has ``every_primitive`` (as
 :class:`~torchrl_raps.modules.HybridQValueNetwork` does), on the K-fold expanded batch otherwise.
-Both give the same values, up to float rounding.
+Both give the same values, up to float rounding. A module whose ``stacks_copies`` holds runs every
+critic copy in one batched matmul a layer (``every_primitive_of_copies``, bit for bit vmap's
+values), the others are mapped over the copies with ``torch.vmap``.
 """
 
 from __future__ import annotations
@@ -54,6 +56,13 @@ def _shared_pass(
         with params.to_module(qvalue_network, preserve_module_state=False):
             return module.every_primitive(*inputs)
 
+    if getattr(module, "stacks_copies", False):  # every copy in one batched matmul a layer
+
+        def of_copies(*inputs_and_params):
+            *inputs, params = inputs_and_params
+            return module.every_primitive_of_copies(params.get("module"), *inputs)
+
+        return of_copies
     in_dims = (None,) * (len(in_keys) - 1) + (0,)
     return torch.vmap(every_primitive, in_dims, randomness=randomness)
 
