@@ -7,6 +7,10 @@ rotating their order from round to round):
 - ``mj_step``: a bare ``mujoco.mj_step`` on the env's model and state (times the physics steps
   one low-level step takes: 1 on the paper path of Metaworld and Kitchen, 5 and 20 on their
   tuned paths, 12 substeps per Robosuite Lift control step);
+- ``mj_step visited`` (Metaworld): a bare ``mj_step`` from each state the round's ``paper new``
+  calls went through (recorded in an untimed rerun of the same seeded calls, then one step from
+  each, timed alone); the last column is the ratio to it. A bare step of the reset state, the
+  ``mj_step`` row, is cheaper: the still arm makes fewer constraints than a moving one.
 - ``floor``: what one exact low-level step cannot avoid. Metaworld: ``mj_step`` + the
   ``mj_forward`` its step runs (it writes the solver's warm start the next step starts from) +
   the task's success check. Robosuite: its OSC control step (``step1 / controller / step2`` per
@@ -106,6 +110,61 @@ def time_bare_step(robot, steps: int = _BARE_STEPS) -> float:
     return (time.thread_time() - start) / steps
 
 
+class _RecordingMujoco:
+    """``mujoco`` for :class:`~torchrl_raps.envs.metaworld_fast.FastMetaworldStep`, keeping the
+    integration state (``mjSTATE_INTEGRATION``: warm start, controls and mocap included) before
+    each ``mj_step``."""
+
+    SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def __init__(self, model) -> None:
+        self.size = mujoco.mj_stateSize(model, self.SPEC)
+        self.states: list[np.ndarray] = []
+
+    def __getattr__(self, name):
+        return getattr(mujoco, name)
+
+    def mj_step(self, model, data, nstep: int = 1) -> None:
+        state = np.empty(self.size)
+        mujoco.mj_getState(model, data, state, self.SPEC)
+        self.states.append(state)
+        mujoco.mj_step(model, data, nstep)
+
+
+def time_visited_step(env, calls: int, seed: int) -> float | None:
+    """CPU seconds of one bare ``mj_step`` from the states ``time_calls(env, calls, seed)`` visits.
+
+    The same seeded calls run again, untimed, keeping the state before every physics step; then
+    one ``mj_step`` from each of those states is timed on its own. The arm moving, the gripper
+    closing on the handle and the drawer sliding make more constraints than the reset state's
+    still arm: this is the physics of exactly the steps our path took. Metaworld's fast step only
+    (``None`` elsewhere).
+    """
+    robot = env.base_env
+    fast = getattr(robot, "_fast", None)
+    if fast is None:
+        return None
+    recorder = _RecordingMujoco(robot.model)
+    fast._mj = recorder
+    try:
+        time_calls(env, calls, seed)
+    finally:
+        fast._mj = mujoco
+    model, data, spec = robot.model, mujoco.MjData(robot.model), _RecordingMujoco.SPEC
+    clock = time.thread_time_ns
+    spent = 0
+    for state in recorder.states:
+        mujoco.mj_setState(model, data, state, spec)
+        start = clock()
+        mujoco.mj_step(model, data)
+        spent += clock() - start
+    start = clock()
+    for _ in recorder.states:  # the clock's own cost, left out
+        clock() - clock()
+    spent -= clock() - start
+    return spent / len(recorder.states) / 1e9
+
+
 def time_floor(suite: str, robot, steps: int = _BARE_STEPS // 4) -> float | None:
     """CPU seconds of the suite's floor per low-level step (see the module docstring)."""
     if suite == "metaworld":
@@ -198,18 +257,29 @@ def bench_suite(suite: str, rounds: int, calls: int, seed: int) -> list[str]:
     probe = next(iter(variants.values()))
     probe.reset()
     per_step = {name: _physics_per_step(env) for name, env in variants.items()}
-    times: dict[str, list[float]] = {name: [] for name in ("mj_step", "floor", *variants)}
-    ratios: dict[str, list[float]] = {name: [] for name in times}
     names = list(variants)
+    visited_of = "paper new" if "paper new" in variants else None
+    rows = ("mj_step", "mj_step visited", "floor", *variants)
+    times: dict[str, list[float]] = {name: [] for name in rows}
+    ratios: dict[str, list[float]] = {name: [] for name in times}
+    visited_ratios: dict[str, list[float]] = {name: [] for name in times}
     for round_ in range(rounds):
         bare = time_bare_step(probe.base_env)
         times["mj_step"].append(bare * 1e6)
         ratios["mj_step"].append(1.0)
+        visited = None
+        if visited_of is not None:
+            visited = time_visited_step(variants[visited_of], calls, seed + round_)
+            times["mj_step visited"].append(visited * 1e6)
+            ratios["mj_step visited"].append(visited / bare)
+            visited_ratios["mj_step visited"].append(1.0)
         order = names[round_ % len(names) :] + names[: round_ % len(names)]
         for name in order:
             seconds, steps = time_calls(variants[name], calls, seed + round_)
             times[name].append(seconds / steps * 1e6)
             ratios[name].append(seconds / steps / (bare * per_step[name]))
+            if name == visited_of:
+                visited_ratios[name].append(seconds / steps / visited)
         last = variants[names[-1]]  # on Metaworld a fast one: its success check
         last.reset()
         floor = time_floor(suite, last.base_env)
@@ -218,7 +288,8 @@ def bench_suite(suite: str, rounds: int, calls: int, seed: int) -> list[str]:
             per_step["floor"] = per_step[names[0]] if suite == "robosuite" else 1
             ratios["floor"].append(floor / (bare * per_step["floor"]))
     rows = [f"| {suite} {task} | `{name}` | {per_step.get(name, 1)} | {spread(times[name])} | "
-            f"{spread(ratios[name], '{:.2f}')}x |"
+            f"{spread(ratios[name], '{:.2f}')}x | "
+            f"{spread(visited_ratios[name], '{:.2f}') + 'x' if visited_ratios[name] else '-'} |"
             for name in times if times[name]]  # fmt: skip
     for env in variants.values():
         env.close()
@@ -266,8 +337,9 @@ def main() -> None:
         return
     print(f"{args.rounds} interleaved rounds of {args.calls} random primitive calls per variant; "
           "us per low-level step, median [min-max]; ratio to the round's bare physics")  # fmt: skip
-    print("| suite | path | physics steps per low-level step | us per low-level step | ratio |")
-    print("|---|---|---|---|---|")
+    print("| suite | path | physics steps per low-level step | us per low-level step | ratio | "
+          "ratio to `mj_step visited` |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     for suite in args.suite or list(SUITE_TASKS):
         for row in bench_suite(suite, args.rounds, args.calls, args.seed):
             print(row, flush=True)

@@ -223,3 +223,21 @@ def test_instability_truncates_with_a_warning_and_reset_recovers(
     td = env.step(again.set("action", torch.zeros(4)))["next"]
     assert not td["truncated"].item() and torch.isfinite(td["observation"]).all()
     assert len(warnings) == 1
+
+
+def test_the_warning_check_reads_the_data_the_env_has_now(drawer_close):
+    import mujoco
+
+    env = drawer_close
+    env.reset()
+    assert env._sim_instability() is None
+    original, replacement = env.data, mujoco.MjData(env.model)
+    replacement.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number = 1
+    env.data = replacement  # a suite that replaces its MjData: its counters, not the old ones
+    try:
+        assert "mjWARN_BADQACC" in env._sim_instability()
+    finally:
+        env.data = original
+    assert env._sim_instability() is None
+    restored = pickle.loads(pickle.dumps(env._warning_counters))
+    assert restored.data is None and restored.number is None  # never a stale view

@@ -7,7 +7,6 @@ The adapter drives the unwrapped ``SawyerXYZEnv`` directly (no gymnasium wrapper
 
 from __future__ import annotations
 
-import math
 import pickle
 from typing import Any
 
@@ -15,7 +14,7 @@ import numpy as np
 import torch
 
 from torchrl_raps.contract import RobotSpec, RobotState
-from torchrl_raps.envs.metaworld_fast import FastMetaworldStep, supports_fast_step
+from torchrl_raps.envs.metaworld_fast import FastMetaworldStep, norm3, supports_fast_step
 from torchrl_raps.envs.mujoco_base import MujocoRobotEnv
 from torchrl_raps.envs.rendering import FreeCamera
 
@@ -294,9 +293,10 @@ class MetaworldRobotEnv(MujocoRobotEnv):
         last.success = info["success"] > 0.0
 
     def _sim_robot_state(self) -> RobotState:
-        right, left = self._claw_pos
-        between = right - left
-        opening = (math.sqrt(between.dot(between)) - _CLAW_CLOSED) / (_CLAW_OPEN - _CLAW_CLOSED)
+        (rx, ry, rz), (lx, ly, lz) = (claw.tolist() for claw in self._claw_pos)
+        # numpy's norm of the claws' difference, bit for bit, on floats
+        distance = norm3(rx - lx, ry - ly, rz - lz)
+        opening = (distance - _CLAW_CLOSED) / (_CLAW_OPEN - _CLAW_CLOSED)
         return RobotState(
             ee_pos=self._hand_pos.copy(),
             ee_quat=self._hand_quat.copy(),

@@ -35,17 +35,24 @@ __all__ = ["FastMetaworldStep", "SUCCESS_CHECKS", "supports_fast_step"]
 _MOCAP_QUAT = np.array([1.0, 0.0, 1.0, 0.0])
 
 
+def norm3(x: float, y: float, z: float) -> float:
+    """``np.linalg.norm`` of a 3-vector, on Python floats: numpy's ``dot`` of so short a vector
+    sums its products in order, so this is its value bit for bit (the exactness check,
+    ``benchmarks/step_cost.py --check``, holds it), at a fraction of three numpy calls' cost."""
+    return math.sqrt(x * x + y * y + z * z)
+
+
 def _drawer_check(offset: tuple[float, float, float], radius: Callable[[Any], float]):
     """Drawer tasks: ``||xpos(drawer_link) + offset - target|| <= radius`` (obs[4:7] is the
     handle)."""
 
     def build(sim) -> Callable[[], bool]:
-        drawer, shift = sim.data.xpos[sim.model.body("drawer_link").id], np.array(offset)
-        limit = radius(sim)
+        drawer = sim.data.xpos[sim.model.body("drawer_link").id]
+        (dx, dy, dz), limit = offset, radius(sim)
 
         def success() -> bool:
-            error = drawer + shift - sim._target_pos
-            return math.sqrt(error.dot(error)) <= limit
+            (x, y, z), (tx, ty, tz) = drawer.tolist(), sim._target_pos.tolist()
+            return norm3(x + dx - tx, y + dy - ty, z + dz - tz) <= limit
 
         return success
 
@@ -57,9 +64,8 @@ def _sweep_into(sim) -> Callable[[], bool]:
     xpos, body = sim.data.xpos, sim.model.body("obj").id
 
     def success() -> bool:
-        obj = xpos[body]
-        error = obj - np.array([sim._target_pos[0], sim._target_pos[1], obj[2]])
-        return math.sqrt(error.dot(error)) <= 0.05
+        (x, y, z), (tx, ty, _) = xpos[body].tolist(), sim._target_pos.tolist()
+        return norm3(x - tx, y - ty, z - z) <= 0.05
 
     return success
 
@@ -69,9 +75,9 @@ def _assembly(sim) -> Callable[[], bool]:
     site_xpos, site = sim.data.site_xpos, sim.model.site("RoundNut").id
 
     def success() -> bool:
-        error = sim._target_pos - site_xpos[site]
-        planar = error[:2]
-        return math.sqrt(planar.dot(planar)) < 0.02 and error[2] > 0.0
+        (x, y, z), (tx, ty, tz) = site_xpos[site].tolist(), sim._target_pos.tolist()
+        ex, ey = tx - x, ty - y  # the planar norm, as norm3's
+        return math.sqrt(ex * ex + ey * ey) < 0.02 and tz - z > 0.0
 
     return success
 
@@ -81,8 +87,8 @@ def _peg_unplug_side(sim) -> Callable[[], bool]:
     site_xpos, site = sim.data.site_xpos, sim.model.site("pegEnd").id
 
     def success() -> bool:
-        error = site_xpos[site] - sim._target_pos
-        return math.sqrt(error.dot(error)) <= 0.07
+        (x, y, z), (tx, ty, tz) = site_xpos[site].tolist(), sim._target_pos.tolist()
+        return norm3(x - tx, y - ty, z - tz) <= 0.07
 
     return success
 

@@ -9,7 +9,6 @@ low-level step (MuJoCo resets a blown-up ``MjData`` itself and only its warnings
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -23,10 +22,22 @@ __all__ = ["MujocoRobotEnv", "DEFAULT_BAD_WARNINGS"]
 #: positions and velocities (NaN, inf or huge; MuJoCo then resets the data itself).
 DEFAULT_BAD_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
 
-# Each MjData's warning counters (a view into it): ``data.warning`` builds its wrappers anew on
-# every access (~10 us a step). Keyed by the MjData itself, so a suite that replaces its data, or
-# a copied env, gets the view of its own.
-_WARNING_COUNTERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+class _WarningCounters:
+    """The warning counters of the env's ``MjData`` (a view into it), read anew when the env's data
+    is another: ``data.warning`` builds its wrappers anew on every access (~10 us a step). A copy
+    or an unpickled env starts empty, so that it reads the view of its own data."""
+
+    __slots__ = ("data", "number")
+
+    def __init__(self) -> None:
+        self.data = self.number = None
+
+    def __deepcopy__(self, memo) -> _WarningCounters:
+        return _WarningCounters()
+
+    def __reduce__(self):
+        return _WarningCounters, ()
 
 
 class MujocoRobotEnv(RobotEnv):
@@ -63,17 +74,17 @@ class MujocoRobotEnv(RobotEnv):
         import mujoco
 
         self._bad_warning_ids = tuple(int(getattr(mujoco.mjtWarning, name)) for name in names)
+        self._warning_counters = _WarningCounters()
 
     def _mujoco_warnings(self) -> str | None:
         """``"MuJoCo warnings A, B"`` when a bad warning fired since the last reset, else ``None``.
 
         ``mj_resetData`` (every suite's reset) clears the counters.
         """
-        data = self.data
-        counters = _WARNING_COUNTERS.get(data)
-        if counters is None:
-            counters = _WARNING_COUNTERS[data] = data.warning.number
-        number = counters.tolist()  # indexing a list, not numpy
+        data, counters = self.data, self._warning_counters
+        if counters.data is not data:
+            counters.data, counters.number = data, data.warning.number
+        number = counters.number.tolist()  # indexing a list, not numpy
         bad = [w for w in self._bad_warning_ids if number[w] > 0]
         if not bad:
             return None
