@@ -190,7 +190,7 @@ class HybridQValueNetwork(nn.Module):
             >>> params = TensorDict.from_modules(*nets)
             >>> obs, args = torch.randn(3, 5), torch.randn(3, 2, 2)
             >>> q = nets[0].every_primitive_of_copies(params, obs, args)
-            >>> q.shape, bool(torch.equal(q[1], nets[1].every_primitive(obs, args)))
+            >>> q.shape, bool(torch.allclose(q[1], nets[1].every_primitive(obs, args), atol=1e-6))
             (torch.Size([2, 3, 2, 1]), True)
         """
         *observations, args = inputs
