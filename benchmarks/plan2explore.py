@@ -13,14 +13,15 @@ Every run is ``examples/dreamer/dreamer.py --preset cpu`` (one torch thread, its
   ``--window`` calls), the share that lift it more than 2 cm, and how many distinct 2 cm cells its
   end-of-call positions occupy (the block's start is drawn anew each episode: most of those).
 * ``finetune``: ``--explore plan2explore --explore_frames E`` then the task, against Dreamer from
-  scratch, both for ``--calls`` calls; from each run's evaluations: the first success (updates in
+  scratch (``E`` counts the preset's random prefill, 500 calls: the recipe refuses an ``E`` not
+  above it), both for ``--calls`` calls; from each run's evaluations: the first success (updates in
   all, task updates, calls, seconds) and the mean of the last 3 evaluations.
 
 ``--flags`` are passed to every Plan2Explore run (e.g. ``"--explore_reward_scale 10"``),
 ``--common`` to every run of both arms (e.g. ``"--eval_every 250"``).
 
     python benchmarks/plan2explore.py spread --calls 1000 --out /tmp/p2e
-    python benchmarks/plan2explore.py finetune --explore_calls 500 --calls 2000 --out /tmp/p2e
+    python benchmarks/plan2explore.py finetune --explore_calls 1000 --calls 2500 --out /tmp/p2e
     python benchmarks/plan2explore.py finetune --suite metaworld --task drawer-close \
         --explore_calls 1000 --calls 4000 --out /tmp/p2e-mw
 """
@@ -142,7 +143,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--calls", type=int, default=1000)
     parser.add_argument("--prefill", type=int, default=100, help="spread: P2E's random calls")
-    parser.add_argument("--explore_calls", type=int, default=500, help="finetune: reward-free")
+    parser.add_argument(
+        "--explore_calls", type=int, default=1000, help="finetune: reward-free, prefill included"
+    )
     parser.add_argument("--window", type=int, default=500, help="spread: calls per window")
     parser.add_argument("--flags", default="", help="more dreamer.py flags for the P2E runs")
     parser.add_argument("--common", default="", help="more dreamer.py flags for every run")

@@ -196,6 +196,15 @@ def test_an_ensemble_of_one_is_refused_when_the_config_is_built(tmp_path):
     assert not (tmp_path / "one").exists()
 
 
+def test_a_reward_free_phase_no_longer_than_the_prefill_is_refused(tmp_path):
+    argv = [*FROM_STATE, "--explore", "plan2explore", "--prefill_frames", "20"]
+    with pytest.raises(
+        ValueError, match=r"explore_frames \(20\) must exceed prefill_frames \(20\)"
+    ):
+        dreamer.main([*argv, "--explore_frames", "20", "--run_dir", str(tmp_path / "none")])
+    assert not (tmp_path / "none").exists()
+
+
 def test_the_exploration_actor_takes_its_own_entropy_bonus_and_learning_rate():
     cfg = dreamer.DreamerConfig(suite="toy", task="lift", stoch=STOCH, deter=DETER, rssm_hidden=8,
                                 hidden=8, entropy_coeff=1e-4, lr_actor=8e-5)  # fmt: skip

@@ -228,6 +228,14 @@ class DreamerConfig(RecipeConfig):
             raise ValueError(
                 f"ensemble_members must be >= 2 (a disagreement), got {self.ensemble_members}"
             )
+        if self.explore == "plan2explore" and self.explore_frames <= self.prefill_frames:
+            # the random prefill would fill the whole reward-free phase: no call of the
+            # exploration actor, and the "explored" model would be a random prefill's
+            raise ValueError(
+                f"explore_frames ({self.explore_frames}) must exceed prefill_frames "
+                f"({self.prefill_frames}): the reward-free phase includes the random prefill, "
+                "so the exploration actor would collect no call"
+            )
 
 
 PRESETS = {
