@@ -736,6 +736,10 @@ def test_a_critic_with_a_learned_encoder_is_mapped_over_its_copies_instead():
         for _ in range(2)
     ]
     assert not copies[0].module.stacks_copies  # weights of its own in the encoder: torch.vmap
+    no_bias = HybridQValueNetwork(nn.Identity(), 7, mask, hidden=8, num_layers=1)
+    assert no_bias.stacks_copies
+    no_bias.mlp[0] = nn.Linear(12, 8, bias=False)
+    assert not no_bias.stacks_copies  # a layer without a bias: torch.vmap too
     td = TensorDict(observation=torch.randn(4, 7), batch_size=[4])
     per_choice_args = torch.randn(4, 2, 3)
     q = critic_values_every_choice(

@@ -162,10 +162,11 @@ class HybridQValueNetwork(nn.Module):
     @property
     def stacks_copies(self) -> bool:
         """Whether :meth:`every_primitive_of_copies` can run: a parameter-free encoder, and an
-        MLP of ``nn.Linear`` layers and parameter-free activations."""
+        MLP of ``nn.Linear`` layers with biases and parameter-free activations."""
         encoder_state = [*self.encoder.parameters(), *self.encoder.buffers()]
         return not encoder_state and all(
-            isinstance(layer, nn.Linear) or not [*layer.parameters(), *layer.buffers()]
+            (isinstance(layer, nn.Linear) and layer.bias is not None)
+            or not [*layer.parameters(), *layer.buffers()]
             for layer in self.mlp
         )
 
