@@ -259,8 +259,8 @@ def bench_suite(suite: str, rounds: int, calls: int, seed: int) -> list[str]:
     per_step = {name: _physics_per_step(env) for name, env in variants.items()}
     names = list(variants)
     visited_of = "paper new" if "paper new" in variants else None
-    rows = ("mj_step", "mj_step visited", "floor", *variants)
-    times: dict[str, list[float]] = {name: [] for name in rows}
+    timed = ("mj_step", "mj_step visited", "floor", *variants)
+    times: dict[str, list[float]] = {name: [] for name in timed}
     ratios: dict[str, list[float]] = {name: [] for name in times}
     visited_ratios: dict[str, list[float]] = {name: [] for name in times}
     for round_ in range(rounds):

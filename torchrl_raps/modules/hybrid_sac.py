@@ -138,12 +138,8 @@ class HybridQValueNetwork(nn.Module):
             (torch.Size([3, 2, 1]), True)
         """
         *observations, args = inputs
+        self._check_per_choice_args(args)
         num_primitives = self.mask.shape[0]
-        if args.shape[-2:] != self.mask.shape:
-            raise ValueError(
-                f"expected args (..., {num_primitives}, {self.mask.shape[1]}), got shape "
-                f"{tuple(args.shape)}"
-            )
         first, *rest = self.mlp
         weight_obs = first.weight[:, : self.embed]
         weight_onehot = first.weight[:, self.embed : self.embed + num_primitives]
@@ -158,6 +154,14 @@ class HybridQValueNetwork(nn.Module):
         for layer in rest:
             hidden = layer(hidden)
         return hidden.reshape(*batch, num_primitives, hidden.shape[-1])
+
+    def _check_per_choice_args(self, args: torch.Tensor) -> None:
+        """``args`` of the per-choice passes must be ``(..., K, A)``, row ``k`` choice ``k``'s."""
+        if args.shape[-2:] != self.mask.shape:
+            raise ValueError(
+                f"expected args (..., {self.mask.shape[0]}, {self.mask.shape[1]}), got shape "
+                f"{tuple(args.shape)}"
+            )
 
     @property
     def stacks_copies(self) -> bool:
@@ -195,11 +199,8 @@ class HybridQValueNetwork(nn.Module):
             (torch.Size([2, 3, 2, 1]), True)
         """
         *observations, args = inputs
+        self._check_per_choice_args(args)
         num_primitives, num_args = self.mask.shape
-        if args.shape[-2:] != self.mask.shape:
-            raise ValueError(
-                f"expected args (..., {num_primitives}, {num_args}), got shape {tuple(args.shape)}"
-            )
         first, *rest = (params.get(("mlp", str(i)), None) for i in range(len(self.mlp)))
         weight = first.get("weight")
         copies, width = weight.shape[:2]

@@ -51,11 +51,6 @@ def _shared_pass(
     if not hasattr(module, "every_primitive") or in_keys[-2:] != action_keys:
         return None
 
-    def every_primitive(*inputs_and_params):
-        *inputs, params = inputs_and_params
-        with params.to_module(qvalue_network, preserve_module_state=False):
-            return module.every_primitive(*inputs)
-
     if getattr(module, "stacks_copies", False):  # every copy in one batched matmul a layer
 
         def of_copies(*inputs_and_params):
@@ -63,6 +58,12 @@ def _shared_pass(
             return module.every_primitive_of_copies(params.get("module"), *inputs)
 
         return of_copies
+
+    def every_primitive(*inputs_and_params):
+        *inputs, params = inputs_and_params
+        with params.to_module(qvalue_network, preserve_module_state=False):
+            return module.every_primitive(*inputs)
+
     in_dims = (None,) * (len(in_keys) - 1) + (0,)
     return torch.vmap(every_primitive, in_dims, randomness=randomness)
 
