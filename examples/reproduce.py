@@ -14,6 +14,7 @@ reported at every run, and rerun only with ``--rerun_failed true`` (from its las
     python examples/reproduce.py --grid cpu                        # 48 cells, ~6 h on 2 cores
     python examples/reproduce.py --grid algorithms --tasks drawer-open --seeds 0
     python examples/reproduce.py --grid cpu --rerun_failed true
+    python examples/reproduce.py --grid cpu --report true          # the table so far, runs nothing
     python examples/reproduce.py --grid paper                      # refuses without CUDA
 
 Output, under ``<results_dir>/<grid>/``: ``cells/<cell>/run`` (the recipe's run directory),
@@ -411,6 +412,18 @@ def hold_lock(out: Path):
 
 
 # ---- the runner
+def report(out: Path, grid: str, cells: list[Cell]) -> int:
+    """The table and the plots from the done cells only; nothing run, no lock, no manifest."""
+    cell_dirs = {cell: (out / "cells" / cell.name).resolve() for cell in cells}
+    done = sum((cell_dirs[c] / "run" / "summary.json").exists() for c in cells)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"{done} of {len(cells)} cells done")
+    print("table:", write_table(out, grid, cells, cell_dirs))
+    for plot in write_plots(out, cells, cell_dirs):
+        print("plot:", plot)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -434,6 +447,13 @@ def main(argv: list[str] | None = None) -> int:
         default=False,
         help="rerun the cells that exited non-zero (from their last snapshot)",
     )
+    parser.add_argument(
+        "--report",
+        type=lambda text: text.lower() in ("true", "yes", "1"),
+        default=False,
+        help="write table.md and the plots from the cells done so far and run nothing (safe "
+        "beside a runner of the same grid: it takes no lock and leaves the manifest alone)",
+    )
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers must be >= 1, got {args.workers}")
@@ -450,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--grid {args.grid} has no {flag} {unknown}; valid: {offered}")
         combos = [c for c in combos if wanted is None or c[position] in wanted]
     cells = [Cell(args.grid, *combo, seed) for combo in combos for seed in args.seeds or seeds]
-    if args.grid == "paper":
+    if args.grid == "paper" and not args.report:  # reading a grid's results needs no GPU
         # asked of a child: torch in the runner would count in every cell's peak RSS
         probe = "import torch; print(torch.cuda.is_available())"
         cuda = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
@@ -462,6 +482,8 @@ def main(argv: list[str] | None = None) -> int:
             )
 
     out = Path(args.results_dir) / args.grid
+    if args.report:
+        return report(out, args.grid, cells)
     lock = hold_lock(out)  # one runner a grid: a second would start the same cells again
     cell_dirs = {cell: (out / "cells" / cell.name).resolve() for cell in cells}
     manifest = read_json(out / "manifest.json")

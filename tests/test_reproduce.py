@@ -46,8 +46,12 @@ def _grid(results: Path, *flags: str, kill: str | None = None) -> subprocess.Com
 
 def _table_rows(table: Path) -> dict[tuple[str, str, str], list[str]]:
     """``table.md``'s data rows, keyed by (learner, action space, task)."""
+    return _table_rows_of(table.read_text())
+
+
+def _table_rows_of(text: str) -> dict[tuple[str, str, str], list[str]]:
     rows = {}
-    for line in table.read_text().splitlines():
+    for line in text.splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]
         if line.startswith("|") and cells[0] in reproduce.LEARNERS:
             rows[tuple(cells[:3])] = cells[3:]
@@ -129,6 +133,39 @@ def test_a_second_run_finds_every_cell_done_and_runs_nothing(smoke):
     after = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*") if p.is_file()}
     assert after == before
     assert len(json.loads((out / "manifest.json").read_text())["sessions"]) == 2
+
+
+@pytest.mark.slow  # uses the smoke grid
+def test_report_writes_the_table_of_the_done_cells_beside_a_live_runner_and_runs_nothing(
+    smoke, tmp_path
+):
+    import fcntl
+    import shutil
+
+    out = tmp_path / "smoke"
+    shutil.copytree(smoke[0], out)
+    table = (out / "table.md").read_text()
+    (out / "table.md").unlink()
+    shutil.rmtree(out / "plots")
+    # one cell not done: its row counts the seeds done and its means are the done seed's
+    shutil.rmtree(out / "cells" / "sac-hybrid-raw-toy-reach-s1")
+    manifest = (out / "manifest.json").read_bytes()
+    before = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*") if p.is_file()}
+    with (out / "runner.lock").open("a+") as held:  # as a live runner holds it
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        run = _grid(tmp_path, "--report", "true")
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "3 of 4 cells done" in run.stdout and "start " not in run.stdout
+    rows, full = _table_rows(out / "table.md"), _table_rows_of(table)
+    assert rows[("sac-hybrid", "raps", "toy/reach")] == full[("sac-hybrid", "raps", "toy/reach")]
+    assert rows[("sac-hybrid", "raw", "toy/reach")][0] == "1/2"
+    assert sorted(p.name for p in (out / "plots").iterdir()) == [
+        "sac-hybrid-toy-reach.png",
+        "summary.png",
+    ]
+    assert (out / "manifest.json").read_bytes() == manifest  # the runner's record untouched
+    after = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*") if p.is_file()}
+    assert after == before
 
 
 # ---------------------------------------------------------------------- kill, failure, resume
