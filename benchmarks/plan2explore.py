@@ -14,8 +14,9 @@ Every run is ``examples/dreamer/dreamer.py --preset cpu`` (one torch thread, its
   end-of-call positions occupy (the block's start is drawn anew each episode: most of those).
 * ``finetune``: ``--explore plan2explore --explore_frames E`` then the task, against Dreamer from
   scratch (``E`` counts the preset's random prefill, 500 calls: the recipe refuses an ``E`` not
-  above it), both for ``--calls`` calls; from each run's evaluations: the first success (updates in
-  all, task updates, calls, seconds) and the mean of the last 3 evaluations.
+  above it), both for ``--calls`` calls; from each run's evaluations of the task phase: the first
+  with any success and the first at 1.00 (updates in all, task updates: those after the
+  reward-free phase, calls, seconds) and the mean of the last 3 evaluations.
 
 ``--flags`` are passed to every Plan2Explore run (e.g. ``"--explore_reward_scale 10"``),
 ``--common`` to every run of both arms (e.g. ``"--eval_every 250"``).
@@ -24,6 +25,7 @@ Every run is ``examples/dreamer/dreamer.py --preset cpu`` (one torch thread, its
     python benchmarks/plan2explore.py finetune --explore_calls 1000 --calls 2500 --out /tmp/p2e
     python benchmarks/plan2explore.py finetune --suite metaworld --task drawer-close \
         --explore_calls 1000 --calls 4000 --out /tmp/p2e-mw
+    python benchmarks/plan2explore.py finetune --analyse results/plan2explore/drawer-close
 """
 
 from __future__ import annotations
@@ -113,28 +115,44 @@ def spread(displacement, final, skip: int, end: int) -> dict:
     }
 
 
-def first_success(run_dir: Path, explore_updates: int) -> dict:
+def first_success(run_dir: Path, phase_updates: int) -> dict:
+    """From the run's evaluations of its task phase (the rows after ``phase_updates`` updates:
+    all of them from scratch), the first with any success and the first at 1.00 (updates in all,
+    task updates, calls, seconds), and the mean of the last 3."""
     rows = list(csv.DictReader((run_dir / "evaluations.csv").open()))
     summary = json.loads((run_dir / "summary.json").read_text())
-    hit = next((r for r in rows if float(r["success_rate"]) > 0), None)
-    last3 = statistics.fmean(float(r["success_rate"]) for r in rows[-3:])
+    task = [r for r in rows if int(r["updates"]) > phase_updates]
+    result = {"last3": round(statistics.fmean(float(r["success_rate"]) for r in rows[-3:]), 3)}
+    for name, reached in (("first_success", lambda rate: rate > 0),
+                          ("first_full_success", lambda rate: rate == 1.0)):  # fmt: skip
+        hit = next((r for r in task if reached(float(r["success_rate"]))), None)
+        result.update({
+            f"{name}_updates": None if hit is None else int(hit["updates"]),
+            f"{name}_task_updates": None if hit is None else int(hit["updates"]) - phase_updates,
+            f"{name}_calls": None if hit is None else int(hit["frames"]),
+            f"{name}_s": None if hit is None else round(float(hit["wall_clock"]), 1),
+        })  # fmt: skip
     return {
-        "last3": round(last3, 3),
-        "first_success_updates": None if hit is None else int(hit["updates"]),
-        "first_success_task_updates": None if hit is None
-        else int(hit["updates"]) - explore_updates,
-        "first_success_calls": None if hit is None else int(hit["frames"]),
-        "first_success_s": None if hit is None else round(float(hit["wall_clock"]), 1),
+        **result,
         "updates": summary["updates"],
         "wall_clock_s": round(summary["wall_clock"], 1),
-    }  # fmt: skip
+    }
 
 
-def explore_updates(run_dir: Path, explore_calls: int) -> int:
-    """Updates made before the task phase: the last evaluation row at or before explore_calls."""
+def phase_updates(run_dir: Path, explore_calls: int) -> int | None:
+    """The updates made in the reward-free phase: the run's ``summary.json`` says (its
+    ``reward_free_phase``). A run recorded before it did: from the evaluation row at exactly
+    ``explore_calls`` (the phase's last episode), less the task updates that episode made (the
+    recipe's ``pretrain_updates`` and ``updates_per_iteration``); None when no row is there."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    if summary.get("reward_free_phase"):
+        return int(summary["reward_free_phase"]["updates"])
+    config = json.loads((run_dir / "config.json").read_text())
     rows = list(csv.DictReader((run_dir / "evaluations.csv").open()))
-    before = [int(r["updates"]) for r in rows if int(r["frames"]) <= explore_calls]
-    return before[-1] if before else 0
+    at = [int(r["updates"]) for r in rows if int(r["frames"]) == explore_calls]
+    if not at:
+        return None
+    return at[0] - config["pretrain_updates"] - config["updates_per_iteration"]
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -152,13 +170,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--suite", default="toy", help="finetune: any suite (spread: toy only)")
     parser.add_argument("--task", default="lift", help="finetune: a task of the suite")
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=Path, help="the runs go to OUT/spread or OUT/finetune")
+    parser.add_argument(
+        "--analyse", type=Path, help="run nothing: read the finished runs in this folder (an "
+        "earlier OUT/<what>, e.g. results/plan2explore/drawer-close) and rewrite its results.json"
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if (args.out is None) == (args.analyse is None):
+        parser.error("give --out (run, then read) or --analyse (read only), one of the two")
     if args.what == "spread" and (args.suite, args.task) != ("toy", "lift"):
         parser.error("spread reads the toy lift's block from the buffer: --suite toy --task lift")
     where = {"suite": args.suite, "task": args.task}
     extra, common = shlex.split(args.flags), shlex.split(args.common)
-    out = args.out / args.what
+    out = args.analyse or args.out / args.what
     jobs = {}
     for seed in args.seeds:
         if args.what == "spread":
@@ -175,7 +199,8 @@ def main(argv: list[str] | None = None) -> dict:
                 "--explore_frames", str(args.explore_calls), *common, *extra, **where)  # fmt: skip
             jobs[f"scratch-s{seed}"] = dreamer_argv(
                 out / f"scratch-s{seed}", seed, args.calls, *common, **where)  # fmt: skip
-    run_all(jobs, args.workers)
+    if args.analyse is None:
+        run_all(jobs, args.workers)
     results = {}
     for name in jobs:
         run_dir = out / name
@@ -188,11 +213,16 @@ def main(argv: list[str] | None = None) -> dict:
                 for a in range(args.prefill, args.calls, args.window)
             ]
         else:
-            before = explore_updates(run_dir, args.explore_calls) if name.startswith("p2e") else 0
-            results[name] = first_success(run_dir, before)
+            before = phase_updates(run_dir, args.explore_calls) if name.startswith("p2e") else 0
+            if before is None:
+                raise RuntimeError(f"{run_dir}: where its reward-free phase ended is unknown")
+            results[name] = {"reward_free_updates": before, **first_success(run_dir, before)}
         print(name, results[name], flush=True)
     record = {"what": args.what, "argv": sys.argv[1:] if argv is None else argv,
               "results": results}  # fmt: skip
+    if args.analyse is not None and (out / "results.json").exists():  # the runs' own command
+        earlier = json.loads((out / "results.json").read_text())
+        record["runs_argv"] = earlier.get("runs_argv", earlier["argv"])
     (out / "results.json").write_text(json.dumps(record, indent=1))
     return record
 

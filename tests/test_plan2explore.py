@@ -3,6 +3,7 @@ model loss, the exploration actor, and the recipe's reward-free phase."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -190,6 +191,30 @@ def test_the_exploration_phase_learns_from_no_task_reward(tmp_path, monkeypatch)
         dreamer.main([*FROM_STATE, "--run_dir", str(tmp_path / "task")])
 
 
+def test_the_summary_says_where_the_task_phase_began_also_after_a_resume(tmp_path):
+    argv = [*FROM_STATE, "--explore", "plan2explore", "--explore_frames", "20"]
+    whole = dreamer.main([*argv, "--total_frames", "40", "--run_dir", str(tmp_path / "whole")])
+    # the debug preset: 10 random calls and 2 updates, then episodes of 5 calls and 2 updates;
+    # the episode that reaches 20 calls ends the phase: its updates are the task's, with the 2
+    # that follow the phase change
+    phase = whole["reward_free_phase"]
+    assert (phase["frames"], phase["updates"]) == (20, 4)
+    assert whole["updates"] - phase["updates"] == 2 + 2 * 5  # 5 episodes of the task
+    assert 0 < phase["wall_clock"] < whole["wall_clock"]
+    # stopped during the task phase, then resumed: the phase end comes from the snapshot
+    part = dreamer.main([*argv, "--total_frames", "30", "--run_dir", str(tmp_path / "part")])
+    resumed = dreamer.main(
+        [*argv, "--total_frames", "40", "--run_dir", str(tmp_path / "part"), "--resume", "true"]
+    )
+    assert resumed["reward_free_phase"] == part["reward_free_phase"]
+    assert {k: v for k, v in resumed["reward_free_phase"].items() if k != "wall_clock"} == {
+        k: v for k, v in phase.items() if k != "wall_clock"
+    }
+    assert "reward_free_phase" not in dreamer.main(
+        [*FROM_STATE, "--total_frames", "20", "--run_dir", str(tmp_path / "task")]
+    )
+
+
 def test_an_ensemble_of_one_is_refused_when_the_config_is_built(tmp_path):
     with pytest.raises(ValueError, match="ensemble_members must be >= 2"):
         dreamer.main([*FROM_STATE, "--ensemble_members", "1", "--run_dir", str(tmp_path / "one")])
@@ -218,3 +243,35 @@ def test_the_exploration_actor_takes_its_own_entropy_bonus_and_learning_rate():
     )
     assert (task_loss.entropy_coeff, task_optim.param_groups[0]["lr"]) == (1e-4, 8e-5)
     assert (explore_loss.entropy_coeff, explore_optim.param_groups[0]["lr"]) == (3e-3, 1e-3)
+
+
+def test_the_finetune_figure_counts_task_updates_from_the_end_of_the_reward_free_phase(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    benchmark = load_recipe("benchmarks/plan2explore.py")
+    records = tmp_path / "drawer-close"  # the committed runs (summary, config, evaluations)
+    shutil.copytree(Path(__file__).parents[1] / "results/plan2explore/drawer-close", records)
+    results = benchmark.main(["finetune", "--analyse", str(records)])["results"]
+    # recorded before summary.json said where the phase ended: the row at 1,000 calls has 1,100
+    # updates, 100 + 5 of which are the task's (pretrain_updates, that episode's updates)
+    assert [results[f"p2e-s{s}"]["reward_free_updates"] for s in range(3)] == [995] * 3
+    assert [results[f"p2e-s{s}"]["first_full_success_task_updates"] for s in range(3)] == [
+        205,
+        305,
+        305,
+    ]
+    assert [results[f"scratch-s{s}"]["first_full_success_task_updates"] for s in range(3)] == [
+        500,
+        400,
+        300,
+    ]
+    # seed 0's untrained task actor scored during the reward-free phase: not a task-phase success
+    assert results["p2e-s0"]["first_success_calls"] == 1000
+    # a run that records its phase end is read from it
+    summary = json.loads((records / "p2e-s1" / "summary.json").read_text())
+    summary["reward_free_phase"] = {"frames": 1000, "updates": 1050, "wall_clock": 120.0}
+    (records / "p2e-s1" / "summary.json").write_text(json.dumps(summary))
+    again = benchmark.main(["finetune", "--analyse", str(records)])["results"]["p2e-s1"]
+    assert again["reward_free_updates"] == 1050
+    assert again["first_full_success_task_updates"] == 1300 - 1050

@@ -294,6 +294,22 @@ def test_resume_applies_and_records_the_fields_that_may_change(tmp_path, referen
     }
 
 
+def test_a_run_started_with_overwrite_resumes_without_it(tmp_path, reference):
+    run_dir = tmp_path / "run"
+    shutil.copytree(reference, run_dir)
+    config = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**config, "overwrite": True}))
+    manifest = json.loads((run_dir / "checkpoint.json").read_text())
+    manifest["config"]["overwrite"] = True  # as if the run had started with --overwrite true
+    (run_dir / "checkpoint.json").write_text(json.dumps(manifest))
+    summary = sac.main(
+        [*RUN, "--run_dir", str(run_dir), "--resume", "true", "--total_frames", "80"]
+    )
+    assert summary["frames"] == 80
+    (record,) = [json.loads(line) for line in (run_dir / "resumes.jsonl").read_text().splitlines()]
+    assert record["overrides"]["overwrite"] == {"saved": True, "new": False}
+
+
 def test_compare_configs_lists_absent_fields_and_accepts_may_change_ones():
     assert compare_configs({"seed": 0, "total_frames": 10}, {"seed": 0, "total_frames": 20}) == {
         "total_frames": {"saved": 10, "new": 20}

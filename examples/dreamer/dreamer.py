@@ -378,6 +378,20 @@ class LatentPolicy:
         return td.set("action", action.squeeze(0).to(td.device or "cpu"))
 
 
+class PhaseEnd:
+    """The counters when the reward-free phase ended (``None`` before): in the snapshots, so a
+    resumed run's summary still says where its task phase began."""
+
+    def __init__(self) -> None:
+        self.counters: dict | None = None
+
+    def state_dict(self) -> dict:
+        return {"counters": self.counters}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.counters = state["counters"]
+
+
 def make_behaviour(
     cfg: DreamerConfig,
     world_model: DreamerRAPSWorldModel,
@@ -547,6 +561,7 @@ def main(argv: list[str] | None = None) -> dict:
     # ---- Plan2Explore: until explore_frames, an exploration actor and value trained on the
     # ensemble's disagreement collect the data, and the world model learns without its reward
     explorer = {}
+    phase_end = PhaseEnd()
     if cfg.explore == "plan2explore":
         stoch, deter = world_model.rssm.stoch, world_model.rssm.deter
         ensemble_loss = Plan2ExploreLoss(
@@ -568,6 +583,7 @@ def main(argv: list[str] | None = None) -> dict:
             lr_actor=cfg.lr_explore_actor,
         )  # fmt: skip
         explorer = {
+            "reward_free_phase": phase_end,
             "explore_actor": explore_actor,
             "explore_value_loss": explore_losses[1],
             "optim_explore_actor": explore_losses[2],
@@ -699,7 +715,8 @@ def main(argv: list[str] | None = None) -> dict:
             # the reward-free phase has just ended: the reward head, the task actor and its value
             # first fit the explored buffer, as after a prefill
             updates += cfg.pretrain_updates
-            torchrl_logger.info(f"plan2explore: reward-free phase over at {run.counters.frames}")
+            phase_end.counters = {**asdict(run.counters), "wall_clock": run.wall_clock}
+            torchrl_logger.info(f"plan2explore: reward-free phase over at {phase_end.counters}")
         with run.timer("updates"):
             for _ in range(updates):
                 metrics = update(explore=exploring())
@@ -738,7 +755,10 @@ def main(argv: list[str] | None = None) -> dict:
             break
     progress.close()
     # summary.json: the last evaluation (and its primitives), the counters, where the time went
-    summary = run.write_summary(**(result.summary() if result else {"success_rate": 0.0}))
+    results = result.summary() if result else {"success_rate": 0.0}
+    if explorer:  # where the task phase starts: what its updates and calls count from
+        results["reward_free_phase"] = phase_end.counters
+    summary = run.write_summary(**results)
     torchrl_logger.info(f"dreamer {cfg.action_space} {cfg.suite}/{cfg.task}: {summary}")
     return summary
 

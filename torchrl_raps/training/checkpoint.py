@@ -84,6 +84,7 @@ MAY_CHANGE_ON_RESUME = frozenset(
         "save_buffer",  # whether later snapshots hold the replay buffer
         "run_dir",  # the run directory may have been moved
         "resume",  # False when the run started, True now
+        "overwrite",  # True when the run started over an earlier one, False now (never both)
         "device",  # Dreamer's learner device: a run may move between machines
     }
 )
