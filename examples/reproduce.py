@@ -516,10 +516,14 @@ def main(argv: list[str] | None = None) -> int:
 
     def save_manifest() -> None:
         """After every cell, and when interrupted: a kill loses no cell's record."""
-        slots = (time.monotonic() - grid_started) * min(args.workers, max(total, 1))
-        session.update(end=now(), cells_run=total, cell_seconds=round(cell_seconds, 1))
-        if cell_seconds:  # the runner's overhead: the cells' own time against its slots
-            session["cell_share_of_slots"] = round(cell_seconds / slots, 4)
+        at = time.monotonic()
+        # the cells' own time, the running ones' so far included (else a snapshot taken while
+        # they run, or at an interruption, would count their slots as the runner's)
+        busy = cell_seconds + sum(at - started for _, _, started in running.values())
+        slots = (at - grid_started) * min(args.workers, max(total, 1))
+        session.update(end=now(), cells_run=total, cell_seconds=round(busy, 1))
+        if busy:  # the runner's overhead: the cells' own time against its slots
+            session["cell_share_of_slots"] = round(busy / slots, 4)
         scratch = out / "manifest.json.tmp"
         scratch.write_text(json.dumps(manifest, indent=1))
         scratch.replace(out / "manifest.json")

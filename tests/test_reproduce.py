@@ -220,12 +220,15 @@ def test_a_terminated_runner_stops_its_cells_and_keeps_the_finished_ones_records
     for line in runner.stdout:  # the first cell's end line: one cell done, the next one started
         if "] end " in line:
             break
+    time.sleep(3)  # the second cell mid-run (a smoke cell takes ~10 s)
     runner.send_signal(signal.SIGTERM)
     assert runner.wait(timeout=120) != 0
     out = tmp_path / "smoke"
     manifest = json.loads((out / "manifest.json").read_text())
     (session,) = manifest["sessions"]
     assert session["interrupted"] and session["cell_seconds"] > 0
+    # one worker, never idle: the killed cell's time counts as a cell's, not as the runner's
+    assert 0.9 < session["cell_share_of_slots"] <= 1.0
     done = [name for name, record in manifest["cells"].items() if record["status"] == "done"]
     assert done == [SMOKE_CELLS[0]] and manifest["cells"][done[0]]["peak_rss_mb"] > 50
     # the cell that was running was killed with the runner: nothing writes to its run any more
