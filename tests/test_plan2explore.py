@@ -43,10 +43,12 @@ def _transitions(n: int, shift: float = 0.0, seed: int = 0) -> TensorDict:
     )
 
 
-def test_disagreement_falls_where_the_ensemble_was_trained_and_stays_high_elsewhere():
+@pytest.mark.parametrize("inputs", ["deter", "feat"])
+def test_disagreement_falls_where_the_ensemble_was_trained_and_stays_high_elsewhere(inputs):
     torch.manual_seed(0)
+    read = DETER if inputs == "deter" else STOCH + DETER
     loss = Plan2ExploreLoss(
-        OneStepEnsemble(STOCH + DETER + ACTION, STOCH, members=5, hidden=64, num_layers=2)
+        OneStepEnsemble(read + ACTION, STOCH, members=5, hidden=64, num_layers=2), inputs=inputs
     )
     optimizer = torch.optim.Adam(loss.parameters(), lr=3e-3)
     seen, unseen = _transitions(256, seed=1), _transitions(256, shift=4.0, seed=2)
@@ -69,9 +71,28 @@ def test_the_ensemble_loss_trains_the_ensemble_only():
     td = _transitions(10)
     source = torch.zeros(STOCH, requires_grad=True)  # as if the latents came from a model
     td["state"] = td["state"] + source
-    Plan2ExploreLoss(ensemble)(td)["loss_ensemble"].backward()
+    td["next", "state"] = td["next", "state"] + source
+    Plan2ExploreLoss(ensemble, inputs="feat")(td)["loss_ensemble"].backward()
     assert source.grad is None
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in ensemble.parameters())
+
+
+def test_deter_inputs_read_the_belief_and_the_action_and_never_the_stochastic_state():
+    torch.manual_seed(0)
+    td, other = _transitions(6, seed=0), _transitions(6, seed=1)
+    deter = Plan2ExploreLoss(OneStepEnsemble(DETER + ACTION, STOCH, members=3, hidden=8))
+    feat = Plan2ExploreLoss(
+        OneStepEnsemble(STOCH + DETER + ACTION, STOCH, members=3, hidden=8), inputs="feat"
+    )
+    for loss, reads_state in ((deter, False), (feat, True)):
+        reward = loss.intrinsic_reward(td["state"], td["belief"], td["action"])
+        for key in ("state", "belief", "action"):  # one input swapped for another batch's
+            inputs = {k: td[k] for k in ("state", "belief", "action")} | {key: other[key]}
+            moved = not torch.equal(reward, loss.intrinsic_reward(**inputs))
+            assert moved == (reads_state if key == "state" else True), (loss.inputs, key)
+    assert float(deter(td)["loss_ensemble"]) > 0
+    with pytest.raises(ValueError, match="inputs must be 'deter' or 'feat', got 'embed'"):
+        Plan2ExploreLoss(deter.ensemble, inputs="embed")
 
 
 def test_members_are_independent_networks():
@@ -84,7 +105,7 @@ def test_members_are_independent_networks():
     moved = ensemble(x)
     assert torch.equal(out[0], moved[0]) and torch.equal(out[2], moved[2])
     assert not torch.allclose(out[1], moved[1])
-    with pytest.raises(ValueError, match=r"expected inputs of 15 features .* got shape \(5, 4\)"):
+    with pytest.raises(ValueError, match=r"expected inputs of 15 features .*got shape \(5, 4\)"):
         ensemble(torch.zeros(5, 4))
     with pytest.raises(ValueError, match="members must be an int >= 2"):
         OneStepEnsemble(4, 2, members=1)
@@ -102,7 +123,7 @@ def test_the_exploration_actor_is_paid_the_disagreement_and_never_the_reward_hea
     with torch.no_grad():  # any reward the head predicted would be NaN
         for p in wm.reward_head.parameters():
             p.fill_(math.nan)
-    ensemble_loss = Plan2ExploreLoss(OneStepEnsemble(STOCH + DETER + 5, STOCH, members=3, hidden=8))
+    ensemble_loss = Plan2ExploreLoss(OneStepEnsemble(DETER + 5, STOCH, members=3, hidden=8))
     actor = make_latent_actor(wm, num_primitives=2, hidden=8, num_layers=1)
     value_loss = DreamerRAPSValueLoss(make_latent_value(wm, hidden=8, num_layers=1))
     loss = DreamerRAPSActorLoss(

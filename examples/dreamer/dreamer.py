@@ -182,6 +182,10 @@ class DreamerConfig(RecipeConfig):
     plan2explore."""
     ensemble_members: int = 10
     """Members of Plan2Explore's one-step ensemble (authors: 10)."""
+    ensemble_inputs: Literal["deter", "feat"] = "deter"
+    """What the members read with the action: the deterministic state (the authors' Kitchen
+    Plan2Explore with primitives, ``prior_to_next_post``) or the features, stochastic state
+    included (their variant's default, ``post_to_next_post``)."""
     ensemble_layers: int = 4
     """Hidden layers of each member, --hidden wide (authors: 4 x 400)."""
     lr_ensemble: float = 3e-4
@@ -564,14 +568,16 @@ def main(argv: list[str] | None = None) -> dict:
     phase_end = PhaseEnd()
     if cfg.explore == "plan2explore":
         stoch, deter = world_model.rssm.stoch, world_model.rssm.deter
+        read = deter if cfg.ensemble_inputs == "deter" else stoch + deter
         ensemble_loss = Plan2ExploreLoss(
             OneStepEnsemble(
-                stoch + deter + world_model.action_dim,
+                read + world_model.action_dim,
                 stoch,
                 members=cfg.ensemble_members,
                 hidden=cfg.hidden,
                 num_layers=cfg.ensemble_layers,
-            )
+            ),
+            inputs=cfg.ensemble_inputs,
         ).to(device)
 
         def intrinsic_reward(state, belief, action):

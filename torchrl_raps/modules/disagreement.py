@@ -1,9 +1,10 @@
 """Plan2Explore's one-step ensemble (Sekar et al. 2020): M predictors of the next latent, whose
 disagreement is the intrinsic reward of reward-free exploration.
 
-Each member is an MLP from the world model's features and an action, ``[state_t, belief_t,
-a_t]``, to the next posterior stochastic state ``state_{t+1}`` (the authors' Plan2Explore on
-RAPS: ``inputs="feat"``, ``targets="stoch"``, 10 members of 4 x 400 ELU layers). The members are
+Each member is an MLP from the world model's latent and an action (the authors' Plan2Explore
+with primitives: the deterministic state and the action, ``[belief_t, a_t]``; or the features,
+``[state_t, belief_t, a_t]``) to the next posterior stochastic state ``state_{t+1}``
+(``targets="stoch"``, 10 members of 4 x 400 ELU layers). The members are
 computed together: each layer holds the M members' weights in one ``[M, in, out]`` tensor and
 runs one batched matrix product, so an ensemble costs one wide MLP, not M small ones.
 """
@@ -34,7 +35,7 @@ class _MemberLinear(nn.Module):
 
 
 class OneStepEnsemble(nn.Module):
-    """M MLPs predicting the next stochastic latent from ``[state, belief, action]``.
+    """M MLPs predicting the next stochastic latent from a latent and an action.
 
     :meth:`forward` returns every member's prediction; :meth:`disagreement` their spread, the
     standard deviation across members averaged over the predicted dimensions (the authors'
@@ -43,7 +44,8 @@ class OneStepEnsemble(nn.Module):
     model has not seen.
 
     Args:
-        in_features: ``stoch + deter + action_dim``.
+        in_features: ``deter + action_dim`` (``[belief, action]``), or ``stoch + deter +
+            action_dim`` (``[state, belief, action]``).
         out_features: ``stoch``, the predicted next state's size.
         members: M (authors: 10).
         hidden: units per hidden layer (authors: 400).
@@ -85,8 +87,8 @@ class OneStepEnsemble(nn.Module):
         """``[..., in_features] -> [members, ..., out_features]``: each member's prediction."""
         if inputs.shape[-1] != self.in_features:
             raise ValueError(
-                f"expected inputs of {self.in_features} features ([state, belief, action]), got "
-                f"shape {tuple(inputs.shape)}"
+                f"expected inputs of {self.in_features} features (the latent and the action), "
+                f"got shape {tuple(inputs.shape)}"
             )
         batch = inputs.shape[:-1]
         x = inputs.reshape(1, -1, self.in_features).expand(self.members, -1, -1)

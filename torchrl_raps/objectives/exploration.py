@@ -11,6 +11,7 @@ and value on the disagreement.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -27,24 +28,30 @@ __all__ = ["Plan2ExploreLoss"]
 class Plan2ExploreLoss(LossModule):
     r"""The one-step ensemble's regression on the world model's posterior latents.
 
-    Each member :math:`f_m` predicts the next posterior stochastic state from the features and
-    the action taken, :math:`f_m(s_t, h_t, a_t) \approx s_{t+1}`, under a unit-variance Gaussian:
-    :math:`L = \sum_m \overline{\tfrac12 \lVert f_m(s_t, h_t, a_t) - \mathrm{sg}(s_{t+1})
-    \rVert^2}` (the authors' ``post_to_next_post`` training, their members' summed NLL). Its
-    input is the batch :class:`~torchrl_raps.objectives.DreamerRAPSModelLoss` filtered, which
-    wrote ``state`` / ``belief`` at the root and ``("next", "state")``; nothing of it is
-    differentiated but the ensemble.
+    Each member :math:`f_m` predicts the next posterior stochastic state from the deterministic
+    state and the action taken, :math:`f_m(h_t, a_t) \approx s_{t+1}`, under a unit-variance
+    Gaussian: :math:`L = \sum_m \overline{\tfrac12 \lVert f_m(h_t, a_t) - \mathrm{sg}(s_{t+1})
+    \rVert^2}` (their members' summed NLL). That is the authors' Plan2Explore with primitives:
+    their Kitchen experiments sweep ``inputs="deter"``, ``targets="stoch"`` and
+    ``prior_to_next_post`` (the prior's :math:`h_t` is the posterior's). ``inputs="feat"`` also
+    gives the members the posterior sample :math:`s_t`, :math:`f_m(s_t, h_t, a_t)` (their
+    variant's default, ``post_to_next_post``, which their DMC runs keep). Its input is the batch
+    :class:`~torchrl_raps.objectives.DreamerRAPSModelLoss` filtered, which wrote ``state`` /
+    ``belief`` at the root and ``("next", "state")``; nothing of it is differentiated but the
+    ensemble.
 
     The intrinsic reward of a transition is the members' disagreement on it,
-    :math:`r^{int}_t = \overline{\mathrm{std}_m f_m(s_t, h_t, a_t)}`
+    :math:`r^{int}_t = \overline{\mathrm{std}_m f_m(h_t, a_t)}`
     (:meth:`~torchrl_raps.modules.OneStepEnsemble.disagreement`).
 
     Args:
-        ensemble: the :class:`~torchrl_raps.modules.OneStepEnsemble`.
+        ensemble: the :class:`~torchrl_raps.modules.OneStepEnsemble`, of ``deter + action_dim``
+            input features (``inputs="feat"``: ``stoch + deter + action_dim``).
+        inputs: ``"deter"`` (the authors' primitives runs) or ``"feat"``.
         reduction: ``"mean"`` over the transitions (the loss above), ``"sum"`` or ``"none"``.
 
     Examples:
-        >>> ensemble = OneStepEnsemble(in_features=4 + 8 + 3, out_features=4, members=3, hidden=8)
+        >>> ensemble = OneStepEnsemble(in_features=8 + 3, out_features=4, members=3, hidden=8)
         >>> loss = Plan2ExploreLoss(ensemble)
         >>> td = TensorDict({"state": torch.zeros(2, 5, 4), "belief": torch.zeros(2, 5, 8),
         ...     "action": torch.zeros(2, 5, 3), ("next", "state"): torch.ones(2, 5, 4)}, [2, 5])
@@ -72,14 +79,25 @@ class Plan2ExploreLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
-    def __init__(self, ensemble: OneStepEnsemble, *, reduction: str = "mean") -> None:
+    def __init__(
+        self,
+        ensemble: OneStepEnsemble,
+        *,
+        inputs: Literal["deter", "feat"] = "deter",
+        reduction: str = "mean",
+    ) -> None:
         super().__init__()
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        if inputs not in ("deter", "feat"):
+            raise ValueError(f"inputs must be 'deter' or 'feat', got {inputs!r}")
         self.ensemble = ensemble
+        self.inputs = inputs
         self.reduction = reduction
 
     def _inputs(self, state: Tensor, belief: Tensor, action: Tensor) -> Tensor:
+        if self.inputs == "deter":
+            return torch.cat([belief, action.float()], -1)
         return torch.cat([state, belief, action.float()], -1)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
