@@ -11,7 +11,8 @@ Every run is ``examples/dreamer/dreamer.py --preset cpu`` (one torch thread, its
   run's replay buffer, over the calls after the prefill (the exploration actor's own): the share of
   calls that leave the block more than 1 cm from where its episode started (also by windows of
   ``--window`` calls), the share that lift it more than 2 cm, and how many distinct 2 cm cells its
-  end-of-call positions occupy (the block's start is drawn anew each episode: most of those).
+  end-of-call positions occupy (the block's start is drawn anew each episode: most of those),
+  and the share of those calls' episodes that succeeded (lifted it 5 cm; no loss read that).
 * ``finetune``: ``--explore plan2explore --explore_frames E`` then the task, against Dreamer from
   scratch (``E`` counts the preset's random prefill, 500 calls: the recipe refuses an ``E`` not
   above it), both for ``--calls`` calls; from each run's evaluations of the task phase: the first
@@ -85,8 +86,8 @@ def run_all(jobs: dict[str, list[str]], workers: int) -> None:
 
 
 def block_moves(run_dir: Path) -> tuple:
-    """Per call of the run's buffer: the block's displacement from where its episode started, and
-    where it ended (the buffer read once)."""
+    """Per call of the run's buffer: the block's displacement from where its episode started,
+    where it ended, the call's episode and its reward (the buffer read once)."""
     import torch
     from tensordict import TensorDict
 
@@ -98,20 +99,25 @@ def block_moves(run_dir: Path) -> tuple:
     first[1:] = episode[1:] != episode[:-1]
     start = td["observation"][first][:, BLOCK][torch.cumsum(first.long(), 0) - 1]
     final = td["next", "observation"][:, BLOCK]
-    return final - start, final
+    return final - start, final, episode, td["next", "reward"].reshape(-1)
 
 
-def spread(displacement, final, skip: int, end: int) -> dict:
-    """How far calls ``skip`` to ``end`` moved the block (:func:`block_moves`' arrays)."""
+def spread(displacement, final, episode, reward, skip: int, end: int) -> dict:
+    """How far calls ``skip`` to ``end`` moved the block (:func:`block_moves`' arrays), and the
+    share of their episodes that succeeded (the toy's sparse reward: 1 on success)."""
     import torch
 
     displacement, distance = displacement[skip:end], displacement[skip:end].norm(dim=-1)
     cells = {tuple(c) for c in torch.floor(final[skip:end] / CELL).long().tolist()}
+    episodes = episode[skip:end].unique()
+    succeeded = episode[skip:end][reward[skip:end] > 0].unique()
     return {
         "calls": len(distance),
         "moved_share": round(float((distance > MOVED).float().mean()), 4),
         "lifted_share": round(float((displacement[:, 2] > LIFTED).float().mean()), 4),
         "cells": len(cells),
+        "episodes": len(episodes),
+        "successful_episode_share": round(len(succeeded) / max(len(episodes), 1), 4),
     }
 
 
